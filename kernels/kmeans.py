@@ -1,0 +1,131 @@
+"""k-means++ kernels: seeding (D^2 sampling), assignment, centre accumulation and update.
+
+Data are shared by the restarts of a world: batch b = world * nrestart + restart reads
+x[b // nrestart]."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def _sq_dist(x: wp.array3d(dtype=float), w: int, i: int, c: wp.array3d(dtype=float), b: int, k: int):
+    d = float(0.0)
+    for j in range(x.shape[2]):
+        diff = x[w, i, j] - c[b, k, j]
+        d += diff * diff
+    return d
+
+
+@wp.kernel
+def _kmeanspp_min_dist(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    centres: wp.array3d(dtype=float),  # (nbatch, k, d)
+    nrestart: int,
+    c: int,  # the centre just added
+    # in/out:
+    min_dist: wp.array2d(dtype=float),  # (nbatch, n) D(x)^2 to the nearest chosen centre
+):
+    b, i = wp.tid()
+    d = _sq_dist(x, b // nrestart, i, centres, b, c)
+    if c == 0:
+        min_dist[b, i] = d
+    else:
+        min_dist[b, i] = wp.min(min_dist[b, i], d)
+
+
+@wp.kernel
+def _kmeanspp_pick(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    min_dist: wp.array2d(dtype=float),  # (nbatch, n)
+    nrestart: int,
+    c: int,  # the centre to choose
+    # in/out:
+    rng: wp.array(dtype=wp.uint32),  # (nbatch,)
+    # out:
+    centres_out: wp.array3d(dtype=float),  # (nbatch, k, d)
+    chosen_out: wp.array2d(dtype=wp.int32),  # (nbatch, k)
+):
+    # k-means++ seeding: the first centre uniformly, then P(x) proportional to D(x)^2.
+    b = wp.tid()
+    n = x.shape[1]
+    r = rng[b]
+    u = wp.randf(r)
+    pick = int(0)
+    if c == 0:
+        pick = wp.min(int(u * float(n)), n - 1)
+    else:
+        total = float(0.0)
+        for i in range(n):
+            total += min_dist[b, i]
+        target = u * total
+        acc = float(0.0)
+        pick = n - 1
+        found = int(0)
+        for i in range(n):
+            acc += min_dist[b, i]
+            if found == 0 and acc > target:
+                pick = i
+                found = 1
+    rng[b] = r
+    chosen_out[b, c] = pick
+    w = b // nrestart
+    for j in range(x.shape[2]):
+        centres_out[b, c, j] = x[w, pick, j]
+
+
+@wp.kernel
+def _kmeans_assign(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    centres: wp.array3d(dtype=float),  # (nbatch, k, d)
+    nrestart: int,
+    # out:
+    labels_out: wp.array2d(dtype=wp.int32),  # (nbatch, n)
+    dist_out: wp.array2d(dtype=float),  # (nbatch, n) squared distance to the assigned centre
+):
+    # label(x_i) = argmin_c ||x_i - mu_c||^2 (ties: the lowest c)
+    b, i = wp.tid()
+    best = float(3.0e38)
+    best_c = int(0)
+    for c in range(centres.shape[1]):
+        d = _sq_dist(x, b // nrestart, i, centres, b, c)
+        if d < best:
+            best = d
+            best_c = c
+    labels_out[b, i] = best_c
+    dist_out[b, i] = best
+
+
+@wp.kernel
+def _kmeans_accumulate(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    labels: wp.array2d(dtype=wp.int32),  # (nbatch, n)
+    nrestart: int,
+    # in/out (zeroed before):
+    sums: wp.array3d(dtype=float),  # (nbatch, k, d)
+    counts: wp.array2d(dtype=float),  # (nbatch, k)
+):
+    b, i, j = wp.tid()
+    c = labels[b, i]
+    wp.atomic_add(sums, b, c, j, x[b // nrestart, i, j])
+    if j == 0:
+        wp.atomic_add(counts, b, c, 1.0)
+
+
+@wp.kernel
+def _kmeans_finalize(
+    # in:
+    sums: wp.array3d(dtype=float),  # (nbatch, k, d)
+    counts: wp.array2d(dtype=float),  # (nbatch, k)
+    # in/out:
+    centres: wp.array3d(dtype=float),  # (nbatch, k, d)
+):
+    # mu_c = sum_{i in c} x_i / |c|; an empty cluster keeps its centre.
+    b, c, j = wp.tid()
+    n = counts[b, c]
+    if n > 0.0:
+        centres[b, c, j] = sums[b, c, j] / n

@@ -1,0 +1,78 @@
+"""Option kernels: batched tabular Q-learning on the pseudo-reward (Eq. 3), greedy policies and
+termination."""
+
+import warp as wp
+
+from .schedule import linear_schedule
+
+wp.set_module_options({"enable_backward": False})
+
+NUM_ACTIONS = wp.constant(5)
+
+
+@wp.func
+def greedy(q: wp.array4d(dtype=float), w: int, o: int, s: int):
+    # argmax_a Q(s, a), ties to the lowest action index; returns (a, max_a Q(s, a)).
+    best_a = int(0)
+    best = q[w, o, s, 0]
+    for a in range(1, NUM_ACTIONS):
+        v = q[w, o, s, a]
+        if v > best:
+            best = v
+            best_a = a
+    return best_a, best
+
+
+@wp.kernel
+def _option_q_learning(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    potential: wp.array3d(dtype=float),  # (nworld, nopt, nstate): psi_g (SR row of the sub-goal)
+    step: wp.array(dtype=wp.int32),  # (1,) steps taken before this launch
+    nstep_launch: int,
+    gamma: float,
+    lr: float,
+    eps_start: float,
+    eps_end: float,
+    nstep_total: int,  # length of the linear epsilon schedule
+    # in/out:
+    q: wp.array4d(dtype=float),  # (nworld, nopt, nstate, 5)
+    state: wp.array3d(dtype=wp.int32),  # (nworld, nopt, nwalker)
+    rng: wp.array3d(dtype=wp.uint32),  # (nworld, nopt, nwalker)
+):
+    # One thread per (world, option, walker): an epsilon-greedy walk without resets.
+    w, o, i = wp.tid()
+    s = state[w, o, i]
+    r = rng[w, o, i]
+    t0 = step[0]
+    for t in range(nstep_launch):
+        eps = linear_schedule(t0 + t, eps_start, eps_end, nstep_total)
+        a = int(0)
+        if wp.randf(r) < eps:
+            a = wp.randi(r, 0, NUM_ACTIONS)
+        else:
+            a, _v = greedy(q, w, o, s)
+        s_next = next_state[s, a]
+        # Eq. 3: r(s, a, s') = psi_g[s'] - psi_g[s]
+        reward = potential[w, o, s_next] - potential[w, o, s]
+        _a, v_next = greedy(q, w, o, s_next)
+        # Q(s, a) += lr * (r + gamma * max_a' Q(s', a') - Q(s, a))
+        q[w, o, s, a] = q[w, o, s, a] + lr * (reward + gamma * v_next - q[w, o, s, a])
+        s = s_next
+    state[w, o, i] = s
+    rng[w, o, i] = r
+
+
+@wp.kernel
+def _option_policy(
+    # in:
+    q: wp.array4d(dtype=float),  # (nworld, nopt, nstate, 5)
+    # out:
+    policy_out: wp.array3d(dtype=wp.int32),  # (nworld, nopt, nstate) greedy action
+    beta_out: wp.array3d(dtype=wp.int32),  # (nworld, nopt, nstate) 1 where the option terminates
+):
+    w, o, s = wp.tid()
+    a, v = greedy(q, w, o, s)
+    policy_out[w, o, s] = a
+    # Termination: beta(s) = 1 where V(s) = max_a Q(s, a) <= 0 (and where the greedy action is no-op)
+    beta_out[w, o, s] = wp.where(v <= 0.0 or a == 0, 1, 0)

@@ -1,0 +1,53 @@
+"""Successor-representation kernels."""
+
+import warp as wp
+
+from .schedule import linear_schedule
+
+wp.set_module_options({"enable_backward": False})
+
+NUM_ACTIONS = wp.constant(5)
+
+
+@wp.kernel
+def _sr_td_walk(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    state_in: wp.array2d(dtype=wp.int32),  # (nworld, nwalker) walker states s
+    rng_in: wp.array2d(dtype=wp.uint32),  # (nworld, nwalker) walker RNG states
+    step: wp.array(dtype=wp.int32),  # (1,) walker steps taken before this launch
+    nstep_launch: int,  # steps each walker takes in this launch
+    walkers_per_thread: int,
+    gamma: float,
+    alpha_start: float,
+    alpha_end: float,
+    nstep_total: int,  # length of the linear alpha schedule
+    # in/out:
+    sr: wp.array3d(dtype=float),  # psi (nworld, nstate, nstate)
+    # out:
+    state_out: wp.array2d(dtype=wp.int32),
+    rng_out: wp.array2d(dtype=wp.uint32),
+):
+    # Thread (world, walker group, column j): parallel over the row being updated. Every thread of
+    # a group replays the same walks (same RNG), so column j of psi is owned by one thread per
+    # group; with one group per world (walkers_per_thread = nwalker) the update has no races.
+    worldid, group, j = wp.tid()
+    nwalker = state_in.shape[1]
+    t0 = step[0]
+    for k in range(walkers_per_thread):
+        i = group * walkers_per_thread + k
+        if i < nwalker:
+            s = state_in[worldid, i]
+            r = rng_in[worldid, i]
+            for t in range(nstep_launch):
+                alpha = linear_schedule(t0 + t, alpha_start, alpha_end, nstep_total)
+                a = wp.randi(r, 0, NUM_ACTIONS)  # uniform random policy
+                s_next = next_state[s, a]
+                onehot = wp.where(j == s, 1.0, 0.0)
+                # Eq. 1: psi[s, j] += alpha * (1[s == j] + gamma * psi[s', j] - psi[s, j])
+                delta = alpha * (onehot + gamma * sr[worldid, s_next, j] - sr[worldid, s, j])
+                wp.atomic_add(sr, worldid, s, j, delta)
+                s = s_next
+            if j == 0:
+                state_out[worldid, i] = s
+                rng_out[worldid, i] = r

@@ -1,0 +1,174 @@
+"""Successor representation (paper Section 3.1, Eq. 1), learnt by batched TD(0) under the uniform
+random policy, and the exact SR (I - gamma P)^-1 as a reference."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import warp as wp
+
+from warp_sro import device as _device
+from warp_sro._launch import Progress, Repeater
+from warp_sro.gridworld import GridWorld, RandomWalkers
+from warp_sro.kernels import schedule as _ks
+from warp_sro.kernels import sr as _k
+
+
+@dataclasses.dataclass
+class SRConfig:
+    """TD(0) settings for the SR.
+
+    gamma: discount. The authors' code used 1, which has no finite SR; 0.95 is our default.
+    alpha, alpha_final: learning rate, linear from ``alpha`` to ``alpha_final`` over the run
+        (set them equal for the constant 0.1 of the authors' code).
+    updates: TD updates per world (transitions, summed over walkers). The code used 1e7 from a
+        single walk; with many walkers far fewer steps are needed for the same accuracy.
+    walkers: independent random walkers per world (uniform random start, no resets); they all
+        update the world's one SR matrix.
+    """
+
+    gamma: float = 0.95
+    alpha: float = 0.1
+    alpha_final: float = 0.001
+    updates: int = 4_000_000
+    walkers: int = 64
+
+    def validate(self):
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"SR gamma must be in [0, 1) for a finite SR, got {self.gamma}")
+        if not (0.0 < self.alpha <= 1.0 and 0.0 < self.alpha_final <= 1.0):
+            raise ValueError(f"SR alpha and alpha_final must be in (0, 1], got {self.alpha}, {self.alpha_final}")
+        if self.updates < 1 or self.walkers < 1:
+            raise ValueError(f"SR updates ({self.updates}) and walkers ({self.walkers}) must be at least 1")
+
+    @property
+    def steps(self) -> int:
+        return -(-int(self.updates) // int(self.walkers))
+
+
+def exact_sr(world: GridWorld, gamma: float) -> np.ndarray:
+    """The SR of the uniform random walk, (I - gamma P)^-1, (nstate, nstate) float64."""
+    P = world.transition_matrix()
+    return np.linalg.inv(np.eye(world.nstate) - gamma * P)
+
+
+def sr_error(sr: np.ndarray, exact: np.ndarray) -> np.ndarray:
+    """Relative Frobenius error ||psi - SR|| / ||SR|| per world; sr is (nworld, n, n) or (n, n)."""
+    sr = np.asarray(sr, dtype=np.float64)
+    diff = (sr - exact).reshape(sr.shape[:-2] + (-1,))
+    return np.linalg.norm(diff, axis=-1) / np.linalg.norm(exact)
+
+
+class SRLearner:
+    """Batched TD(0) learner: ``nworld`` SR matrices, each updated by ``config.walkers`` walkers.
+
+    ``sr`` is a (nworld, nstate, nstate) float32 Warp array; ``run(nsteps)`` advances every walker
+    ``nsteps`` times and applies one TD update per transition (Eq. 1).
+
+    Launch shape: each thread owns column j of psi for a group of walkers and runs
+    ``steps_per_launch`` steps of each. On the CPU one group holds all walkers of a world, so the
+    result is deterministic and race-free; on CUDA each walker is its own group (parallel over
+    walkers and columns, with atomic adds where walkers of a world meet in a state).
+    """
+
+    def __init__(
+        self,
+        world: GridWorld,
+        config: SRConfig,
+        nworld: int = 1,
+        seed: int = 0,
+        device=None,
+        walkers_per_thread: int | None = None,
+        steps_per_launch: int | None = None,
+    ):
+        config.validate()
+        self.world, self.config = world, config
+        self.device = _device.get(device)
+        self.nworld = int(nworld)
+        walkers = RandomWalkers(world, nworld, config.walkers, seed, self.device)
+        self.table = walkers.table
+        self._state = [walkers.state, wp.empty_like(walkers.state)]
+        self._rng = [walkers.rng, wp.empty_like(walkers.rng)]
+        cuda = self.device.is_cuda
+        self.walkers_per_thread = int(walkers_per_thread or (1 if cuda else config.walkers))
+        self.steps_per_launch = int(steps_per_launch or (8 if cuda else 128))
+        self.sr = wp.zeros((nworld, world.nstate, world.nstate), dtype=float, device=self.device)
+        self.step = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self._repeat = Repeater(self._body, self.device, chunk=16 if cuda else 1)
+        self.steps_done = 0
+
+    @property
+    def state(self) -> wp.array:
+        """Current walker states (nworld, nwalker) int32."""
+        return self._state[0]
+
+    def _launch(self, nstep: int, src: int):
+        c = self.config
+        groups = -(-c.walkers // self.walkers_per_thread)
+        wp.launch(
+            _k._sr_td_walk,
+            dim=(self.nworld, groups, self.world.nstate),
+            inputs=[
+                self.table, self._state[src], self._rng[src], self.step, int(nstep), self.walkers_per_thread,
+                float(c.gamma), float(c.alpha), float(c.alpha_final), int(c.steps),
+            ],
+            outputs=[self.sr, self._state[1 - src], self._rng[1 - src]],
+            device=self.device,
+        )
+        wp.launch(_ks._advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
+
+    def _body(self):
+        # Two launches (buffers A -> B -> A), so that a captured graph can be replayed.
+        self._launch(self.steps_per_launch, 0)
+        self._launch(self.steps_per_launch, 1)
+
+    def run(self, nsteps: int, on_chunk=None, progress: bool | None = None, log_every: int = 0):
+        """Advance ``nsteps`` walker steps; ``on_chunk(steps_done)`` every ~``log_every`` steps."""
+        per_body = 2 * self.steps_per_launch
+        nbody, rest = divmod(int(nsteps), per_body)
+        if log_every > 0:
+            self._repeat.chunk = max(1, min(log_every // per_body, 1024))
+        bar = Progress(nsteps, "SR (TD steps)", progress) if progress is not False else None
+        base = self.steps_done
+
+        def hook(done):
+            self.steps_done = base + done * per_body
+            if bar is not None:
+                bar.update(self.steps_done - base)
+            if on_chunk is not None:
+                on_chunk(self.steps_done)
+
+        self._repeat.run(nbody, on_chunk=hook)
+        if rest:
+            self._launch(rest, 0)
+            wp.copy(self._state[0], self._state[1])
+            wp.copy(self._rng[0], self._rng[1])
+            self.steps_done += rest
+            if on_chunk is not None:
+                on_chunk(self.steps_done)
+        if bar is not None:
+            bar.close()
+        return self.sr
+
+
+def learn_sr(
+    world: GridWorld,
+    config: SRConfig | None = None,
+    nworld: int = 1,
+    seed: int = 0,
+    device=None,
+    log_every: int = 0,
+    on_log=None,
+    progress: bool | None = None,
+) -> wp.array:
+    """Learn the SR of the uniform random policy by TD(0) (Eq. 1).
+
+    Returns the (nworld, nstate, nstate) float32 Warp array psi. If ``log_every`` > 0,
+    ``on_log(step, sr)`` is called every ``log_every`` walker steps (this copies to the host).
+    """
+    config = config or SRConfig()
+    learner = SRLearner(world, config, nworld, seed, device)
+    hook = (lambda step: on_log(step, learner.sr)) if (log_every > 0 and on_log is not None) else None
+    learner.run(config.steps, on_chunk=hook, progress=progress, log_every=log_every)
+    return learner.sr
