@@ -25,8 +25,7 @@ def sr_of_state(world, sr_row: np.ndarray, state: int, path, title: str | None =
     """Figure 2: the SR of one state, psi(s, .), drawn on the grid."""
     fig, ax = plt.subplots(figsize=(4.5, 4.5 * world.shape[0] / world.shape[1] + 0.5))
     grid = np.ma.masked_invalid(world.to_grid(sr_row))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.15")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.15")
     im = ax.imshow(grid, cmap=cmap, interpolation="nearest")
     r, c = world.cells[state]
     ax.plot(c, r, marker="*", color="red", markersize=14, markeredgecolor="white")

@@ -83,7 +83,7 @@ def kmeans(x, k: int, config: KMeansConfig | None = None, seed: int = 0, device=
     for it in range(1, config.iterations + 1):
         lloyd_step(x, centres, labels, dist, sums, counts, R)
         if it % 5 == 0 or it == config.iterations:
-            now = labels.numpy()
+            now = labels.numpy().copy()  # .numpy() is a view on the CPU
             if prev is not None and np.array_equal(now, prev):
                 break
             prev = now

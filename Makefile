@@ -1,0 +1,28 @@
+# Two commands do all the set-up:  `make demo` (sub-goals of grid-3 on the CPU) and `make test`.
+PY      ?= python3
+VENV    ?= .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+OUT     ?= runs/demo
+
+.PHONY: demo test bench clean-venv
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# Without an NVIDIA driver, take the CPU build of torch (a local wheel here, not a CUDA download).
+	if command -v nvidia-smi >/dev/null 2>&1; then $(BIN)/pip install -q torch; else $(BIN)/pip install -q torch==2.13.0; fi
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/warp-sro subgoals --env grid-3 --device cpu --out $(OUT) --force
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+bench: $(STAMP)
+	$(BIN)/python tools/bench.py --out runs/bench
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+import warp as wp
+
+from warp_sro import gridworld
+from warp_sro.kernels import grid as kgrid
+
+from conftest import poison
+from reference import tabular as ref
+
+
+@pytest.mark.parametrize("name,shape,nfree", [("grid-1", (15, 12), 121), ("grid-2", (12, 12), 85),
+                                              ("grid-3", (28, 31), 616), ("grid-4", (28, 31), 599)])
+def test_builtin_maps(name, shape, nfree):
+    w = gridworld.load(name)
+    assert w.shape == shape and w.nstate == nfree
+    # Transitions: rows of the random-walk matrix sum to one, moves go to 4-neighbours or stay.
+    np.testing.assert_allclose(w.transition_matrix().sum(1), 1.0)
+    step = np.abs(w.cells[w.next_state] - w.cells[:, None, :]).sum(-1)
+    assert step.max() == 1 and (step[:, 0] == 0).all()
+
+
+def test_actions_and_walls():
+    w = gridworld.parse_map("#####\n#...#\n#.#.#\n#####")
+    s = w.state_of(1, 1)
+    noop, left, right, up, down = w.next_state[s]
+    assert noop == s and left == s and up == s  # walls: stay put
+    assert tuple(w.cells[right]) == (1, 2) and tuple(w.cells[down]) == (2, 1)
+    assert w.bottom_left() == w.state_of(2, 1) and w.top_right() == w.state_of(1, 3)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("####\n#..#\n###", "line 3 has 3 characters"),
+    ("####\n#.x#\n####", "line 2, column 3: unknown character 'x'"),
+    ("####\n####", "no free cell"),
+    ("####\n#...\n####", "line 2, column 4: free cell on the border"),
+    ("#####\n#.#.#\n#####", "not all connected: 1 free cell(s) cannot be reached from line 2, column 2: (line 2, column 4)"),
+    ("", "empty"),
+])
+def test_bad_maps_name_line_and_column(text, needle):
+    with pytest.raises(gridworld.MapError, match=None) as err:
+        gridworld.parse_map(text, name="bad.txt")
+    assert needle in str(err.value) and "bad.txt" in str(err.value)
+
+
+def test_map_files_and_generated(tmp_path):
+    p = tmp_path / "m.txt"
+    p.write_text("####\n#..#\n####\n")
+    assert gridworld.load(p).nstate == 2
+    assert gridworld.load("open-3x4").nstate == 12
+    with pytest.raises(FileNotFoundError, match="grid-1"):
+        gridworld.load(tmp_path / "missing.txt")
+    with pytest.raises(ValueError, match="open-N"):
+        gridworld.load("open-0")
+
+
+def test_step_kernel(device, rng):
+    w = gridworld.load("grid-2")
+    table = w.device_table(device)
+    s = rng.integers(0, w.nstate, (3, 17)).astype(np.int32)
+    a = rng.integers(0, 5, (3, 17)).astype(np.int32)
+    out = poison(wp.empty((3, 17), dtype=wp.int32, device=device))
+    gridworld.step(table, wp.array(s, device=device), wp.array(a, device=device), out)
+    np.testing.assert_array_equal(out.numpy(), w.next_state[s, a])
+
+
+def test_random_walk_kernel(device, rng):
+    w = gridworld.load("grid-1")
+    walkers = gridworld.RandomWalkers(w, 2, 33, seed=7, device=device)
+    s0 = walkers.state.numpy().copy()
+    r0 = walkers.rng.numpy().astype(np.uint64)  # astype copies
+    np.testing.assert_array_equal(r0.ravel(), ref.init_rng(7, 66))
+    poison(walkers.state_prev)
+    walkers.advance()
+    s1, sp, r1 = ref.random_walk_step(w.next_state, s0.ravel(), r0.ravel())
+    np.testing.assert_array_equal(walkers.state.numpy().ravel(), s1)
+    np.testing.assert_array_equal(walkers.state_prev.numpy().ravel(), sp)
+    np.testing.assert_array_equal(walkers.rng.numpy().ravel().astype(np.uint64), r1)
+    # Uniform policy: over many steps each action is taken about 1/5 of the time.
+    counts = np.zeros(5)
+    st = ref.Stream(ref.init_rng(3, 20000))
+    counts += np.bincount(st.randi(0, 5), minlength=5)
+    assert np.all(np.abs(counts / counts.sum() - 0.2) < 0.01)

@@ -1,0 +1,114 @@
+import numpy as np
+import pytest
+import warp as wp
+
+from warp_sro import gridworld, kmeans, sr
+from warp_sro.kernels import kmeans as kk
+
+from conftest import poison
+from reference import tabular as ref
+
+
+def _arr(a, d, dtype=float):
+    return wp.array(np.ascontiguousarray(a), dtype=dtype, device=d)
+
+
+def test_assign_kernel(device, rng):
+    x = rng.normal(size=(2, 40, 7)).astype(np.float32)
+    centres = rng.normal(size=(6, 4, 7)).astype(np.float32)  # 2 worlds x 3 restarts
+    labels = poison(wp.empty((6, 40), dtype=wp.int32, device=device))
+    dist = poison(wp.empty((6, 40), dtype=float, device=device))
+    wp.launch(kk._kmeans_assign, dim=(6, 40), inputs=[_arr(x, device), _arr(centres, device), 3],
+              outputs=[labels, dist], device=device)
+    want_l, want_d = ref.kmeans_assign(x, centres, 3)
+    np.testing.assert_array_equal(labels.numpy(), want_l)
+    np.testing.assert_allclose(dist.numpy(), want_d, rtol=1e-5)
+
+
+def test_accumulate_and_finalize_kernels(device, rng):
+    x = rng.normal(size=(2, 50, 5)).astype(np.float32)
+    labels = rng.integers(0, 3, size=(4, 50)).astype(np.int32)
+    labels[0, :] = np.where(labels[0] == 2, 0, labels[0])  # cluster 2 of batch 0 is empty: keeps its centre
+    centres0 = rng.normal(size=(4, 3, 5)).astype(np.float32)
+    sums = wp.zeros((4, 3, 5), dtype=float, device=device)
+    counts = wp.zeros((4, 3), dtype=float, device=device)
+    wp.launch(kk._kmeans_accumulate, dim=(4, 50, 5), inputs=[_arr(x, device), _arr(labels, device, wp.int32), 2],
+              outputs=[sums, counts], device=device)
+    centres = _arr(centres0, device)
+    wp.launch(kk._kmeans_finalize, dim=(4, 3, 5), inputs=[sums, counts], outputs=[centres], device=device)
+    np.testing.assert_allclose(centres.numpy(), ref.kmeans_update(x, labels, centres0, 2), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(counts.numpy(), np.stack([np.bincount(l, minlength=3) for l in labels]))
+
+
+def test_seeding_kernels(device, rng):
+    x = rng.random(size=(1, 30, 4)).astype(np.float32)
+    nb = 3
+    seeds = ref.init_rng(11, nb)
+    min_dist = rng.random((nb, 30)).astype(np.float32)
+    for c in (0, 2):
+        r = _arr(seeds.astype(np.uint32), device, wp.uint32)
+        centres = poison(wp.empty((nb, 3, 4), dtype=float, device=device))
+        chosen = poison(wp.empty((nb, 3), dtype=wp.int32, device=device))
+        wp.launch(kk._kmeanspp_pick, dim=nb, inputs=[_arr(x, device), _arr(min_dist, device), nb, c],
+                  outputs=[r, centres, chosen], device=device)
+        want, want_rng = ref.kmeanspp_pick(x, min_dist, nb, c, seeds)
+        np.testing.assert_array_equal(chosen.numpy()[:, c], want)
+        np.testing.assert_array_equal(centres.numpy()[:, c], x[0, want])
+        np.testing.assert_array_equal(r.numpy(), want_rng)
+    # D^2 update: the minimum over the chosen centres.
+    centres_np = rng.random((nb, 3, 4)).astype(np.float32)
+    md = poison(wp.empty((nb, 30), dtype=float, device=device))
+    for c in range(3):
+        wp.launch(kk._kmeanspp_min_dist, dim=(nb, 30), inputs=[_arr(x, device), _arr(centres_np, device), nb, c],
+                  outputs=[md], device=device)
+    want = ((x[0][None, :, None, :] - centres_np[:, None]) ** 2).sum(-1).min(-1)
+    np.testing.assert_allclose(md.numpy(), want, rtol=1e-5)
+
+
+def test_kmeans_matches_sklearn_on_separable_data(device, rng):
+    from sklearn.cluster import KMeans
+    from sklearn.metrics import adjusted_rand_score
+
+    centres = rng.normal(scale=10, size=(5, 6))
+    x = np.concatenate([c + rng.normal(scale=0.3, size=(40, 6)) for c in centres]).astype(np.float32)
+    res = kmeans.kmeans(x[None], 5, kmeans.KMeansConfig(restarts=4), seed=3, device=device)
+    sk = KMeans(5, n_init=4, random_state=0).fit(x)
+    assert adjusted_rand_score(sk.labels_, res.labels[0]) == 1.0
+    np.testing.assert_allclose(res.inertia[0], sk.inertia_, rtol=1e-3)
+    assert sorted(res.sizes[0].tolist()) == [40] * 5
+
+
+@pytest.mark.parametrize("k", [0, -1, 122])
+def test_k_out_of_range_is_a_clear_error(k):
+    psi = sr.exact_sr(gridworld.load("grid-1"), 0.9)
+    with pytest.raises(ValueError, match="k = "):
+        kmeans.find_subgoals(psi, k)
+
+
+def _learnt_sr(name, device, updates):
+    return sr.learn_sr(gridworld.load(name), sr.SRConfig(updates=updates), seed=2, device=device, progress=False)
+
+
+def test_grid1_two_rooms_two_subgoals(device):
+    w = gridworld.load("grid-1")  # rooms above and below the door in row 7
+    sg = kmeans.find_subgoals(_learnt_sr("grid-1", device, 300_000), 2, seed=1)
+    rows = w.cells[sg.states[0], 0]
+    assert sorted(np.sign(rows - 7).tolist()) == [-1, 1], w.cells[sg.states[0]]
+    assert sg.sizes.sum() == w.nstate
+
+
+def test_grid2_four_rooms_one_subgoal_each(device):
+    w = gridworld.load("grid-2")  # walls: row 6 and column 5
+    sg = kmeans.find_subgoals(_learnt_sr("grid-2", device, 300_000), 4, seed=1)
+    r, c = w.cells[sg.states[0]].T
+    assert ((r != 6) & (c != 5)).all(), "a sub-goal sits in a doorway"
+    rooms = {(int(a < 6), int(b < 5)) for a, b in zip(r, c)}
+    assert len(rooms) == 4, w.cells[sg.states[0]]
+
+
+def test_subgoal_is_most_cosine_similar_row(rng):
+    x = rng.random((1, 20, 8))
+    cen = rng.random((1, 3, 8))
+    idx = kmeans.cosine_argmax(x, cen)
+    cos = (x[0] / np.linalg.norm(x[0], axis=1, keepdims=True)) @ (cen[0] / np.linalg.norm(cen[0], axis=1, keepdims=True)).T
+    np.testing.assert_array_equal(idx[0], cos.argmax(0))

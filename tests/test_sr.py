@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import warp as wp
+
+from warp_sro import gridworld, sr
+from warp_sro.kernels import schedule as ks
+from warp_sro.kernels import sr as ksr
+
+from reference import tabular as ref
+
+
+def _td_walk(device, world, state, rngs, psi, t0, nstep, wpt, gamma=0.9, a0=0.3, a1=0.05, ntotal=40):
+    d = device
+    s_out = wp.full(state.shape, -1, dtype=wp.int32, device=d)
+    r_out = wp.zeros(state.shape, dtype=wp.uint32, device=d)
+    sr_arr = wp.array(psi, dtype=float, device=d)
+    groups = -(-state.shape[1] // wpt)
+    wp.launch(ksr._sr_td_walk, dim=(state.shape[0], groups, world.nstate),
+              inputs=[world.device_table(d), wp.array(state, dtype=wp.int32, device=d),
+                      wp.array(rngs.astype(np.uint32), dtype=wp.uint32, device=d),
+                      wp.array([t0], dtype=wp.int32, device=d), nstep, wpt, gamma, a0, a1, ntotal],
+              outputs=[sr_arr, s_out, r_out], device=d)
+    return sr_arr.numpy(), s_out.numpy(), r_out.numpy().astype(np.uint64)
+
+
+def test_td_walk_kernel_matches_reference(device, rng):
+    world = gridworld.load("grid-2")
+    state = rng.integers(0, world.nstate, (2, 5)).astype(np.int32)
+    rngs = ref.init_rng(int(rng.integers(1 << 30)), 10).reshape(2, 5)
+    psi = rng.random((2, world.nstate, world.nstate)).astype(np.float32)
+    got = _td_walk(device, world, state, rngs, psi, t0=3, nstep=7, wpt=5)
+    want = ref.sr_td_walk(world.next_state, state, rngs, psi, 3, 7, 0.9, 0.3, 0.05, 40, 5)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(got[1], want[1])
+    np.testing.assert_array_equal(got[2], want[2])
+
+
+def test_td_walk_one_walker_per_thread(device, rng):
+    # Walkers in groups of one (the CUDA layout); with one walker per world there is nothing to race.
+    world = gridworld.load("grid-1")
+    state = rng.integers(0, world.nstate, (3, 1)).astype(np.int32)
+    rngs = ref.init_rng(5, 3).reshape(3, 1)
+    psi = rng.random((3, world.nstate, world.nstate)).astype(np.float32)
+    got = _td_walk(device, world, state, rngs, psi, t0=0, nstep=4, wpt=1)
+    want = ref.sr_td_walk(world.next_state, state, rngs, psi, 0, 4, 0.9, 0.3, 0.05, 40, 1)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-5, atol=1e-6)
+
+
+def test_counter_kernel(device):
+    step = wp.array([5], dtype=wp.int32, device=device)
+    wp.launch(ks._advance_counter, dim=1, inputs=[7], outputs=[step], device=device)
+    assert step.numpy()[0] == 12
+
+
+def test_exact_sr_is_fixed_point():
+    world = gridworld.load("grid-1")
+    psi = sr.exact_sr(world, 0.9)
+    P = world.transition_matrix()
+    # psi = I + gamma P psi
+    np.testing.assert_allclose(psi, np.eye(world.nstate) + 0.9 * P @ psi, atol=1e-10)
+
+
+def test_learnt_sr_converges_to_exact(device):
+    world = gridworld.load("grid-1")
+    exact = sr.exact_sr(world, 0.95)
+    errs = [sr.sr_error(sr.learn_sr(world, sr.SRConfig(updates=n), seed=1, device=device, progress=False).numpy(),
+                        exact)[0] for n in (20_000, 100_000, 1_000_000)]
+    assert errs[0] > errs[1] > errs[2], errs
+    assert errs[2] < 0.05, errs
+
+
+def test_sr_batched_worlds_are_independent(device):
+    world = gridworld.load("grid-2")
+    cfg = sr.SRConfig(updates=20_000, walkers=8)
+    psi = sr.learn_sr(world, cfg, nworld=3, seed=4, device=device, progress=False).numpy()
+    assert psi.shape == (3, world.nstate, world.nstate) and np.isfinite(psi).all()
+    assert not np.allclose(psi[0], psi[1])  # different walks
+    exact = sr.exact_sr(world, cfg.gamma)
+    assert (sr.sr_error(psi, exact) < 0.5).all()
+
+
+def test_sr_logging_and_remainder_steps(device):
+    world = gridworld.load("grid-1")
+    cfg = sr.SRConfig(updates=64 * 300, walkers=64)  # 300 steps: not a multiple of a launch block
+    logged = []
+    learner = sr.SRLearner(world, cfg, device=device)
+    learner.run(cfg.steps, on_chunk=lambda step: logged.append(step), progress=False, log_every=64)
+    assert logged[-1] == 300 and learner.step.numpy()[0] == 300
+
+
+@pytest.mark.parametrize("bad", [dict(gamma=1.0), dict(alpha=0.0), dict(updates=0), dict(walkers=0)])
+def test_sr_config_errors(bad):
+    with pytest.raises(ValueError):
+        sr.SRConfig(**bad).validate()
