@@ -8,20 +8,18 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-OBS_DIM = wp.constant(10)
-
-
 @wp.struct
 class FetchSpec:
     """Model indices and task constants (one value for all worlds)."""
 
     grip_site: int  # site robot0:grip (observation, achieved goal)
-    site_root: int  # root body of the grip site's body (cvel is taken about subtree_com[root])
+    site_body: int  # body of the grip site
+    site_root: int  # its root body (cvel[body] is about subtree_com[root])
     welded_body: int  # robot0:gripper_link, welded to the mocap body
     mocap: int  # mocap index of robot0:mocap
-    finger_qpos: wp.vec2i  # qpos addresses of the l / r finger joints
-    finger_dof: wp.vec2i  # dof addresses of the l / r finger joints
-    mocap_quat: wp.quat  # fixed end-effector orientation, normalised (w, x, y, z) stored as warp (x, y, z, w)
+    finger_qpos: wp.vec2i  # qpos addresses of the finger joints, in model order (r, l) as robot_get_obs
+    finger_dof: wp.vec2i  # dof addresses of the finger joints (r, l)
+    mocap_quat: wp.quat  # fixed end-effector orientation [1, 0, 1, 0] normalised (MuJoCo order w, x, y, z)
     action_scale: float  # 0.05 m per unit action
     dt: float  # n_substeps * timestep (the observation's velocity scale)
     distance_threshold: float  # success when ||achieved - desired|| < threshold
@@ -91,6 +89,16 @@ def _site_linear_velocity(p: wp.vec3, com: wp.vec3, cvel: wp.spatial_vector) -> 
     return v + wp.cross(w, p - com)
 
 
+@wp.func
+def _write_obs(obs_out: wp.array2d(dtype=float), worldid: int, p: wp.vec3, fq: wp.vec2, v: wp.vec3, fv: wp.vec2):
+    for i in range(3):
+        obs_out[worldid, i] = p[i]
+        obs_out[worldid, 5 + i] = v[i]
+    for i in range(2):
+        obs_out[worldid, 3 + i] = fq[i]
+        obs_out[worldid, 8 + i] = fv[i]
+
+
 @wp.kernel
 def _fetch_observe(
     spec: FetchSpec,
@@ -110,6 +118,7 @@ def _fetch_observe(
     achieved_out: wp.array(dtype=wp.vec3),
     final_obs_out: wp.array2d(dtype=float),  # (nworld, 10): the observation before any auto reset
     final_achieved_out: wp.array(dtype=wp.vec3),
+    final_goal_out: wp.array(dtype=wp.vec3),
     welded_out: wp.array(dtype=wp.vec3),
     reward_out: wp.array(dtype=float),
     success_out: wp.array(dtype=wp.bool),
@@ -117,20 +126,15 @@ def _fetch_observe(
 ):
     worldid = wp.tid()
     p = site_xpos[worldid, spec.grip_site]
-    v = _site_linear_velocity(p, subtree_com[worldid, spec.site_root], cvel[worldid, spec.site_root]) * spec.dt
+    v = _site_linear_velocity(p, subtree_com[worldid, spec.site_root], cvel[worldid, spec.site_body]) * spec.dt
     # 10-d observation: grip pos (3), finger qpos (2), grip velocity * dt (3), finger qvel * dt (2)
-    o = wp.vector(
-        p[0], p[1], p[2],
-        qpos[worldid, spec.finger_qpos[0]], qpos[worldid, spec.finger_qpos[1]],
-        v[0], v[1], v[2],
-        qvel[worldid, spec.finger_dof[0]] * spec.dt, qvel[worldid, spec.finger_dof[1]] * spec.dt,
-        length=10, dtype=float,
-    )
-    for i in range(10):
-        obs_out[worldid, i] = o[i]
-        final_obs_out[worldid, i] = o[i]
+    fq = wp.vec2(qpos[worldid, spec.finger_qpos[0]], qpos[worldid, spec.finger_qpos[1]])
+    fv = wp.vec2(qvel[worldid, spec.finger_dof[0]], qvel[worldid, spec.finger_dof[1]]) * spec.dt
+    _write_obs(obs_out, worldid, p, fq, v, fv)
+    _write_obs(final_obs_out, worldid, p, fq, v, fv)
     achieved_out[worldid] = p
     final_achieved_out[worldid] = p
+    final_goal_out[worldid] = goal[worldid]
     welded_out[worldid] = xpos[worldid, spec.welded_body]
     d = wp.length(p - goal[worldid])
     success_out[worldid] = d < spec.distance_threshold
@@ -208,22 +212,3 @@ def _fetch_reset(
         welded_out[worldid] = start.bank_welded[b]
     else:
         welded_out[worldid] = start.welded0
-
-
-@wp.kernel
-def _fetch_reward(
-    spec: FetchSpec,
-    # in:
-    achieved: wp.array(dtype=wp.vec3),
-    goal: wp.array(dtype=wp.vec3),
-    # out:
-    reward_out: wp.array(dtype=float),
-    success_out: wp.array(dtype=wp.bool),
-):
-    worldid = wp.tid()
-    d = wp.length(achieved[worldid] - goal[worldid])
-    success_out[worldid] = d < spec.distance_threshold
-    if spec.dense:
-        reward_out[worldid] = -d
-    else:
-        reward_out[worldid] = wp.where(d > spec.distance_threshold, -1.0, 0.0)
