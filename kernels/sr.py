@@ -51,3 +51,32 @@ def _sr_td_walk(
             if j == 0:
                 state_out[worldid, i] = s
                 rng_out[worldid, i] = r
+
+
+@wp.kernel
+def _sr_td_transitions(
+    # in:
+    state: wp.array2d(dtype=wp.int32),  # (nworld, ntrans) s of each recorded transition, in order
+    state_next: wp.array2d(dtype=wp.int32),  # (nworld, ntrans) s'
+    mask: wp.array2d(dtype=wp.int32),  # (nworld, ntrans) 1: update on this transition, 0: skip it
+    gamma: float,
+    alpha: float,
+    columns_per_thread: int,
+    # in/out:
+    sr: wp.array3d(dtype=float),  # psi (nworld, nstate, nstate)
+):
+    # Thread (world, block of columns) replays the world's transitions in order and updates only
+    # its own columns j of psi, so the update is race-free and deterministic on every device
+    # (one column per thread on a GPU; one block of all columns per world on the CPU, for locality).
+    worldid, block = wp.tid()
+    nstate = sr.shape[2]
+    j0 = block * columns_per_thread
+    j1 = wp.min(j0 + columns_per_thread, nstate)
+    for t in range(state.shape[1]):
+        if mask[worldid, t] != 0:
+            s = state[worldid, t]
+            s_next = state_next[worldid, t]
+            for j in range(j0, j1):
+                onehot = wp.where(j == s, 1.0, 0.0)
+                # Eq. 1: psi[s, j] += alpha * (1[s == j] + gamma * psi[s', j] - psi[s, j])
+                sr[worldid, s, j] = sr[worldid, s, j] + alpha * (onehot + gamma * sr[worldid, s_next, j] - sr[worldid, s, j])

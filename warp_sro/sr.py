@@ -172,3 +172,33 @@ def learn_sr(
     hook = (lambda step: on_log(step, learner.sr)) if (log_every > 0 and on_log is not None) else None
     learner.run(config.steps, on_chunk=hook, progress=progress, log_every=log_every)
     return learner.sr
+
+
+def sr_td_transitions(sr: wp.array, state, state_next, mask, gamma: float, alpha: float,
+                      columns_per_thread: int | None = None) -> wp.array:
+    """TD(0) on recorded transitions (Eq. 1), in order, skipping those where ``mask`` is 0.
+
+    sr: (nworld, nstate, nstate) float32 Warp array, updated in place and returned.
+    state, state_next, mask: (nworld, ntrans) int32 Warp arrays on the SR's device (s, s', and
+    1 where the transition is to update the SR). Deterministic on every device: each thread owns
+    ``columns_per_thread`` columns of one world's psi (default: 1 on CUDA, all of them on the CPU)
+    and replays the transitions in order.
+    """
+    if sr.ndim != 3 or sr.shape[1] != sr.shape[2]:
+        raise ValueError(f"sr must be (nworld, nstate, nstate), got {sr.shape}")
+    for name, a in (("state", state), ("state_next", state_next), ("mask", mask)):
+        if a.ndim != 2 or a.shape[0] != sr.shape[0]:
+            raise ValueError(f"{name} must be (nworld={sr.shape[0]}, ntrans), got {a.shape}")
+    if not (state.shape == state_next.shape == mask.shape):
+        raise ValueError(f"state {state.shape}, state_next {state_next.shape} and mask {mask.shape} must match")
+    if not 0.0 <= gamma < 1.0 or not 0.0 < alpha <= 1.0:
+        raise ValueError(f"SR gamma must be in [0, 1) and alpha in (0, 1], got {gamma}, {alpha}")
+    if state.shape[1] == 0:
+        return sr
+    nstate = sr.shape[2]
+    cpt = int(columns_per_thread or (1 if sr.device.is_cuda else nstate))
+    if cpt < 1:
+        raise ValueError(f"columns_per_thread must be >= 1, got {cpt}")
+    wp.launch(_k._sr_td_transitions, dim=(sr.shape[0], -(-nstate // cpt)),
+              inputs=[state, state_next, mask, float(gamma), float(alpha), cpt], outputs=[sr], device=sr.device)
+    return sr
