@@ -34,16 +34,21 @@ def _step(
 def _random_walk_step(
     # in:
     next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    nstep: int,  # steps per walker in this launch
     # in/out:
     state: wp.array2d(dtype=wp.int32),  # (nworld, nwalker): s on entry, s' on exit
     # out:
-    state_prev_out: wp.array2d(dtype=wp.int32),  # s
+    state_prev_out: wp.array2d(dtype=wp.int32),  # the state before the last step
     rng: wp.array2d(dtype=wp.uint32),
 ):
     worldid, i = wp.tid()
     r = rng[worldid, i]
-    a = wp.randi(r, 0, NUM_ACTIONS)  # uniform random policy
     s = state[worldid, i]
-    state_prev_out[worldid, i] = s
-    state[worldid, i] = next_state[s, a]
+    s_prev = s
+    for _t in range(nstep):
+        a = wp.randi(r, 0, NUM_ACTIONS)  # uniform random policy
+        s_prev = s
+        s = next_state[s, a]
+    state_prev_out[worldid, i] = s_prev
+    state[worldid, i] = s
     rng[worldid, i] = r

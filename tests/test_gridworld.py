@@ -71,8 +71,8 @@ def test_random_walk_kernel(device, rng):
     r0 = walkers.rng.numpy().astype(np.uint64)  # astype copies
     np.testing.assert_array_equal(r0.ravel(), ref.init_rng(7, 66))
     poison(walkers.state_prev)
-    walkers.advance()
-    s1, sp, r1 = ref.random_walk_step(w.next_state, s0.ravel(), r0.ravel())
+    walkers.advance(3)
+    s1, sp, r1 = ref.random_walk_step(w.next_state, s0.ravel(), r0.ravel(), 3)
     np.testing.assert_array_equal(walkers.state.numpy().ravel(), s1)
     np.testing.assert_array_equal(walkers.state_prev.numpy().ravel(), sp)
     np.testing.assert_array_equal(walkers.rng.numpy().ravel().astype(np.uint64), r1)

@@ -80,3 +80,24 @@ def curve(x, ys: dict, path, xlabel: str, ylabel: str, title: str = "", logy: bo
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+def visitation(world, visits: np.ndarray, subgoals, titles, path):
+    """Figure 4b: state visitation (log scale) of exploration under each options : actions ratio,
+    with the sub-goals as stars."""
+    n = len(titles)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2 * world.shape[0] / world.shape[1] + 0.6))
+    axes = np.atleast_1d(axes)
+    cmap = plt.get_cmap("magma").with_extremes(bad="0.15")
+    for ax, v, title in zip(axes, visits, titles):
+        share = v / max(v.sum(), 1)
+        im = ax.imshow(np.ma.masked_invalid(world.to_grid(np.log10(share + 1e-6))), cmap=cmap, interpolation="nearest")
+        for s in np.asarray(subgoals):
+            r, c = world.cells[s]
+            ax.plot(c, r, marker="*", color="cyan", markersize=12, markeredgecolor="black")
+        _map_axes(ax, world, title)
+        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="log10 share of visits")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)

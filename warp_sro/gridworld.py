@@ -238,11 +238,12 @@ class RandomWalkers:
         self.state_prev = wp.array(s0, dtype=wp.int32, device=self.device)
         self.rng = init_rng(seed, (nworld, nwalker), self.device)
 
-    def advance(self):
+    def advance(self, nstep: int = 1):
+        """Take ``nstep`` uniform-random steps with every walker (one launch)."""
         wp.launch(
             _k._random_walk_step,
             dim=self.state.shape,
-            inputs=[self.table],
+            inputs=[self.table, int(nstep)],
             outputs=[self.state, self.state_prev, self.rng],
             device=self.device,
         )

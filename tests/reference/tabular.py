@@ -11,11 +11,14 @@ def init_rng(seed, n):
     return rand_init(seed, np.arange(n))
 
 
-def random_walk_step(next_state, state, rng_state):
-    """One uniform-random step of every walker: returns (s', s, rng)."""
+def random_walk_step(next_state, state, rng_state, nstep=1):
+    """nstep uniform-random steps of every walker: returns (s', state before the last step, rng)."""
     st = Stream(rng_state)
-    a = st.randi(0, NUM_ACTIONS)
-    return next_state[state, a], state.copy(), st.state
+    s = state.copy()
+    for _ in range(nstep):
+        prev = s
+        s = next_state[s, st.randi(0, NUM_ACTIONS)]
+    return s, prev, st.state
 
 
 def linear(t, start, end, n):

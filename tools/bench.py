@@ -1,0 +1,275 @@
+"""Benchmark of the tabular kernels against NumPy implementations of the same work, timed in the
+same run, on every available device (or those given with --devices).
+
+Measures: grid env-steps/s (uniform random walkers), SR TD updates/s and the bytes they move,
+k-means assignment throughput, option Q-learning updates/s; sweeps the walker count and the state
+count (open grids up to 100 x 100). Prints a table last and writes JSON (--out DIR/bench.json,
+or $OUT/bench.json when OUT is set).
+
+    python tools/bench.py                 # every device, default sizes
+    python tools/bench.py --quick         # smaller sizes (CPU smoke run)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from warp_sro import device as _device  # noqa: E402
+from warp_sro import gridworld, kmeans, options, sr  # noqa: E402
+from warp_sro.kernels import kmeans as kk  # noqa: E402
+
+BYTES_PER_TD_ELEMENT = 12  # read psi[s', j], read psi[s, j], write psi[s, j] (float32)
+
+
+def timeit(fn, device, min_time=0.5, max_reps=10_000):
+    """Median-free simple timing: repeat fn until min_time has passed; returns seconds per call."""
+    fn()
+    wp.synchronize_device(device)
+    reps, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        reps += 1
+        if reps >= max_reps or (reps % 1 == 0 and time.perf_counter() - t0 > min_time):
+            wp.synchronize_device(device)
+            el = time.perf_counter() - t0
+            if el > min_time or reps >= max_reps:
+                return el / reps
+
+
+def timeit_np(fn, min_time=0.5):
+    fn()
+    reps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < min_time:
+        fn()
+        reps += 1
+    return (time.perf_counter() - t0) / reps
+
+
+# ------------------------------------------------------------------ the work, twice
+
+
+def bench_walk(world, dev, nwalker, nstep):
+    walkers = gridworld.RandomWalkers(world, 1, nwalker, seed=0, device=dev)
+    t = timeit(lambda: walkers.advance(nstep), dev)
+    return nwalker * nstep / t
+
+
+def numpy_walk(world, nwalker, nstep):
+    rng = np.random.default_rng(0)
+    s = rng.integers(0, world.nstate, nwalker)
+    table = world.next_state
+
+    def run():
+        nonlocal s
+        for _ in range(nstep):
+            s = table[s, rng.integers(0, 5, nwalker)]
+
+    return nwalker * nstep / timeit_np(run)
+
+
+def bench_sr(world, dev, nworld, nwalker, nstep):
+    cfg = sr.SRConfig(updates=nwalker * 10**6, walkers=nwalker)
+    learner = sr.SRLearner(world, cfg, nworld=nworld, seed=0, device=dev)
+    t = timeit(lambda: learner.run(nstep, progress=False), dev)
+    updates = nworld * nwalker * nstep / t
+    return updates, updates * world.nstate * BYTES_PER_TD_ELEMENT / 1e9
+
+
+def numpy_sr(world, nwalker, nstep, gamma=0.95, alpha=0.1):
+    rng = np.random.default_rng(0)
+    n = world.nstate
+    psi = np.zeros((n, n), np.float32)
+    eye = np.eye(n, dtype=np.float32)
+    s = rng.integers(0, n, nwalker)
+    table = world.next_state
+
+    def run():
+        nonlocal s
+        for _ in range(nstep):
+            s2 = table[s, rng.integers(0, 5, nwalker)]
+            delta = alpha * (eye[s] + gamma * psi[s2] - psi[s])  # Eq. 1 for every walker
+            np.add.at(psi, s, delta)
+            s = s2
+
+    updates = nwalker * nstep / timeit_np(run)
+    return updates, updates * n * BYTES_PER_TD_ELEMENT / 1e9
+
+
+def bench_kmeans_assign(x_np, k, nrestart, dev):
+    nworld, n, d = x_np.shape
+    x = wp.array(x_np, dtype=float, device=dev)
+    rng = np.random.default_rng(0)
+    centres = wp.array(x_np[:, rng.integers(0, n, k)].repeat(nrestart, axis=0), dtype=float, device=dev)
+    labels = wp.zeros((nworld * nrestart, n), dtype=wp.int32, device=dev)
+    dist = wp.zeros((nworld * nrestart, n), dtype=float, device=dev)
+
+    def run():
+        wp.launch(kk._kmeans_assign, dim=(nworld * nrestart, n), inputs=[x, centres, nrestart],
+                  outputs=[labels, dist], device=dev)
+
+    t = timeit(run, dev)
+    return nworld * nrestart * n / t  # point assignments per second (each k distances of length d)
+
+
+def numpy_kmeans_assign(x_np, k, nrestart):
+    nworld, n, d = x_np.shape
+    rng = np.random.default_rng(0)
+    centres = x_np[:, rng.integers(0, n, k)].repeat(nrestart, axis=0)
+    xs = np.repeat(x_np, nrestart, axis=0)
+
+    def run():
+        # ||x - c||^2 = |x|^2 - 2 x.c + |c|^2, as a NumPy k-means would do it
+        d2 = (xs**2).sum(-1)[:, :, None] - 2 * np.einsum("bnd,bkd->bnk", xs, centres) + (centres**2).sum(-1)[:, None]
+        return d2.argmin(-1)
+
+    return nworld * nrestart * n / timeit_np(run)
+
+
+def bench_options(world, dev, nopt, nwalker, nstep):
+    rng = np.random.default_rng(0)
+    pot = rng.random((1, nopt, world.nstate)).astype(np.float32)
+    learner = options.OptionLearner(world, pot, options.OptionConfig(walkers=nwalker, steps=10**9), device=dev)
+    t = timeit(lambda: learner.run(nstep, progress=False), dev)
+    return nopt * nwalker * nstep / t
+
+
+def numpy_options(world, nopt, nwalker, nstep, lr=0.1, gamma=0.9999):
+    rng = np.random.default_rng(0)
+    n = world.nstate
+    pot = rng.random((nopt, n)).astype(np.float32)
+    q = np.zeros((nopt, n, 5), np.float32)
+    o = np.repeat(np.arange(nopt), nwalker)
+    s = rng.integers(0, n, nopt * nwalker)
+    table = world.next_state
+
+    def run():
+        nonlocal s
+        for _ in range(nstep):
+            explore = rng.random(s.shape) < 0.5
+            a = np.where(explore, rng.integers(0, 5, s.shape), q[o, s].argmax(-1))
+            s2 = table[s, a]
+            r = pot[o, s2] - pot[o, s]  # Eq. 3
+            q[o, s, a] += lr * (r + gamma * q[o, s2].max(-1) - q[o, s, a])
+            s = s2
+
+    return nopt * nwalker * nstep / timeit_np(run)
+
+
+def memcpy_gbs(dev, nbytes=1 << 28):
+    """Device-to-device copy bandwidth (read + write), the empirical memory-bandwidth ceiling."""
+    a = wp.zeros(nbytes // 4, dtype=float, device=dev)
+    b = wp.zeros_like(a)
+    t = timeit(lambda: wp.copy(b, a), dev, min_time=0.3)
+    return 2 * nbytes / t / 1e9
+
+
+# ------------------------------------------------------------------ driver
+
+
+def run_device(name, quick):
+    dev = _device.get(name)
+    cuda = dev.is_cuda
+    g3 = gridworld.load("grid-3")
+    rows, sweeps = [], {}
+
+    def row(what, size, ours, numpy, unit, extra=None):
+        rows.append({"device": name, "what": what, "size": size, "warp": ours, "numpy": numpy,
+                     "ratio": ours / numpy if numpy else None, "unit": unit, **(extra or {})})
+
+    # Grid env steps.
+    nw, ns = ((1 << 20, 64) if cuda else (1 << 14, 64)) if not quick else (4096, 16)
+    row("grid env-steps/s (grid-3)", f"{nw} walkers", bench_walk(g3, dev, nw, ns),
+        numpy_walk(g3, min(nw, 1 << 16), 8), "steps/s")
+
+    # SR TD at grid-3: walkers to fill the device.
+    nworld, nwalker = ((8, 8192) if cuda else (1, 64)) if not quick else (1, 32)
+    nstep = 64 if cuda else (512 if not quick else 64)
+    upd, gbs = bench_sr(g3, dev, nworld, nwalker, nstep)
+    np_upd, np_gbs = numpy_sr(g3, 64, 64 if not quick else 8)
+    extra = {"gb_per_s": gbs, "numpy_gb_per_s": np_gbs}
+    if cuda:
+        peak = memcpy_gbs(dev)
+        extra["memcpy_gb_per_s"] = peak
+        extra["fraction_of_memcpy"] = gbs / peak
+    row("SR TD updates/s (grid-3, 616 states)", f"{nworld}x{nwalker} walkers", upd, np_upd, "updates/s", extra)
+
+    # k-means assignment on SR rows of grid-3 (616 points x 616 dims, k=10, 8 restarts).
+    x = sr.exact_sr(g3, 0.95).astype(np.float32)[None]
+    if cuda:
+        x = np.repeat(x, 8, axis=0)
+    row("k-means assignments/s (616-d, k=10)", f"{x.shape[0]}x8 batches", bench_kmeans_assign(x, 10, 8, dev),
+        numpy_kmeans_assign(x[:1], 10, 8), "points/s")
+
+    # Option Q-learning: 10 options.
+    nwalk = (4096 if cuda else 32) if not quick else 16
+    row("option Q-learning updates/s (grid-3, 10 options)", f"10x{nwalk} walkers",
+        bench_options(g3, dev, 10, nwalk, 256 if not quick else 64), numpy_options(g3, 10, 32, 16), "updates/s")
+
+    # Sweep: walkers (SR at grid-3).
+    walkers = ([256, 1024, 4096, 16384, 65536] if cuda else [16, 64, 256, 1024]) if not quick else [16, 64]
+    sweeps["sr_walkers"] = []
+    for w in walkers:
+        u, g = bench_sr(g3, dev, 1, w, 16 if cuda else 64)
+        sweeps["sr_walkers"].append({"walkers": w, "updates_per_s": u, "gb_per_s": g})
+    # Sweep: state count (open grids), SR memory = nstate^2 * 4 bytes per world.
+    sizes = ([10, 30, 50, 100] if cuda else [10, 30, 50, 100]) if not quick else [10, 30]
+    sweeps["sr_states"] = []
+    for side in sizes:
+        wld = gridworld.open_grid(side, side)
+        w = 4096 if cuda else 16
+        steps = 8 if cuda else (8 if side >= 100 else 32)
+        u, g = bench_sr(wld, dev, 1, w, steps)
+        sweeps["sr_states"].append({"states": wld.nstate, "walkers": w, "updates_per_s": u, "gb_per_s": g,
+                                    "sr_mib": wld.nstate**2 * 4 / 2**20})
+    return rows, sweeps
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--devices", default=None, help="comma-separated devices (default: all available)")
+    p.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
+    p.add_argument("--out", default=os.environ.get("OUT", "runs/bench"), help="folder for bench.json")
+    args = p.parse_args(argv)
+    devices = args.devices.split(",") if args.devices else _device.available()
+    result = {"host": platform.node(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "numpy": np.__version__,
+              "devices": {}, "rows": []}
+    for name in devices:
+        d = _device.get(name)
+        rows, sweeps = run_device(name, args.quick)
+        result["rows"] += rows
+        result["devices"][name] = {"name": d.name, "sweeps": sweeps}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(result, indent=2))
+    for name, info in result["devices"].items():
+        print(f"\n[{name}: {info['name']}] sweeps")
+        for r in info["sweeps"]["sr_walkers"]:
+            print(f"  SR walkers {r['walkers']:>6}: {r['updates_per_s']:.3g} updates/s, {r['gb_per_s']:.1f} GB/s")
+        for r in info["sweeps"]["sr_states"]:
+            print(f"  SR states {r['states']:>6} ({r['sr_mib']:.1f} MiB/world): {r['updates_per_s']:.3g} updates/s, "
+                  f"{r['gb_per_s']:.1f} GB/s")
+    print(f"\n{'device':<8} {'measure':<50} {'size':<20} {'warp':>10} {'numpy':>10} {'ratio':>7}")
+    for r in result["rows"]:
+        print(f"{r['device']:<8} {r['what']:<50} {r['size']:<20} {r['warp']:>10.3g} {r['numpy']:>10.3g} "
+              f"{r['ratio']:>7.1f}")
+        if "gb_per_s" in r:
+            line = f"{'':<8} {'  SR bytes moved (12 B per element)':<50} {'':<20} {r['gb_per_s']:>8.1f}GB/s"
+            if "memcpy_gb_per_s" in r:
+                line += f"  = {100 * r['fraction_of_memcpy']:.0f}% of memcpy {r['memcpy_gb_per_s']:.0f} GB/s"
+            print(line)
+    print(f"wrote {out / 'bench.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""One batched SMDP Q-learner for every method (paper Section 4.4).
+
+Q over the primitive actions plus the method's options; SMDP Q-learning for option executions,
+intra-option value updates for every option whose policy agrees with the action taken, and
+epsilon-greedy exploration whose exploratory pick follows the method's scheme (uniform, NU or AE).
+Methods differ only in data: their option set and their exploration ratio.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import warp as wp
+
+from warp_sro import device as _device
+from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
+from warp_sro.kernels import schedule as _ks
+from warp_sro.kernels import smdp as _k
+
+SCHEMES = {"uniform": 0, "nu": 1, "ae": 2}
+
+
+@dataclasses.dataclass
+class SMDPConfig:
+    """Learner settings (the paper is silent on most; defaults from the authors' code).
+
+    lr: Q-learning rate (0.05). gamma: discount (0.99). eps_start, eps_end: epsilon, linear over
+    ``eps_steps`` primitive steps (None: the whole training run), 1 -> 0.2. goal_reward: +10.
+    train_horizon: a training episode restarts from the start after this many primitive steps.
+    max_option_steps: an option is cut after this many steps (None: the number of states).
+    """
+
+    lr: float = 0.05
+    gamma: float = 0.99
+    eps_start: float = 1.0
+    eps_end: float = 0.2
+    eps_steps: int | None = None
+    goal_reward: float = 10.0
+    train_horizon: int = 1000
+    max_option_steps: int | None = None
+
+    def validate(self):
+        if not 0.0 < self.lr <= 1.0:
+            raise ValueError(f"SMDP lr must be in (0, 1], got {self.lr}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"SMDP gamma must be in [0, 1), got {self.gamma}")
+        if self.train_horizon < 1:
+            raise ValueError(f"train_horizon must be >= 1, got {self.train_horizon}")
+
+
+@dataclasses.dataclass
+class LearnerSpec:
+    """Per-learner data (L,): start, goal, option set index, option count, scheme, ratio e."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    optset: np.ndarray
+    nopt: np.ndarray
+    scheme: np.ndarray
+    ratio: np.ndarray
+
+    def __len__(self):
+        return len(self.start)
+
+
+STATE_FIELDS = ("q", "state", "option", "opt_start", "opt_return", "opt_discount", "opt_steps", "episode_steps",
+                "last_option", "rng", "visits")
+
+
+class SMDPLearners:
+    """L independent SMDP learners on one grid, trained and evaluated in single launches.
+
+    option_policy, option_beta: (nset, K, nstate) int32; size_ratio: (nset, K) float.
+    """
+
+    def __init__(self, world: GridWorld, spec: LearnerSpec, option_policy, option_beta, size_ratio,
+                 config: SMDPConfig, total_steps: int, seed: int = 0, device=None):
+        config.validate()
+        self.world, self.spec, self.config = world, spec, config
+        self.device = dev = _device.get(device)
+        L = len(spec)
+        policy = np.asarray(option_policy, dtype=np.int32)
+        if policy.ndim != 3 or policy.shape[2] != world.nstate:
+            raise ValueError(f"option policies must be (nset, K, {world.nstate}), got {policy.shape}")
+        K = policy.shape[1]
+        if (np.asarray(spec.nopt) > K).any():
+            raise ValueError(f"a learner asks for more options than the {K} in its set")
+        if (spec.start == spec.goal).any():
+            raise ValueError("every learner needs start != goal")
+        self.K = K
+        self.table = world.device_table(dev)
+        t = _k.Tasks()
+        t.start = wp.array(spec.start, dtype=wp.int32, device=dev)
+        t.goal = wp.array(spec.goal, dtype=wp.int32, device=dev)
+        t.optset = wp.array(spec.optset, dtype=wp.int32, device=dev)
+        t.nopt = wp.array(spec.nopt, dtype=wp.int32, device=dev)
+        t.scheme = wp.array(spec.scheme, dtype=wp.int32, device=dev)
+        t.ratio = wp.array(spec.ratio, dtype=float, device=dev)
+        self.tasks = t
+        o = _k.OptionSets()
+        o.policy = wp.array(policy, dtype=wp.int32, device=dev)
+        o.beta = wp.array(np.asarray(option_beta, dtype=np.int32), dtype=wp.int32, device=dev)
+        o.size_ratio = wp.array(np.asarray(size_ratio, dtype=np.float32).reshape(policy.shape[:2]), dtype=float,
+                                device=dev)
+        self.sets = o
+        p = _k.Params()
+        p.gamma, p.lr = float(config.gamma), float(config.lr)
+        p.eps_start, p.eps_end = float(config.eps_start), float(config.eps_end)
+        p.eps_steps = int(config.eps_steps or total_steps)
+        p.goal_reward = float(config.goal_reward)
+        p.train_horizon = int(config.train_horizon)
+        p.max_option_steps = int(config.max_option_steps or world.nstate)
+        self.params = p
+        self.arrays = {
+            "q": wp.zeros((L, world.nstate, NUM_ACTIONS + K), dtype=float, device=dev),
+            "state": wp.array(spec.start, dtype=wp.int32, device=dev),
+            "option": wp.full(L, -1, dtype=wp.int32, device=dev),
+            "opt_start": wp.zeros(L, dtype=wp.int32, device=dev),
+            "opt_return": wp.zeros(L, dtype=float, device=dev),
+            "opt_discount": wp.ones(L, dtype=float, device=dev),
+            "opt_steps": wp.zeros(L, dtype=wp.int32, device=dev),
+            "episode_steps": wp.zeros(L, dtype=wp.int32, device=dev),
+            "last_option": wp.full(L, -1, dtype=wp.int32, device=dev),
+            "rng": init_rng(seed, (L,), dev),
+            "visits": wp.zeros((L, world.nstate), dtype=wp.int32, device=dev),
+        }
+        self.step = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._returns = wp.zeros(L, dtype=float, device=dev)
+        self._steps = wp.zeros(L, dtype=wp.int32, device=dev)
+        self._bind()
+
+    def _bind(self):
+        ln = _k.Learners()
+        for name in STATE_FIELDS:
+            setattr(ln, name, self.arrays[name])
+        self.learners = ln
+
+    @property
+    def q(self) -> wp.array:
+        return self.arrays["q"]
+
+    def train(self, nstep: int, per_launch: int = 256):
+        """Advance every learner ``nstep`` primitive steps."""
+        done = 0
+        while done < nstep:
+            m = min(per_launch, nstep - done)
+            wp.launch(_k._smdp_train, dim=len(self.spec),
+                      inputs=[self.table, self.tasks, self.sets, self.params, self.step, int(m)],
+                      outputs=[self.learners], device=self.device)
+            wp.launch(_ks._advance_counter, dim=1, inputs=[int(m)], outputs=[self.step], device=self.device)
+            done += m
+
+    def evaluate(self, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """Greedy return (L,) from each start within ``horizon`` primitive steps, and steps taken."""
+        wp.launch(_k._smdp_evaluate, dim=len(self.spec),
+                  inputs=[self.table, self.tasks, self.sets, self.params, self.q, int(horizon)],
+                  outputs=[self._returns, self._steps], device=self.device)
+        return self._returns.numpy().copy(), self._steps.numpy().copy()
+
+    # -- checkpoints: every array of the learners' state, and the step counter
+    def state_dict(self) -> dict:
+        d = {name: a.numpy().copy() for name, a in self.arrays.items()}
+        d["step"] = self.step.numpy().copy()
+        return d
+
+    def load_state_dict(self, d: dict):
+        for name, a in self.arrays.items():
+            if d[name].shape != tuple(a.shape):
+                raise ValueError(f"checkpoint field {name} has shape {d[name].shape}, expected {a.shape}")
+            a.assign(wp.array(np.ascontiguousarray(d[name]), dtype=a.dtype, device=self.device))
+        self.step.assign(wp.array(d["step"], dtype=wp.int32, device=self.device))
