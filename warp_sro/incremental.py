@@ -391,8 +391,7 @@ def plain_sr_options(world: GridWorld, budget: int, config: IncrementalConfig | 
 def _heat_axes(ax, world, values, title, vmax=None):
     import matplotlib.pyplot as plt
 
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.15")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.15")
     im = ax.imshow(np.ma.masked_invalid(world.to_grid(values)), cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
     ax.set_title(title, fontsize=9)
     ax.set_xticks([])

@@ -1,0 +1,190 @@
+import json
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warp_sro import cli, gridworld, sr
+from warp_sro import incremental as inc
+from warp_sro.gridworld import init_rng
+from warp_sro.kernels import incremental as kinc
+from warp_sro.options import Options
+
+from conftest import poison
+from reference import incremental as ref
+from reference import tabular as tref
+
+
+def _random_options(rng, nworld, nopt, nstate, p_stop=0.3):
+    policy = rng.integers(0, 5, (nworld, nopt, nstate)).astype(np.int32)
+    beta = (rng.random((nworld, nopt, nstate)) < p_stop).astype(np.int32)
+    return policy, beta
+
+
+@pytest.mark.parametrize("nopt", [0, 3])
+def test_episode_kernel_matches_reference(device, rng, nopt):
+    world = gridworld.load("grid-2")
+    nworld, nepisode, horizon = 2, 5, 23
+    policy, beta = _random_options(rng, nworld, max(nopt, 1), world.nstate)
+    start = rng.integers(0, world.nstate, nworld).astype(np.int32)
+    r0 = tref.init_rng(int(rng.integers(1 << 30)), nworld * nepisode).reshape(nworld, nepisode)
+    rngs = wp.array(r0.astype(np.uint32), dtype=wp.uint32, device=device)
+    outs = [poison(wp.empty((nworld, nepisode, horizon), dtype=wp.int32, device=device)) for _ in range(3)]
+    outs += [poison(wp.empty((nworld, nepisode), dtype=wp.int32, device=device)) for _ in range(2)]
+    wp.launch(kinc._explore_episodes, dim=(nworld, nepisode),
+              inputs=[world.device_table(device), wp.array(policy, dtype=wp.int32, device=device),
+                      wp.array(beta, dtype=wp.int32, device=device), nopt,
+                      wp.array(start, dtype=wp.int32, device=device), horizon],
+              outputs=[rngs, *outs], device=device)
+    want = ref.explore_episodes(world.next_state, policy, beta, nopt, start, horizon, r0)
+    for got, exp in zip([o.numpy() for o in outs] + [rngs.numpy()], want):
+        np.testing.assert_array_equal(got, exp)
+    if nopt:
+        # Some episodes ran an option for a few steps: the test covers both branches.
+        assert (want[4] > 0).any() and (want[4] < horizon).any()
+
+
+def test_sr_transitions_kernel_matches_reference(device, rng):
+    world = gridworld.load("grid-1")
+    nworld, ntrans = 3, 200
+    s = rng.integers(0, world.nstate, (nworld, ntrans)).astype(np.int32)
+    s2 = world.next_state[s, rng.integers(0, 5, s.shape)].astype(np.int32)
+    mask = (rng.random(s.shape) < 0.7).astype(np.int32)
+    psi0 = rng.random((nworld, world.nstate, world.nstate)).astype(np.float32)
+    want = ref.sr_td_transitions(psi0, s, s2, mask, 0.9, 0.3)
+    args = [wp.array(a, dtype=wp.int32, device=device) for a in (s, s2, mask)]
+    for cpt in (1, 7, world.nstate):  # one column per thread (GPU layout), blocks, one block per world
+        psi = wp.array(psi0, dtype=float, device=device)
+        sr.sr_td_transitions(psi, *args, gamma=0.9, alpha=0.3, columns_per_thread=cpt)
+        np.testing.assert_allclose(psi.numpy(), want, rtol=1e-5, atol=1e-6)
+
+
+def test_l1_norm_kernel(device, rng):
+    psi = rng.normal(size=(2, 17, 17)).astype(np.float32)
+    out = poison(wp.empty((2, 17), dtype=float, device=device))
+    wp.launch(kinc._sr_l1_norm, dim=(2, 17), inputs=[wp.array(psi, dtype=float, device=device)], outputs=[out],
+              device=device)
+    np.testing.assert_allclose(out.numpy(), np.abs(psi).sum(-1), rtol=1e-5)
+
+
+@pytest.mark.parametrize("pmin,pmax,thr", [(5, 40, 0.0), (5, 30, 1.0), (0, 100, 0.5), (20, 21, 0.0)])
+def test_candidate_selection_matches_reference(device, rng, pmin, pmax, thr):
+    nworld, nstate = 4, 300
+    l1 = (rng.random((nworld, nstate)) * 20).astype(np.float32)
+    l1[rng.random(l1.shape) < 0.4] = 0.0  # unreached states
+    l1[3] = 0.0  # a world that reached nothing has no candidate
+    l1[2, :5] = l1[2, 5]  # ties
+    cand, lo, hi = inc.candidate_states(wp.array(l1, dtype=float, device=device), pmin, pmax, thr)
+    want = ref.candidate_states(l1, pmin, pmax, thr)
+    np.testing.assert_array_equal(cand, want)
+    assert not cand[3].any() and np.isnan(lo[3])
+    for w in range(3):
+        reached = l1[w][l1[w] > thr]
+        assert lo[w] == pytest.approx(ref.percentile(reached, pmin)) and hi[w] == pytest.approx(ref.percentile(reached, pmax))
+
+
+def _planted(world, start, device):
+    """One option that walks right from the start until the east wall (beta = 1 there)."""
+    n = world.nstate
+    policy = np.full((1, 1, n), 2, dtype=np.int32)  # right
+    beta = np.zeros((1, 1, n), dtype=np.int32)
+    east = world.cells[:, 1] == world.shape[1] - 2
+    beta[0, 0, east] = 1
+    length = world.shape[1] - 2 - world.cells[start, 1]
+    return Options(np.zeros((1, 1, n, 5), np.float32), policy, beta, np.zeros((1, 1, n), np.float32)), int(length)
+
+
+def test_sr_is_not_updated_inside_options(device, rng):
+    world = gridworld.open_grid(3, 9)
+    start = world.bottom_left()
+    opts, length = _planted(world, start, device)
+    assert length == 8
+    table = world.device_table(device)
+    start_d = wp.full(1, start, dtype=wp.int32, device=device)
+    psi0 = rng.random((1, world.nstate, world.nstate)).astype(np.float32)
+    # The whole episode is the option run: the SR stays exactly as it was.
+    rngs = init_rng(3, (1, 4), device)
+    ep = inc.run_episodes(world, table, start_d, rngs, length, opts, device)
+    psi = wp.array(psi0, dtype=float, device=device)
+    inc.update_sr(psi, ep, 0.95, 0.1)
+    np.testing.assert_array_equal(psi.numpy(), psi0)
+    assert (ep.primitive.numpy() == 0).all() and (ep.option_steps.numpy() == length).all()
+    # A longer episode: the option's 8 steps leave no trace; the SR is the TD update on the
+    # primitive steps alone (from the east wall on).
+    ep = inc.run_episodes(world, table, start_d, init_rng(4, (1, 4), device), 20, opts, device)
+    psi = wp.array(psi0, dtype=float, device=device)
+    inc.update_sr(psi, ep, 0.95, 0.1)
+    prim = ep.primitive.numpy()
+    assert (prim[:, :, :length] == 0).all() and (prim[:, :, length:] == 1).all()
+    s, s2 = ep.state.numpy(), ep.state_next.numpy()
+    np.testing.assert_array_equal(s[0, :, :length], np.tile(np.arange(start, start + length), (4, 1)))
+    only_prim = ref.sr_td_transitions(psi0, s[:, :, length:].reshape(1, -1), s2[:, :, length:].reshape(1, -1),
+                                      np.ones((1, 4 * (20 - length)), np.int32), 0.95, 0.1)
+    np.testing.assert_allclose(psi.numpy(), only_prim, rtol=1e-6, atol=1e-6)
+    # Rows of the states the option walked through, never left by a primitive step, are unchanged.
+    untouched = np.setdiff1d(np.arange(start, start + length), s[:, :, length:])
+    assert untouched.size > 0
+    np.testing.assert_array_equal(psi.numpy()[0, untouched], psi0[0, untouched])
+
+
+def test_subgoal_spread_in_an_open_room():
+    world = gridworld.open_grid(5, 7)
+    g = np.array([[0, 6, 34], [3, 3, 3]])
+    cells = world.cells
+    manhattan = lambda a, b: abs(cells[a] - cells[b]).sum()  # noqa: E731
+    want0 = np.mean([manhattan(0, 6), manhattan(0, 34), manhattan(6, 34)])
+    np.testing.assert_allclose(inc.subgoal_spread(world, g), [want0, 0.0])
+
+
+def test_each_iteration_reaches_at_least_as_many_states():
+    world = gridworld.load("grid-1")
+    cfg = inc.IncrementalConfig(horizon=30, iterations=5, episodes=4, k=3, option_steps=2000)
+    r = inc.incremental_sr_options(world, cfg, nworld=2, seed=3, device="cpu")
+    reached = np.array([it.reached for it in r.iterations])  # (iterations, nworld)
+    assert (np.diff(reached, axis=0) >= 0).all(), reached
+    assert (reached[-1] > reached[0]).all(), reached
+    # Options open later episodes and take steps; the first iteration has none.
+    assert (r.iterations[0].option_fraction == 0).all()
+    assert max(it.option_fraction.mean() for it in r.iterations[1:]) > 0
+    # Sub-goals are candidates of their iteration.
+    for it in r.iterations:
+        assert np.take_along_axis(it.candidates, it.subgoals, axis=1).all()
+
+
+SMALL = ["--env", "grid-1", "--horizon", "30", "--iterations", "4", "--episodes", "3", "--k", "2",
+         "--option-steps", "1000", "--seeds", "2", "--quiet"]
+
+
+def test_cli_writes_the_run_folder(tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["incremental", *SMALL, "--out", str(out)]) == 0
+    for f in ("config.json", "summary.json", "final.npz", "l1_norms.png", "final_subgoals.png", "run.rrd"):
+        assert (out / f).stat().st_size > 0, f
+    assert sorted(p.name for p in out.glob("iteration_*.npz")) == [f"iteration_0{i}.npz" for i in range(1, 5)]
+    it = np.load(out / "iteration_02.npz")
+    assert it["l1"].shape == (2, 121) and it["candidates"].dtype == bool and it["subgoals"].shape[0] == 2
+    s = json.loads((out / "summary.json").read_text())
+    assert [x["iteration"] for x in s["iterations"]] == [1, 2, 3, 4]
+    eb = s["equal_budget"]
+    assert eb["incremental"]["total_steps"] <= eb["plain"]["total_steps"] < eb["incremental"]["total_steps"] + 30
+    assert len(eb["plain"]["states_reached"]["per_seed"]) == 2 and "sd" in eb["incremental"]["subgoal_spread"]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["incremental"]["horizon"] == 30 and cfg["start"] == [13, 1]
+
+
+@pytest.mark.parametrize("extra,words", [
+    (["--sr-min", "-1"], ["--sr-min -1", "[0, 100]"]),
+    (["--sr-max", "101"], ["--sr-max 101", "[0, 100]"]),
+    (["--sr-min", "40", "--sr-max", "40"], ["--sr-min 40", "below --sr-max 40"]),
+    (["--sr-min", "50", "--sr-max", "10"], ["--sr-min 50", "below --sr-max 10"]),
+    (["--horizon", "0"], ["--horizon 0", "at least 1"]),
+    (["--start", "0,0"], ["--start 0,0", "is a wall", "--start 13,1"]),
+    (["--start", "99,1"], ["outside", "--start ROW,COL"]),
+    (["--start", "a,b"], ["write ROW,COL"]),
+])
+def test_cli_errors_name_the_value_and_the_fix(tmp_path, capsys, extra, words):
+    assert cli.main(["incremental", *SMALL, "--out", str(tmp_path / "x"), *extra]) == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err, err
+    assert not (tmp_path / "x" / "summary.json").exists()
