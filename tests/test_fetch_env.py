@@ -79,7 +79,7 @@ def test_trajectory_and_auto_reset_match_reference(device, ref, rng):
     # nothing pulls the two back together): measured 4e-5 m after 10 steps, 1.5e-4 m after 50 steps
     np.testing.assert_allclose(grip[:20], ref_grip[:20], atol=1e-4)
     np.testing.assert_allclose(grip, ref_grip, atol=2.5e-4)
-    np.testing.assert_allclose(final["observation"].cpu().numpy()[:, 5:8], ref_obs[-1][:, 5:8], atol=2e-5)
+    np.testing.assert_allclose(final["observation"].cpu().numpy()[:, 5:8], ref_obs[-1][:, 5:8], atol=1e-4)  # velocity * dt
     assert np.abs(grip[-1] - grip[0]).max() > 0.05  # the arm moved
     # after step 50 every world was reset in place to the reference initial state, with a new goal
     ref_init = ref.reset()

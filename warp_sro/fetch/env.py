@@ -50,8 +50,8 @@ class FetchConfig:
     action_scale: float = 0.05
     target_range: float = 0.15
     distance_threshold: float = 0.05
-    nconmax: int = 16
-    njmax: int = 64
+    nconmax: int = 32  # contacts: 4 at rest, 12 seen against joint limits / the table
+    njmax: int = 160  # constraint rows: 23 at rest, 71 seen (64 overflows)
 
     def validate(self):
         if self.reward_type not in ("sparse", "dense"):
