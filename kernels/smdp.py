@@ -48,6 +48,8 @@ class Learners:
     last_option: wp.array(dtype=wp.int32)  # (L,) most recently used option (AE), -1 none
     rng: wp.array(dtype=wp.uint32)  # (L,)
     visits: wp.array2d(dtype=wp.int32)  # (L, nstate) state-visit counts
+    decisions: wp.array(dtype=wp.int32)  # (L,) choices made (outside options)
+    option_picks: wp.array(dtype=wp.int32)  # (L,) of which options
 
 
 @wp.struct
@@ -151,9 +153,11 @@ def _smdp_train(
                 c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
             else:
                 c, _v = greedy_choice(ln.q, l, s, nopt, sets, set_id)
+            ln.decisions[l] = ln.decisions[l] + 1
             if c >= NUM_ACTIONS:
                 o = c - NUM_ACTIONS
                 first_step = True
+                ln.option_picks[l] = ln.option_picks[l] + 1
                 ln.opt_start[l] = s
                 ln.opt_return[l] = 0.0
                 ln.opt_discount[l] = 1.0

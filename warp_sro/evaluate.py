@@ -310,8 +310,13 @@ class Evaluation:
                       "training steps", "return (greedy, mean over pairs)",
                       f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
                       bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
+        methods = summarise(self.curves, c.methods)
+        dec = self.learners.arrays["decisions"].numpy().reshape(len(c.methods), -1).sum(axis=1)
+        picks = self.learners.arrays["option_picks"].numpy().reshape(len(c.methods), -1).sum(axis=1)
+        for j, m in enumerate(c.methods):
+            methods[m]["option_share_of_decisions"] = float(picks[j] / max(dec[j], 1))
         self.summary = {
-            "env": c.env, "methods": summarise(self.curves, c.methods), "visitation": vis,
+            "env": c.env, "methods": methods, "visitation": vis,
             "learners": len(self.spec), "learner_steps_per_s": self.learner_steps_per_s,
             "seconds": self.seconds, "device": str(self.device), "eval_horizon": c.eval_horizon, "steps": c.steps,
             "sr_error": self.found.sr_error.tolist(),

@@ -65,7 +65,7 @@ class LearnerSpec:
 
 
 STATE_FIELDS = ("q", "state", "option", "opt_start", "opt_return", "opt_discount", "opt_steps", "episode_steps",
-                "last_option", "rng", "visits")
+                "last_option", "rng", "visits", "decisions", "option_picks")
 
 
 class SMDPLearners:
@@ -124,6 +124,8 @@ class SMDPLearners:
             "last_option": wp.full(L, -1, dtype=wp.int32, device=dev),
             "rng": init_rng(seed, (L,), dev),
             "visits": wp.zeros((L, world.nstate), dtype=wp.int32, device=dev),
+            "decisions": wp.zeros(L, dtype=wp.int32, device=dev),
+            "option_picks": wp.zeros(L, dtype=wp.int32, device=dev),
         }
         self.step = wp.zeros(1, dtype=wp.int32, device=dev)
         self._returns = wp.zeros(L, dtype=float, device=dev)
