@@ -243,6 +243,13 @@ class FetchReachVec(_Base):
         s.bank_prob = float(prob) if nb else 0.0
         self._graph = None  # struct values are baked into a captured graph
 
+    def set_episode_length(self, steps: int):
+        """Truncate episodes after ``steps`` env steps from now on (FetchReach-v4: 50)."""
+        if steps < 1:
+            raise ValueError(f"episode length {steps} must be >= 1")
+        self.spec.max_steps = int(steps)
+        self._graph = None
+
     def snapshot(self) -> dict:
         """Copies of every world's current state, usable as a start bank."""
         return {"qpos": wp.to_torch(self.d.qpos).clone(), "qvel": wp.to_torch(self.d.qvel).clone(),
