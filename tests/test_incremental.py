@@ -170,6 +170,19 @@ def test_cli_writes_the_run_folder(tmp_path):
     assert len(eb["plain"]["states_reached"]["per_seed"]) == 2 and "sd" in eb["incremental"]["subgoal_spread"]
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["incremental"]["horizon"] == 30 and cfg["start"] == [13, 1]
+    from rerun.chunk import RrdReader
+
+    from warp_sro import recording as rec
+
+    reader = RrdReader(str(out / "run.rrd"))
+    rows = {}
+    for c in reader.stream():
+        rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+    for p in (rec.L1_NORM, rec.L1_SUBGOALS, rec.L1_CANDIDATES, f"{rec.STATES_REACHED}/incremental",
+              f"{rec.FINAL_SUBGOALS}/plain", f"{rec.FINAL_SUBGOALS}/incremental/subgoals"):
+        assert "/" + p in rows, (p, sorted(rows))
+    assert rows["/" + rec.L1_NORM] == 4  # one L1-norm image per iteration
+    assert reader.blueprints()
 
 
 @pytest.mark.parametrize("extra,words", [

@@ -49,8 +49,10 @@ from warp_sro.sr import sr_td_transitions
 class IncrementalConfig:
     """Settings of Algorithm 1 (paper's values where it gives them).
 
-    horizon: steps per episode (100). iterations: rounds of Algorithm 1 (the authors' code: 9).
-    episodes: exploration episodes per iteration and world (the code: 3).
+    horizon: steps per episode (100). iterations: rounds of Algorithm 1 (the authors' code ran 9;
+        20 by default here: the gap to plain SR-options grows with the iterations, see docs).
+    episodes: exploration episodes per iteration and world (the code: 3; 10 here, since with 3 the
+        option learning dominates the step budget).
     k: sub-goals (options) per iteration and of the final SR-options.
     sr_min, sr_max: percentiles (0..100) of the reached states' L1 norms bounding the candidates
         (paper: 5 and 40; the code: 5 and 30).
@@ -62,7 +64,7 @@ class IncrementalConfig:
     """
 
     horizon: int = 100
-    iterations: int = 9
+    iterations: int = 20
     episodes: int = 10
     k: int = 4
     sr_min: float = 5.0
@@ -415,7 +417,7 @@ def _stars(ax, world, states, colour=(1.0, 0.15, 0.15)):
         ax.plot(c, r, marker="*", color=colour, markersize=14, markeredgecolor="black", markeredgewidth=1.0)
 
 
-def figure_l1_norms(world, iterations: list, path, start: int, w: int = 0, gamma: float = 0.95):
+def figure_l1_norms(world, iterations: list, path, start: int, w: int = 0):
     """Figure 5: |psi(s)|_1 of every state after UpdateSR of the first four iterations, with the
     candidate states (dots) and the sub-goals found from them (stars)."""
     import warp_sro.figures  # noqa: F401  (selects the Agg backend)
@@ -440,8 +442,7 @@ def figure_l1_norms(world, iterations: list, path, start: int, w: int = 0, gamma
     return Path(path)
 
 
-def figure_final_subgoals(world, plain: Result, inc: Result, path, start: int, goal: int, spread: dict, w: int = 0,
-                          gamma: float = 0.95):
+def figure_final_subgoals(world, plain: Result, inc: Result, path, start: int, goal: int, spread: dict, w: int = 0):
     """Figure 6: the final sub-goals of plain SR-options and of incremental SR-options at the same
     step budget, over the L1 norm of each method's final SR."""
     import warp_sro.figures  # noqa: F401
@@ -457,7 +458,7 @@ def figure_final_subgoals(world, plain: Result, inc: Result, path, start: int, g
         _stars(ax, world, r.subgoals.states[w])
         _mark(ax, world, start, goal)
     fig.colorbar(im, ax=list(axes), fraction=0.03, pad=0.02, label=r"$\|\psi(s)\|_1$")
-    fig.suptitle(f"{world.name}: final sub-goals at {plain.steps + plain.final_option_steps:,} env steps each",
+    fig.suptitle(f"{world.name}: final sub-goals at about {inc.total_steps:,} env steps each",
                  fontsize=10)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -682,8 +683,8 @@ def run(args):
                    incremental_policy=inc.options.policy, incremental_beta=inc.options.beta,
                    incremental_potential=inc.options.potential, plain_policy=plain.options.policy,
                    plain_beta=plain.options.beta, plain_potential=plain.options.potential, cells=world.cells)
-    figure_l1_norms(world, inc.iterations, out / "l1_norms.png", start, gamma=cfg.gamma)
-    figure_final_subgoals(world, plain, inc, out / "final_subgoals.png", start, goal, spread, gamma=cfg.gamma)
+    figure_l1_norms(world, inc.iterations, out / "l1_norms.png", start)
+    figure_final_subgoals(world, plain, inc, out / "final_subgoals.png", start, goal, spread)
     if recording is not None:
         for name, r in (("plain", plain), ("incremental", inc)):
             recording.heatmap(f"{rec.FINAL_SUBGOALS}/{name}", world.to_grid(r.l1[0]), static=True)
