@@ -28,7 +28,6 @@ The SR TD update, k-means++ and option learning are the kernels of the plain pip
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
