@@ -6,6 +6,9 @@ A learner l is one (method, seed, start/goal pair). Its choices are the 5 primit
 (its initiation set) where beta_o(s) = 0.
 """
 
+import functools
+import types
+
 import warp as wp
 
 from .schedule import linear_schedule
@@ -64,198 +67,206 @@ class Params:
     max_option_steps: int  # an option is cut after this many steps
 
 
-@wp.func
-def available(sets: OptionSets, set_id: int, o: int, s: int):
-    return sets.beta[set_id, o, s] == 0
+@functools.cache
+def smdp_kernels(K: int):
+    """The SMDP kernels specialised for option sets of K options: the loops over the 5 + K choices
+    are unrolled at compile time (on a GPU their loads then overlap instead of queueing)."""
+    NCHOICE = NUM_ACTIONS + K
+
+    @wp.func
+    def available(sets: OptionSets, set_id: int, o: int, s: int):
+        return sets.beta[set_id, o, s] == 0
 
 
-@wp.func
-def greedy_choice(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
-    # argmax_c Q(s, c) over actions and available options; ties to the lowest index.
-    best_c = int(0)
-    best = q[l, s, 0]
-    for c in range(1, NUM_ACTIONS + nopt):
-        ok = True
-        if c >= NUM_ACTIONS:
-            ok = available(sets, set_id, c - NUM_ACTIONS, s)
-        if ok:
-            v = q[l, s, c]
-            if v > best:
-                best = v
-                best_c = c
-    return best_c, best
-
-
-@wp.func
-def explore_choice(u: float, action_weight: float, nopt: int, sets: OptionSets, set_id: int, s: int):
-    # Sample a choice with weight e per action and 1 per available option (options : actions = 1 : e).
-    total = float(NUM_ACTIONS) * action_weight
-    for o in range(nopt):
-        if available(sets, set_id, o, s):
-            total += 1.0
-    target = u * total
-    acc = float(0.0)
-    pick = int(NUM_ACTIONS + nopt - 1)
-    found = int(0)
-    for c in range(NUM_ACTIONS + nopt):
-        w = action_weight
-        if c >= NUM_ACTIONS:
-            w = wp.where(available(sets, set_id, c - NUM_ACTIONS, s), 1.0, 0.0)
-        acc += w
-        if found == 0 and w > 0.0 and acc > target:
-            pick = c
-            found = 1
-    if found == 0:
-        pick = NUM_ACTIONS - 1
-    return pick
-
-
-@wp.kernel
-def _smdp_train(
-    # in:
-    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
-    tasks: Tasks,
-    sets: OptionSets,
-    params: Params,
-    step: wp.array(dtype=wp.int32),  # (1,) primitive steps taken before this launch
-    nstep: int,  # primitive steps of every learner in this launch
-    # in/out:
-    ln: Learners,
-):
-    l = wp.tid()
-    nopt = tasks.nopt[l]
-    set_id = tasks.optset[l]
-    goal = tasks.goal[l]
-    r = ln.rng[l]
-    s = ln.state[l]
-    o = ln.option[l]
-    t0 = step[0]
-    gamma = params.gamma
-    lr = params.lr
-    for t in range(nstep):
-        # --- choose, when no option is executing: epsilon-greedy over actions + options
-        a = int(0)
-        first_step = False
-        if o < 0:
-            eps = linear_schedule(t0 + t, params.eps_start, params.eps_end, params.eps_steps)
-            c = int(0)
-            if wp.randf(r) < eps:
-                weight = float(1.0)
-                scheme = tasks.scheme[l]
-                if scheme == SCHEME_NU:
-                    weight = tasks.ratio[l]
-                elif scheme == SCHEME_AE:
-                    # AE: after option o_i the ratio is 1 : e * size(o_i) / mean size
-                    weight = tasks.ratio[l]
-                    last = ln.last_option[l]
-                    if last >= 0:
-                        weight = tasks.ratio[l] * sets.size_ratio[set_id, last]
-                c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
-            else:
-                c, _v = greedy_choice(ln.q, l, s, nopt, sets, set_id)
-            ln.decisions[l] = ln.decisions[l] + 1
+    @wp.func
+    def greedy_choice(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
+        # argmax_c Q(s, c) over actions and available options; ties to the lowest index.
+        best_c = int(0)
+        best = q[l, s, 0]
+        for c in range(1, wp.static(NCHOICE)):
+            ok = True
             if c >= NUM_ACTIONS:
-                o = c - NUM_ACTIONS
-                first_step = True
-                ln.option_picks[l] = ln.option_picks[l] + 1
-                ln.opt_start[l] = s
-                ln.opt_return[l] = 0.0
-                ln.opt_discount[l] = 1.0
-                ln.opt_steps[l] = 0
-                ln.last_option[l] = o
-            else:
+                ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+            if ok:
+                v = q[l, s, c]
+                if v > best:
+                    best = v
+                    best_c = c
+        return best_c, best
+
+
+    @wp.func
+    def explore_choice(u: float, action_weight: float, nopt: int, sets: OptionSets, set_id: int, s: int):
+        # Sample a choice with weight e per action and 1 per available option (options : actions = 1 : e).
+        total = float(NUM_ACTIONS) * action_weight
+        for o in range(wp.static(K)):
+            if o < nopt and available(sets, set_id, o, s):
+                total += 1.0
+        target = u * total
+        acc = float(0.0)
+        pick = int(NUM_ACTIONS - 1)
+        found = int(0)
+        for c in range(wp.static(NCHOICE)):
+            w = action_weight
+            if c >= NUM_ACTIONS:
+                w = wp.where(c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s), 1.0, 0.0)
+            acc += w
+            if found == 0 and w > 0.0 and acc > target:
+                pick = c
+                found = 1
+        if found == 0:
+            pick = NUM_ACTIONS - 1
+        return pick
+
+
+    @wp.kernel(module="unique")
+    def _smdp_train(
+        # in:
+        next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+        tasks: Tasks,
+        sets: OptionSets,
+        params: Params,
+        step: wp.array(dtype=wp.int32),  # (1,) primitive steps taken before this launch
+        nstep: int,  # primitive steps of every learner in this launch
+        # in/out:
+        ln: Learners,
+    ):
+        l = wp.tid()
+        nopt = tasks.nopt[l]
+        set_id = tasks.optset[l]
+        goal = tasks.goal[l]
+        r = ln.rng[l]
+        s = ln.state[l]
+        o = ln.option[l]
+        t0 = step[0]
+        gamma = params.gamma
+        lr = params.lr
+        for t in range(nstep):
+            # --- choose, when no option is executing: epsilon-greedy over actions + options
+            a = int(0)
+            first_step = False
+            if o < 0:
+                eps = linear_schedule(t0 + t, params.eps_start, params.eps_end, params.eps_steps)
+                c = int(0)
+                if wp.randf(r) < eps:
+                    weight = float(1.0)
+                    scheme = tasks.scheme[l]
+                    if scheme == SCHEME_NU:
+                        weight = tasks.ratio[l]
+                    elif scheme == SCHEME_AE:
+                        # AE: after option o_i the ratio is 1 : e * size(o_i) / mean size
+                        weight = tasks.ratio[l]
+                        last = ln.last_option[l]
+                        if last >= 0:
+                            weight = tasks.ratio[l] * sets.size_ratio[set_id, last]
+                    c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
+                else:
+                    c, _v = greedy_choice(ln.q, l, s, nopt, sets, set_id)
+                ln.decisions[l] = ln.decisions[l] + 1
+                if c >= NUM_ACTIONS:
+                    o = c - NUM_ACTIONS
+                    first_step = True
+                    ln.option_picks[l] = ln.option_picks[l] + 1
+                    ln.opt_start[l] = s
+                    ln.opt_return[l] = 0.0
+                    ln.opt_discount[l] = 1.0
+                    ln.opt_steps[l] = 0
+                    ln.last_option[l] = o
+                else:
+                    a = c
+            if o >= 0:
+                a = sets.policy[set_id, o, s]
+            # --- one primitive step
+            s_next = next_state[s, a]
+            done = s_next == goal
+            reward = wp.where(done, params.goal_reward, 0.0)
+            ln.visits[l, s_next] = ln.visits[l, s_next] + 1
+            _c, v_next = greedy_choice(ln.q, l, s_next, nopt, sets, set_id)
+            v_next = wp.where(done, 0.0, v_next)
+            # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))
+            ln.q[l, s, a] = ln.q[l, s, a] + lr * (reward + gamma * v_next - ln.q[l, s, a])
+            # Intra-option updates: every available option k whose policy takes a at s,
+            # Q(s, k) += lr * (r + gamma * U(s', k) - Q(s, k)),
+            # U(s', k) = (1 - beta_k(s')) Q(s', k) + beta_k(s') max_c Q(s', c).
+            # The executing option's own first step is left to its SMDP update below.
+            for k in range(wp.static(K)):
+                if k < nopt and available(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
+                    u = v_next
+                    if not done and sets.beta[set_id, k, s_next] == 0:
+                        u = ln.q[l, s_next, NUM_ACTIONS + k]
+                    ln.q[l, s, NUM_ACTIONS + k] = ln.q[l, s, NUM_ACTIONS + k] + lr * (
+                        reward + gamma * u - ln.q[l, s, NUM_ACTIONS + k]
+                    )
+            # --- the executing option: accumulate, and at termination the SMDP update
+            ep = ln.episode_steps[l] + 1
+            cut = ep >= params.train_horizon
+            if o >= 0:
+                ln.opt_return[l] = ln.opt_return[l] + ln.opt_discount[l] * reward
+                ln.opt_discount[l] = ln.opt_discount[l] * gamma
+                tau = ln.opt_steps[l] + 1
+                ln.opt_steps[l] = tau
+                if done or cut or sets.beta[set_id, o, s_next] == 1 or tau >= params.max_option_steps:
+                    s0 = ln.opt_start[l]
+                    # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))
+                    ln.q[l, s0, NUM_ACTIONS + o] = ln.q[l, s0, NUM_ACTIONS + o] + lr * (
+                        ln.opt_return[l] + ln.opt_discount[l] * v_next - ln.q[l, s0, NUM_ACTIONS + o]
+                    )
+                    o = -1
+            s = s_next
+            if done or cut:
+                s = tasks.start[l]
+                ep = 0
+                o = -1
+            ln.episode_steps[l] = ep
+        ln.state[l] = s
+        ln.option[l] = o
+        ln.rng[l] = r
+
+
+    @wp.kernel(module="unique")
+    def _smdp_evaluate(
+        # in:
+        next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+        tasks: Tasks,
+        sets: OptionSets,
+        params: Params,
+        q: wp.array3d(dtype=float),  # (L, nstate, 5 + K)
+        horizon: int,  # primitive steps at most
+        # out:
+        return_out: wp.array(dtype=float),  # (L,) discounted return of the greedy policy
+        steps_out: wp.array(dtype=wp.int32),  # (L,) primitive steps taken (horizon if the goal is not reached)
+    ):
+        # Greedy policy from the start; options run to termination; return = R gamma^(t - 1) at the goal.
+        l = wp.tid()
+        nopt = tasks.nopt[l]
+        set_id = tasks.optset[l]
+        goal = tasks.goal[l]
+        s = tasks.start[l]
+        o = int(-1)
+        g = float(0.0)
+        discount = float(1.0)
+        taken = horizon
+        tau = int(0)
+        for t in range(horizon):
+            if o < 0:
+                c, _v = greedy_choice(q, l, s, nopt, sets, set_id)
+                if c >= NUM_ACTIONS:
+                    o = c - NUM_ACTIONS
+                    tau = 0
                 a = c
-        if o >= 0:
-            a = sets.policy[set_id, o, s]
-        # --- one primitive step
-        s_next = next_state[s, a]
-        done = s_next == goal
-        reward = wp.where(done, params.goal_reward, 0.0)
-        ln.visits[l, s_next] = ln.visits[l, s_next] + 1
-        _c, v_next = greedy_choice(ln.q, l, s_next, nopt, sets, set_id)
-        v_next = wp.where(done, 0.0, v_next)
-        # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))
-        ln.q[l, s, a] = ln.q[l, s, a] + lr * (reward + gamma * v_next - ln.q[l, s, a])
-        # Intra-option updates: every available option k whose policy takes a at s,
-        # Q(s, k) += lr * (r + gamma * U(s', k) - Q(s, k)),
-        # U(s', k) = (1 - beta_k(s')) Q(s', k) + beta_k(s') max_c Q(s', c).
-        # The executing option's own first step is left to its SMDP update below.
-        for k in range(nopt):
-            if available(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
-                u = v_next
-                if not done and sets.beta[set_id, k, s_next] == 0:
-                    u = ln.q[l, s_next, NUM_ACTIONS + k]
-                ln.q[l, s, NUM_ACTIONS + k] = ln.q[l, s, NUM_ACTIONS + k] + lr * (
-                    reward + gamma * u - ln.q[l, s, NUM_ACTIONS + k]
-                )
-        # --- the executing option: accumulate, and at termination the SMDP update
-        ep = ln.episode_steps[l] + 1
-        cut = ep >= params.train_horizon
-        if o >= 0:
-            ln.opt_return[l] = ln.opt_return[l] + ln.opt_discount[l] * reward
-            ln.opt_discount[l] = ln.opt_discount[l] * gamma
-            tau = ln.opt_steps[l] + 1
-            ln.opt_steps[l] = tau
-            if done or cut or sets.beta[set_id, o, s_next] == 1 or tau >= params.max_option_steps:
-                s0 = ln.opt_start[l]
-                # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))
-                ln.q[l, s0, NUM_ACTIONS + o] = ln.q[l, s0, NUM_ACTIONS + o] + lr * (
-                    ln.opt_return[l] + ln.opt_discount[l] * v_next - ln.q[l, s0, NUM_ACTIONS + o]
-                )
-                o = -1
-        s = s_next
-        if done or cut:
-            s = tasks.start[l]
-            ep = 0
-            o = -1
-        ln.episode_steps[l] = ep
-    ln.state[l] = s
-    ln.option[l] = o
-    ln.rng[l] = r
+            if o >= 0:
+                a = sets.policy[set_id, o, s]
+            s = next_state[s, a]
+            tau += 1
+            if s == goal:
+                g = params.goal_reward * discount
+                taken = t + 1
+                break
+            discount *= params.gamma
+            if o >= 0:
+                if sets.beta[set_id, o, s] == 1 or tau >= params.max_option_steps:
+                    o = -1
+        return_out[l] = g
+        steps_out[l] = taken
 
-
-@wp.kernel
-def _smdp_evaluate(
-    # in:
-    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
-    tasks: Tasks,
-    sets: OptionSets,
-    params: Params,
-    q: wp.array3d(dtype=float),  # (L, nstate, 5 + K)
-    horizon: int,  # primitive steps at most
-    # out:
-    return_out: wp.array(dtype=float),  # (L,) discounted return of the greedy policy
-    steps_out: wp.array(dtype=wp.int32),  # (L,) primitive steps taken (horizon if the goal is not reached)
-):
-    # Greedy policy from the start; options run to termination; return = R gamma^(t - 1) at the goal.
-    l = wp.tid()
-    nopt = tasks.nopt[l]
-    set_id = tasks.optset[l]
-    goal = tasks.goal[l]
-    s = tasks.start[l]
-    o = int(-1)
-    g = float(0.0)
-    discount = float(1.0)
-    taken = horizon
-    tau = int(0)
-    for t in range(horizon):
-        if o < 0:
-            c, _v = greedy_choice(q, l, s, nopt, sets, set_id)
-            if c >= NUM_ACTIONS:
-                o = c - NUM_ACTIONS
-                tau = 0
-            a = c
-        if o >= 0:
-            a = sets.policy[set_id, o, s]
-        s = next_state[s, a]
-        tau += 1
-        if s == goal:
-            g = params.goal_reward * discount
-            taken = t + 1
-            break
-        discount *= params.gamma
-        if o >= 0:
-            if sets.beta[set_id, o, s] == 1 or tau >= params.max_option_steps:
-                o = -1
-    return_out[l] = g
-    steps_out[l] = taken
+    return types.SimpleNamespace(train=_smdp_train, evaluate=_smdp_evaluate)

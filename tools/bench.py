@@ -122,18 +122,22 @@ def bench_kmeans_assign(x_np, k, nrestart, dev):
     return nworld * nrestart * n / t  # point assignments per second (each k distances of length d)
 
 
-def numpy_kmeans_assign(x_np, k, nrestart):
+def numpy_kmeans_assign(x_np, k, nrestart, blas: bool):
+    """blas=False: the kernel's algorithm (sum of squared differences, broadcast);
+    blas=True: ||x - c||^2 = |x|^2 - 2 x.c + |c|^2 with a matrix product, as NumPy k-means codes do."""
     nworld, n, d = x_np.shape
     rng = np.random.default_rng(0)
     centres = x_np[:, rng.integers(0, n, k)].repeat(nrestart, axis=0)
     xs = np.repeat(x_np, nrestart, axis=0)
 
-    def run():
-        # ||x - c||^2 = |x|^2 - 2 x.c + |c|^2, as a NumPy k-means would do it
-        d2 = (xs**2).sum(-1)[:, :, None] - 2 * np.einsum("bnd,bkd->bnk", xs, centres) + (centres**2).sum(-1)[:, None]
+    def run_blas():
+        d2 = (xs**2).sum(-1)[:, :, None] - 2 * np.matmul(xs, centres.transpose(0, 2, 1)) + (centres**2).sum(-1)[:, None]
         return d2.argmin(-1)
 
-    return nworld * nrestart * n / timeit_np(run)
+    def run_direct():
+        return np.stack([((xs[b][:, None, :] - centres[b][None]) ** 2).sum(-1).argmin(-1) for b in range(len(xs))])
+
+    return nworld * nrestart * n / timeit_np(run_blas if blas else run_direct)
 
 
 def bench_options(world, dev, nopt, nwalker, nstep):
@@ -208,8 +212,11 @@ def run_device(name, quick):
     x = sr.exact_sr(g3, 0.95).astype(np.float32)[None]
     if cuda:
         x = np.repeat(x, 8, axis=0)
-    row("k-means assignments/s (616-d, k=10)", f"{x.shape[0]}x8 batches", bench_kmeans_assign(x, 10, 8, dev),
-        numpy_kmeans_assign(x[:1], 10, 8), "points/s")
+    km = bench_kmeans_assign(x, 10, 8, dev)
+    row("k-means assignments/s (616-d, k=10)", f"{x.shape[0]}x8 batches", km,
+        numpy_kmeans_assign(x[:1], 10, 8, blas=False), "points/s")
+    row("  same, NumPy with BLAS (x.c matmul)", f"{x.shape[0]}x8 batches", km,
+        numpy_kmeans_assign(x[:1], 10, 8, blas=True), "points/s")
 
     # Option Q-learning: 10 options.
     nwalk = (4096 if cuda else 32) if not quick else 16

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
+
 import warp as wp
 
-wp.config.quiet = True
+# Quiet by default: no "Module ... load" lines (set WARP_SRO_VERBOSE=1 to see them).
+if not os.environ.get("WARP_SRO_VERBOSE"):
+    wp.config.log_level = wp.LOG_WARNING
 
 
 def get(device=None) -> wp.Device:

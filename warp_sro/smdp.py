@@ -89,6 +89,7 @@ class SMDPLearners:
         if (spec.start == spec.goal).any():
             raise ValueError("every learner needs start != goal")
         self.K = K
+        self.kernels = _k.smdp_kernels(K)
         self.table = world.device_table(dev)
         t = _k.Tasks()
         t.start = wp.array(spec.start, dtype=wp.int32, device=dev)
@@ -147,7 +148,7 @@ class SMDPLearners:
         done = 0
         while done < nstep:
             m = min(per_launch, nstep - done)
-            wp.launch(_k._smdp_train, dim=len(self.spec),
+            wp.launch(self.kernels.train, dim=len(self.spec),
                       inputs=[self.table, self.tasks, self.sets, self.params, self.step, int(m)],
                       outputs=[self.learners], device=self.device)
             wp.launch(_ks._advance_counter, dim=1, inputs=[int(m)], outputs=[self.step], device=self.device)
@@ -155,7 +156,7 @@ class SMDPLearners:
 
     def evaluate(self, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         """Greedy return (L,) from each start within ``horizon`` primitive steps, and steps taken."""
-        wp.launch(_k._smdp_evaluate, dim=len(self.spec),
+        wp.launch(self.kernels.evaluate, dim=len(self.spec),
                   inputs=[self.table, self.tasks, self.sets, self.params, self.q, int(horizon)],
                   outputs=[self._returns, self._steps], device=self.device)
         return self._returns.numpy().copy(), self._steps.numpy().copy()
