@@ -65,7 +65,7 @@ def run(args):
         raise ValueError(f"--worlds {cfg.worlds} must be >= --k {cfg.k} (world w runs option w % k)")
     out = runio.prepare(args.out, args.force)
     runio.write_json(out / "config.json", {"command": runio.command_line(), "config": cfg})
-    progress = not args.quiet
+    progress = False if args.quiet else None  # None: a bar only when stderr is a terminal
     t_start = time.perf_counter()
     env = FetchReachVec(cfg.worlds, cfg.device, seed=cfg.seed)
     tdev = env.action.device
@@ -187,7 +187,7 @@ def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo
 
 def print_summary(s: dict):
     print(f"SF loss: TD {s['sf_loss']['td_final']:.4g}, reconstruction {s['sf_loss']['recon_final']:.4g}")
-    print(f"cluster sizes: {list(s['cluster_sizes'])}")
+    print(f"cluster sizes: {[int(v) for v in s['cluster_sizes']]}")
     print(f"env steps/s (random policy, physics + env kernels): {s['env_steps_per_s_random_policy']:.4g}")
     print("options x end cluster (psi of the final state):")
     for o, row in enumerate(np.asarray(s["confusion_options_x_end_cluster"])):

@@ -49,7 +49,7 @@ def gae(rewards, values, next_values, dones, gamma: float, lam: float):
     T = rewards.shape[0]
     adv = torch.zeros_like(rewards)
     running = torch.zeros_like(rewards[0])
-    notdone = 1.0 - dones.float()
+    notdone = 1.0 - dones.to(rewards.dtype)
     for t in reversed(range(T)):
         # delta_t = r_t + gamma V(s_{t+1}) - V(s_t); A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}
         delta = rewards[t] + gamma * next_values[t] - values[t]

@@ -1,0 +1,133 @@
+"""Successor features, sub-goals and PPO of the fetch stage against NumPy references (no physics)."""
+
+import numpy as np
+import pytest
+import torch
+
+from reference import fetch_reference as ref
+from warp_sro.fetch import ppo, sf as sfm
+from warp_sro.fetch.subgoals import find_subgoals
+
+torch.set_num_threads(1)  # tiny networks: extra threads only contend on shared CPUs
+
+
+def _np_mlp(layers, x, acts):
+    for (w, b), act in zip(layers, acts):
+        x = x @ w.T + b
+        x = np.tanh(x) if act else x
+    return x
+
+
+def _weights(seq):
+    lin = [m for m in seq if isinstance(m, torch.nn.Linear)]
+    return [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in lin]
+
+
+def test_td_target_and_option_reward_match_hand_computation(rng):
+    torch.manual_seed(0)
+    net = sfm.SuccessorFeatures(10, 6, 16)
+    target = sfm.SuccessorFeatures(10, 6, 16)  # different weights: the target network
+    obs = torch.as_tensor(rng.normal(size=(32, 10)), dtype=torch.float32)
+    nxt = torch.as_tensor(rng.normal(size=(32, 10)), dtype=torch.float32)
+    net.set_normaliser(obs)
+    target.load_state_dict({**target.state_dict(), "obs_mean": net.obs_mean, "obs_std": net.obs_std})
+    mean, std = net.obs_mean.double().numpy(), net.obs_std.double().numpy()
+
+    def phi_np(m, o):
+        return _np_mlp(_weights(m.phi_net), (o - mean) / std, [True, True])
+
+    o, n = obs.double().numpy(), nxt.double().numpy()
+    psi_next = _np_mlp(_weights(target.psi_net), phi_np(target, n), [True, False])
+    y = sfm.td_target(target, net.phi(obs), nxt, 0.99)
+    np.testing.assert_allclose(y.numpy(), ref.sf_td_target(phi_np(net, o), psi_next, 0.99), rtol=1e-5, atol=1e-5)
+    # option reward psi_g . (phi(s') - phi(s)), then clip(r / scale, -1, 1)
+    centres = rng.normal(size=(3, 6)).astype(np.float32)
+    reward = ppo.OptionReward(net, centres, scale=[0.5, 1.0, 2.0])
+    option = torch.as_tensor(np.arange(32) % 3)
+    raw = (centres[option.numpy()] * (phi_np(net, n) - phi_np(net, o))).sum(-1)
+    np.testing.assert_allclose(reward.raw(obs, nxt, option).numpy(), raw, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(reward(obs, nxt, option).numpy(),
+                               np.clip(raw / np.array([0.5, 1.0, 2.0])[option.numpy()], -1, 1), rtol=1e-4, atol=1e-5)
+
+
+def _random_walk(rng, n=4096):
+    """Transitions of a bounded 3-D random walk shaped like Fetch-Reach observations."""
+    pos = rng.uniform(-0.15, 0.15, size=(n, 3)) + np.array([1.34, 0.75, 0.53])
+    step = 0.03 * rng.uniform(-1, 1, size=(n, 3))
+    nxt_pos = np.clip(pos + step, 1.34 - 0.15 + np.array([0, -0.59, -0.81]), None)
+    def obs(p, v):
+        return np.concatenate([p, np.zeros((n, 2)), v, 1e-6 * rng.normal(size=(n, 2))], 1)
+    return {"obs": torch.as_tensor(obs(pos, step), dtype=torch.float32),
+            "next_obs": torch.as_tensor(obs(nxt_pos, step), dtype=torch.float32)}
+
+
+def test_phi_does_not_collapse_and_td_does_not_train_phi(rng):
+    data = _random_walk(rng)
+    cfg = sfm.SFConfig(feature_dim=8, hidden=32, updates=600, batch_size=128, target_update=100)
+    sf, hist = sfm.train_sf(data, cfg, seed=0)
+    with torch.no_grad():
+        phi = sf.phi(data["obs"][:1024])
+        pos = data["obs"][:1024, :3]
+    # informative features: they vary across states and a linear read-out recovers the position
+    assert phi.std(0).max() > 0.2
+    X = torch.cat([phi, torch.ones(len(phi), 1)], 1).double()
+    coef = torch.linalg.lstsq(X, pos.double()).solution
+    resid = (X @ coef - pos.double()).pow(2).mean(0) / pos.double().var(0)
+    assert resid.max() < 0.1, resid
+    assert hist["recon"][-1][1] < 0.25 * hist["recon"][0][1]
+    # the TD loss reaches the psi head only: phi = 0 is never a direction it pushes
+    sf.zero_grad()
+    target = sfm.SuccessorFeatures(10, 8, 32)
+    td, _ = sfm.sf_losses(sf, target, data["obs"][:64], data["next_obs"][:64], 0.99)
+    td.backward()
+    assert all(p.grad is None or not p.grad.any() for p in sf.phi_net.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in sf.psi_net.parameters())
+
+
+def test_gae_matches_reference(rng):
+    T, N = 7, 5
+    r, v, nv = rng.normal(size=(3, T, N))
+    dones = rng.uniform(size=(T, N)) < 0.3
+    adv, ret = ppo.gae(*(torch.as_tensor(a) for a in (r, v, nv, dones)), gamma=0.97, lam=0.9)
+    adv_ref, ret_ref = ref.gae(r, v, nv, dones.astype(float), 0.97, 0.9)
+    np.testing.assert_allclose(adv.numpy(), adv_ref, rtol=1e-10)
+    np.testing.assert_allclose(ret.numpy(), ret_ref, rtol=1e-10)
+
+
+def test_clipped_loss_matches_reference(rng):
+    lp_old = rng.normal(size=200)
+    lp_new = lp_old + rng.normal(scale=0.5, size=200)  # many ratios outside [0.8, 1.2]
+    adv = rng.normal(size=200)
+    loss = ppo.clipped_loss(*(torch.as_tensor(a) for a in (lp_new, lp_old, adv)), clip=0.2)
+    np.testing.assert_allclose(float(loss), ref.ppo_clip_loss(lp_new, lp_old, adv, 0.2), rtol=1e-12)
+    # clipped samples carry no gradient: d loss / d logp_new = 0 where the clip is active
+    lp = torch.as_tensor(lp_new, dtype=torch.float64).requires_grad_()
+    ppo.clipped_loss(lp, torch.as_tensor(lp_old), torch.as_tensor(adv), 0.2).backward()
+    ratio = np.exp(lp_new - lp_old)
+    active = ((adv > 0) & (ratio > 1.2)) | ((adv < 0) & (ratio < 0.8))
+    assert active.sum() > 10
+    np.testing.assert_array_equal(lp.grad.numpy()[active], 0.0)
+    assert np.all(lp.grad.numpy()[~active] != 0.0)
+
+
+class _FakeSF:
+    """psi(s) = 10 * end-effector position: clusters of psi are clusters of positions."""
+
+    def psi(self, obs):
+        return 10.0 * obs[:, :3]
+
+
+def test_subgoals_cluster_separable_psi(rng):
+    centres = np.array([[1.2, 0.6, 0.4], [1.5, 0.9, 0.4], [1.3, 0.7, 0.7]])
+    blob = np.repeat(np.arange(3), 100)
+    ee = centres[blob] + 0.01 * rng.normal(size=(300, 3))
+    obs = torch.as_tensor(np.concatenate([ee, np.zeros((300, 7))], 1), dtype=torch.float32)
+    g = find_subgoals(_FakeSF(), obs, k=3, samples=300, seed=0)
+    assert sorted(g.sizes.tolist()) == [100, 100, 100]
+    # each k-means cluster is exactly one blob, and its mean end-effector position is the blob's
+    perm = torch.randperm(300, generator=torch.Generator().manual_seed(0)).numpy()
+    for c in range(3):
+        members = blob[perm][g.labels == c]
+        assert len(set(members.tolist())) == 1
+        np.testing.assert_allclose(g.ee_centres[c], centres[members[0]], atol=0.005)
+        np.testing.assert_allclose(g.psi_centres[c], 10 * g.ee_centres[c], atol=1e-3)

@@ -1,0 +1,146 @@
+"""Fetch-Reach throughput: our batched env (physics + obs/reward/reset kernels, one CUDA graph per
+env step on GPUs) against bare ``mujoco_warp.step`` (20 substeps, CUDA-graph captured) on the same
+worlds in the same run; the PPO iteration time split; gymnasium-robotics FetchReach-v4 (one
+process, CPU, under ``python -O``) as a peer. Compilation is kept out of the timings (warm-up first).
+
+    python3 tools/bench_fetch.py --device cuda --worlds 1024 8192 32768 --json $OUT/bench_fetch.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+import warp as wp
+
+from warp_sro.fetch import ppo, sf as sfm
+from warp_sro.fetch.env import FetchReachVec
+
+GYM_PEER = """
+import time, numpy as np, gymnasium as gym, gymnasium_robotics
+gym.register_envs(gymnasium_robotics)
+env = gym.make("FetchReach-v4"); env.reset(seed=0); rng = np.random.default_rng(0)
+for _ in range(50): env.step(rng.uniform(-1, 1, 4))
+n = {n}; t = time.perf_counter()
+for i in range(n):
+    _, _, te, tr, _ = env.step(rng.uniform(-1, 1, 4))
+    if te or tr: env.reset()
+print(n / (time.perf_counter() - t))
+"""
+
+
+def _sync(env):
+    wp.synchronize_device(env.device)
+    if env.device.is_cuda:
+        torch.cuda.synchronize()
+
+
+def bench_env(n, device, steps):
+    env = FetchReachVec(n, device, seed=0)
+    dev = env.action.device
+    g = torch.Generator(device=dev).manual_seed(0)
+    acts = [torch.rand((n, 4), generator=g, device=dev) * 2 - 1 for _ in range(8)]
+    for i in range(3):  # eager step (compiles), then graph capture on CUDA
+        env.step(acts[i % 8])
+    _sync(env)
+    t = time.perf_counter()
+    for i in range(steps):
+        env.step(acts[i % 8])
+    _sync(env)
+    ours = steps * n / (time.perf_counter() - t)
+    # bare mujoco_warp.step: the same 20 substeps on the same data, captured once
+    graph = None
+    if env.device.is_cuda:
+        with wp.ScopedDevice(env.device):
+            with wp.ScopedCapture() as cap:
+                env.physics_step()
+        graph = cap.graph
+
+    def bare():
+        if graph is not None:
+            wp.capture_launch(graph)
+        else:
+            with wp.ScopedDevice(env.device):
+                env.physics_step()
+
+    bare()
+    _sync(env)
+    t = time.perf_counter()
+    for _ in range(steps):
+        bare()
+    _sync(env)
+    bare_sps = steps * n / (time.perf_counter() - t)
+    return env, {"worlds": n, "env_steps_per_s": ours, "bare_env_steps_per_s": bare_sps,
+                 "bare_physics_steps_per_s": bare_sps * env.config.n_substeps, "ratio": ours / bare_sps}
+
+
+def bench_ppo(env, iterations, rollout):
+    dev = env.action.device
+    torch.manual_seed(0)
+    k = 5
+    sf = sfm.SuccessorFeatures().to(dev)
+    sf.set_normaliser(torch.randn(256, 10, device=dev) * 0.1 + 1.0)
+    reward = ppo.OptionReward(sf, np.random.default_rng(0).normal(size=(k, 10)))
+    policy = ppo.OptionPolicy(sf.obs_mean, sf.obs_std, k).to(dev)
+    cfg = ppo.PPOConfig(horizon=rollout, rollout=rollout)
+    env.set_episode_length(rollout)
+    ppo.train_options(env, policy, reward, cfg, 1, seed=0)  # warm-up
+    h = ppo.train_options(env, policy, reward, cfg, iterations, seed=1)
+    split = {key: v / iterations for key, v in h["timing"].items()}
+    return {"worlds": env.nworld, "rollout_steps": rollout, "iterations": iterations,
+            "per_iteration_s": split, "iteration_s": sum(split.values()),
+            "simulation_fraction": split["simulation"] / sum(split.values())}
+
+
+def bench_gym(n):
+    res = subprocess.run([sys.executable, "-O", "-c", GYM_PEER.format(n=n)], capture_output=True, text=True, timeout=600)
+    if res.returncode != 0:
+        return {"error": res.stderr[-500:]}
+    return {"env_steps_per_s": float(res.stdout.strip().splitlines()[-1]), "how": "FetchReach-v4 under python -O, 1 process, CPU"}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cuda" if wp.get_cuda_device_count() else "cpu")
+    p.add_argument("--worlds", type=int, nargs="+", default=None, help="world counts (GPU default 1024 8192 32768)")
+    p.add_argument("--steps", type=int, default=None, help="timed env steps per world count")
+    p.add_argument("--ppo-iterations", type=int, default=3)
+    p.add_argument("--ppo-rollout", type=int, default=25)
+    p.add_argument("--gym-steps", type=int, default=2000)
+    p.add_argument("--json", default=None, help="output JSON (default: $OUT/bench_fetch.json or bench_fetch.json)")
+    a = p.parse_args(argv)
+    wp.config.quiet = True
+    gpu = a.device.startswith("cuda")
+    worlds = a.worlds or ([1024, 8192, 32768] if gpu else [64, 256])
+    steps = a.steps or (200 if gpu else 5)
+    rows, env = [], None
+    for n in worlds:
+        env, row = bench_env(n, a.device, steps)
+        rows.append(row)
+        print(f"worlds {n}: env {row['env_steps_per_s']:.4g} /s, bare {row['bare_env_steps_per_s']:.4g} /s", file=sys.stderr)
+    ppo_row = bench_ppo(env, a.ppo_iterations, a.ppo_rollout)
+    gym_row = bench_gym(a.gym_steps)
+    out = {"device": a.device, "device_name": str(wp.get_device(a.device).name), "env": rows, "ppo": ppo_row,
+           "gymnasium_robotics": gym_row, "versions": {"warp": wp.__version__, "torch": torch.__version__}}
+    path = a.json or os.path.join(os.environ.get("OUT", "."), "bench_fetch.json")
+    with open(path, "w") as f:
+        json.dump(out, f, indent=2)
+    print(f"\nFetch-Reach env steps/s on {a.device} ({out['device_name']}); JSON: {path}")
+    print(f"{'worlds':>8} {'ours':>12} {'bare step':>12} {'ours/bare':>10}")
+    for r in rows:
+        print(f"{r['worlds']:>8} {r['env_steps_per_s']:>12.4g} {r['bare_env_steps_per_s']:>12.4g} {r['ratio']:>10.1%}")
+    s = ppo_row["per_iteration_s"]
+    print(f"PPO iteration ({ppo_row['worlds']} worlds x {ppo_row['rollout_steps']} steps): {ppo_row['iteration_s']:.3f} s = "
+          f"simulation {s['simulation']:.3f} + networks {s['networks']:.3f} + host copies {s['host']:.4f}")
+    g = gym_row.get("env_steps_per_s")
+    print(f"gymnasium-robotics FetchReach-v4 (1 process, CPU, python -O): {g:.4g} steps/s" if g else f"gym peer failed: {gym_row}")
+
+
+if __name__ == "__main__":
+    main()
