@@ -60,8 +60,16 @@ def run(args):
     print(f"wrote {out / 'report.md'}")
 
 
+def paired_margin(methods: dict, a: str, b: str, key: str = "auc") -> dict:
+    """a - b per seed (same seeds and pairs for every method): mean and standard error."""
+    d = np.asarray(methods[a][key]["per_seed"]) - np.asarray(methods[b][key]["per_seed"])
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    return {"vs": b, "mean": float(d.mean()), "se": se, "clear": bool(abs(d.mean()) > 2 * se)}
+
+
 def verdicts(results: dict) -> dict:
-    """Per grid: the best method by AUC and by the first evaluation, and whether SR-AE is best."""
+    """Per grid: the best method by AUC and by the first evaluation, whether SR-AE is best, and
+    SR-AE's paired margin over the best other method (clear: more than 2 standard errors)."""
     v = {}
     for g, s in results.items():
         m = s["methods"]
@@ -70,6 +78,10 @@ def verdicts(results: dict) -> dict:
         v[g] = {"best_auc": best_auc, "best_first": best_first,
                 "sr_ae_best_auc": best_auc == "sr-ae" if "sr-ae" in m else None,
                 "sr_ae_best_first": best_first == "sr-ae" if "sr-ae" in m else None}
+        if "sr-ae" in m and len(m) > 1:
+            for key in ("auc", "first"):
+                rival = max((k for k in m if k != "sr-ae"), key=lambda k: m[k][key]["mean"])
+                v[g][f"sr_ae_margin_{key}"] = paired_margin(m, "sr-ae", rival, key)
     return v
 
 
@@ -95,7 +107,13 @@ def write_report(out: Path, results: dict, total_seconds: float):
                          f"{r['first']['mean']:.3f} ± {r['first']['se']:.3f} | "
                          f"{r['last']['mean']:.3f} ± {r['last']['se']:.3f} |")
         lines += ["", f"Best AUC: {LABELS[v[g]['best_auc']]}; best first evaluation: {LABELS[v[g]['best_first']]}. "
-                  "(± is one standard error over seeds.)", "",
+                  "(± is one standard error over seeds.)"]
+        for key, what in (("auc", "AUC"), ("first", "first evaluation")):
+            mg = v[g].get(f"sr_ae_margin_{key}")
+            if mg:
+                lines.append(f"SR-AE minus {LABELS[mg['vs']]} ({what}, paired over seeds): {mg['mean']:+.3f} ± "
+                             f"{mg['se']:.3f}, {'a clear difference' if mg['clear'] else 'within 2 standard errors'}.")
+        lines += ["",
                   f"![curves]({g}/curves.png)", "", f"![visitation]({g}/visitation.png)", ""]
     lines += [f"Total wall time: {total_seconds:.1f} s.", ""]
     (out / "report.md").write_text("\n".join(lines))

@@ -1,0 +1,35 @@
+import json
+
+from warp_sro import cli, reproduce
+
+
+def _summary(aucs: dict, firsts: dict):
+    return {"methods": {m: {"label": m, "auc": {"mean": sum(a) / len(a), "per_seed": a},
+                            "first": {"mean": sum(firsts[m]) / len(firsts[m]), "per_seed": firsts[m]}}
+                        for m, a in aucs.items()}}
+
+
+def test_verdicts_and_paired_margins():
+    s = _summary({"sr-ae": [5.0, 5.2, 5.1], "sr-nu": [4.0, 4.1, 4.2], "q": [1.0, 1.0, 1.0]},
+                 {"sr-ae": [1.0, 1.1, 0.9], "sr-nu": [1.05, 1.0, 1.0], "q": [0.0, 0.0, 0.0]})
+    v = reproduce.verdicts({"g": s})["g"]
+    assert v["best_auc"] == "sr-ae" and v["sr_ae_best_auc"]
+    m = v["sr_ae_margin_auc"]
+    assert m["vs"] == "sr-nu" and abs(m["mean"] - 1.0) < 1e-9 and m["clear"]
+    f = v["sr_ae_margin_first"]  # 1.0 vs 1.0167 on average: not a clear difference
+    assert f["vs"] == "sr-nu" and not f["clear"] and v["best_first"] == "sr-nu"
+
+
+def test_reproduce_writes_a_report(tmp_path):
+    out = tmp_path / "rep"
+    args = ["reproduce", "--grids", "grid-1,grid-2", "--steps-scale", "0.08", "--pairs", "10", "--seeds", "2",
+            "--evals", "4", "--methods", "q,sr,sr-ae", "--sr-updates", "100000", "--option-steps", "50000",
+            "--quiet", "--no-rrd", "--out", str(out)]
+    assert cli.main(args) == 0
+    report = (out / "report.md").read_text()
+    assert "## grid-1" in report and "## grid-2" in report and "SR-AE minus" in report
+    v = json.loads((out / "verdicts.json").read_text())
+    assert set(v) == {"grid-1", "grid-2"}
+    assert (out / "figure4c.png").stat().st_size > 0
+    # --resume keeps finished grids.
+    assert cli.main(args[:-2] + ["--out", str(out), "--resume"]) == 0
