@@ -10,11 +10,26 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.func
 def _sq_dist(x: wp.array3d(dtype=float), w: int, i: int, c: wp.array3d(dtype=float), b: int, k: int):
-    d = float(0.0)
-    for j in range(x.shape[2]):
-        diff = x[w, i, j] - c[b, k, j]
-        d += diff * diff
-    return d
+    # ||x_i - mu_k||^2, with four independent partial sums (lets the CPU compiler use SIMD lanes)
+    d = x.shape[2]
+    s0 = float(0.0)
+    s1 = float(0.0)
+    s2 = float(0.0)
+    s3 = float(0.0)
+    d4 = d - d % 4
+    for j in range(0, d4, 4):
+        e0 = x[w, i, j] - c[b, k, j]
+        e1 = x[w, i, j + 1] - c[b, k, j + 1]
+        e2 = x[w, i, j + 2] - c[b, k, j + 2]
+        e3 = x[w, i, j + 3] - c[b, k, j + 3]
+        s0 += e0 * e0
+        s1 += e1 * e1
+        s2 += e2 * e2
+        s3 += e3 * e3
+    for j in range(d4, d):
+        e = x[w, i, j] - c[b, k, j]
+        s0 += e * e
+    return (s0 + s1) + (s2 + s3)
 
 
 @wp.kernel
