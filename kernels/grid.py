@@ -52,3 +52,27 @@ def _random_walk_step(
     state_prev_out[worldid, i] = s_prev
     state[worldid, i] = s
     rng[worldid, i] = r
+
+
+@wp.kernel
+def _random_walk_record(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    nstep: int,
+    # in/out:
+    state: wp.array2d(dtype=wp.int32),  # (nworld, nwalker): s_0 on entry, s_nstep on exit
+    rng: wp.array2d(dtype=wp.uint32),
+    # out:
+    path_out: wp.array2d(dtype=wp.int32),  # (nworld, (nstep + 1) * nwalker): s_t of walker i at t * nwalker + i
+):
+    worldid, i = wp.tid()
+    nwalker = state.shape[1]
+    r = rng[worldid, i]
+    s = state[worldid, i]
+    path_out[worldid, i] = s
+    for t in range(nstep):
+        a = wp.randi(r, 0, NUM_ACTIONS)  # uniform random policy
+        s = next_state[s, a]
+        path_out[worldid, (t + 1) * nwalker + i] = s
+    state[worldid, i] = s
+    rng[worldid, i] = r

@@ -92,3 +92,40 @@ def test_sr_logging_and_remainder_steps(device):
 def test_sr_config_errors(bad):
     with pytest.raises(ValueError):
         sr.SRConfig(**bad).validate()
+
+
+def test_random_walk_record_kernel(device, rng):
+    from warp_sro.kernels import grid as kgrid
+
+    from conftest import poison
+
+    world = gridworld.load("grid-2")
+    s0 = rng.integers(0, world.nstate, (2, 3)).astype(np.int32)
+    r0 = ref.init_rng(21, 6).reshape(2, 3)
+    state = wp.array(s0, dtype=wp.int32, device=device)
+    rngs = wp.array(r0.astype(np.uint32), dtype=wp.uint32, device=device)
+    path = poison(wp.empty((2, 5 * 3), dtype=wp.int32, device=device))
+    wp.launch(kgrid._random_walk_record, dim=(2, 3), inputs=[world.device_table(device), 4],
+              outputs=[state, rngs, path], device=device)
+    st = ref.Stream(r0.reshape(-1))
+    s = s0.reshape(-1).copy()
+    want = [s.copy()]
+    for _ in range(4):
+        s = world.next_state[s, st.randi(0, 5)]
+        want.append(s.copy())
+    want = np.stack(want).reshape(5, 2, 3).transpose(1, 0, 2).reshape(2, 15)
+    np.testing.assert_array_equal(path.numpy(), want)
+    np.testing.assert_array_equal(state.numpy().reshape(-1), s)
+
+
+def test_replay_layout_matches_reference(device):
+    world = gridworld.load("grid-1")
+    cfg = sr.SRConfig(updates=4 * 70, walkers=4, alpha=0.3, alpha_final=0.05)
+    learner = sr.SRLearner(world, cfg, nworld=2, seed=5, device=device, layout="replay", steps_per_launch=16)
+    s0 = learner.state.numpy().copy()
+    r0 = learner._rng[0].numpy().astype(np.uint64)
+    learner.run(cfg.steps, progress=False)
+    want, s_end = ref.sr_replay_learner(world.next_state, s0, r0, cfg.steps, 16, cfg.gamma, 0.3, 0.05, cfg.steps,
+                                        world.nstate)
+    np.testing.assert_allclose(learner.sr.numpy(), want, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(learner.state.numpy(), s_end)

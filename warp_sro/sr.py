@@ -11,6 +11,7 @@ import warp as wp
 from warp_sro import device as _device
 from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import GridWorld, RandomWalkers
+from warp_sro.kernels import grid as _kg
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kernels import sr as _k
 
@@ -66,10 +67,16 @@ class SRLearner:
     ``sr`` is a (nworld, nstate, nstate) float32 Warp array; ``run(nsteps)`` advances every walker
     ``nsteps`` times and applies one TD update per transition (Eq. 1).
 
-    Launch shape: each thread owns column j of psi for a group of walkers and runs
-    ``steps_per_launch`` steps of each. On the CPU one group holds all walkers of a world, so the
-    result is deterministic and race-free; on CUDA each walker is its own group (parallel over
-    walkers and columns, with atomic adds where walkers of a world meet in a state).
+    Two launch layouts, the same TD(0) update:
+
+    - ``"walk"`` (CUDA default): thread (world, walker group, column j) walks its walkers for
+      ``steps_per_launch`` steps and updates column j, so the launch is parallel over walkers and
+      columns (atomic adds where walkers of a world meet in a state); alpha follows the linear
+      schedule step by step, read from a device counter, so the loop is captured as a CUDA graph.
+    - ``"replay"`` (CPU default): one launch records ``steps_per_launch`` steps of every walker,
+      then one thread per world replays the transitions in order over whole rows of psi
+      (``sr_td_transitions``: contiguous, SIMD-friendly and race-free, so deterministic); alpha is
+      the schedule's value at the middle of each block of steps.
     """
 
     def __init__(
@@ -81,6 +88,7 @@ class SRLearner:
         device=None,
         walkers_per_thread: int | None = None,
         steps_per_launch: int | None = None,
+        layout: str | None = None,
     ):
         config.validate()
         self.world, self.config = world, config
@@ -91,8 +99,13 @@ class SRLearner:
         self._state = [walkers.state, wp.empty_like(walkers.state)]
         self._rng = [walkers.rng, wp.empty_like(walkers.rng)]
         cuda = self.device.is_cuda
+        self.layout = layout or ("walk" if cuda else "replay")
+        if self.layout not in ("walk", "replay"):
+            raise ValueError(f"layout must be 'walk' or 'replay', got {layout!r}")
         self.walkers_per_thread = int(walkers_per_thread or (1 if cuda else config.walkers))
         self.steps_per_launch = int(steps_per_launch or (8 if cuda else 128))
+        self._paths = {}
+        self._host_step = 0
         self.sr = wp.zeros((nworld, world.nstate, world.nstate), dtype=float, device=self.device)
         self.step = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._repeat = Repeater(self._body, self.device, chunk=16 if cuda else 1)
@@ -104,6 +117,8 @@ class SRLearner:
         return self._state[0]
 
     def _launch(self, nstep: int, src: int):
+        if self.layout == "replay":
+            return self._replay(nstep)
         c = self.config
         groups = -(-c.walkers // self.walkers_per_thread)
         wp.launch(
@@ -117,6 +132,22 @@ class SRLearner:
             device=self.device,
         )
         wp.launch(_ks._advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
+
+    def _replay(self, nstep: int):
+        c = self.config
+        nwalker = c.walkers
+        if nstep not in self._paths:
+            path = wp.empty((self.nworld, (nstep + 1) * nwalker), dtype=wp.int32, device=self.device)
+            ones = wp.ones((self.nworld, nstep * nwalker), dtype=wp.int32, device=self.device)
+            self._paths[nstep] = (path, path[:, : nstep * nwalker], path[:, nwalker:], ones)
+        path, s, s_next, ones = self._paths[nstep]
+        wp.launch(_kg._random_walk_record, dim=(self.nworld, nwalker), inputs=[self.table, int(nstep)],
+                  outputs=[self._state[0], self._rng[0], path], device=self.device)
+        mid = self._host_step + nstep / 2.0
+        alpha = c.alpha + (c.alpha_final - c.alpha) * min(mid / max(c.steps, 1), 1.0)
+        sr_td_transitions(self.sr, s, s_next, ones, c.gamma, alpha)
+        wp.launch(_ks._advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
+        self._host_step += nstep
 
     def _body(self):
         # Two launches (buffers A -> B -> A), so that a captured graph can be replayed.
@@ -142,8 +173,9 @@ class SRLearner:
         self._repeat.run(nbody, on_chunk=hook)
         if rest:
             self._launch(rest, 0)
-            wp.copy(self._state[0], self._state[1])
-            wp.copy(self._rng[0], self._rng[1])
+            if self.layout == "walk":
+                wp.copy(self._state[0], self._state[1])
+                wp.copy(self._rng[0], self._rng[1])
             self.steps_done += rest
             if on_chunk is not None:
                 on_chunk(self.steps_done)

@@ -116,3 +116,29 @@ def option_q_learning(next_state, potential, q, state, rng_state, t0, nstep, gam
                 state[w, o, i] = s
                 rng_state[w, o, i] = st.state[0]
     return q, state, rng_state
+
+
+def sr_replay_learner(next_state, state, rng_state, nworld_steps, block, gamma, a0, a1, ntotal, n):
+    """Replays SRLearner's "replay" layout: blocks of ``block`` steps of every walker (t-major),
+    then TD(0) on the transitions in order, alpha = the schedule at the middle of the block."""
+    nworld, nwalker = state.shape
+    sr = np.zeros((nworld, n, n), np.float32)
+    eye = np.eye(n, dtype=np.float32)
+    st = Stream(rng_state.reshape(-1))
+    s = state.reshape(-1).copy()
+    done = 0
+    while done < nworld_steps:
+        m = min(block, nworld_steps - done)
+        path = [s.copy()]
+        for _ in range(m):
+            s = next_state[s, st.randi(0, NUM_ACTIONS)]
+            path.append(s.copy())
+        path = np.stack(path).reshape(m + 1, nworld, nwalker)
+        alpha = np.float32(a0 + (a1 - a0) * min((done + m / 2.0) / max(ntotal, 1), 1.0))
+        for w in range(nworld):
+            for t in range(m):
+                for i in range(nwalker):
+                    s0, s1 = path[t, w, i], path[t + 1, w, i]
+                    sr[w, s0] += alpha * (eye[s0] + np.float32(gamma) * sr[w, s1] - sr[w, s0])  # Eq. 1
+        done += m
+    return sr, s.reshape(nworld, nwalker)
