@@ -178,6 +178,34 @@ def memcpy_gbs(dev, nbytes=1 << 28):
     return 2 * nbytes / t / 1e9
 
 
+def bench_protocol(dev, scale: str, out: Path):
+    """The paper's evaluation protocol end to end (option discovery, training, 100 evaluations,
+    figures) on the four grids: 'full' = 6 methods x 5 seeds x 500 pairs at the paper's steps;
+    'reduced' = 6 methods x 2 seeds x 100 pairs at a tenth of the steps; 'warmup' = a tiny run."""
+    import tempfile
+
+    from warp_sro.evaluate import EvaluateConfig, Evaluation
+    from warp_sro.paper import PAPER
+
+    rows = []
+    for g, proto in PAPER.items():
+        if scale == "full":
+            cfg = EvaluateConfig(env=g, checkpoint_every=0)
+        elif scale == "warmup":  # compiles every kernel the timed pass uses
+            cfg = EvaluateConfig(env=g, pairs=4, seeds=1, steps=200, evals=2, checkpoint_every=0)
+        else:
+            cfg = EvaluateConfig(env=g, pairs=100, seeds=2, steps=proto.steps // 10, checkpoint_every=0)
+        with tempfile.TemporaryDirectory(dir=out) as d:
+            t = time.perf_counter()
+            ev = Evaluation(cfg, d, dev, record=False, progress=False)
+            summary = ev.run()
+            wall = time.perf_counter() - t
+        rows.append({"grid": g, "scale": scale, "learners": summary["learners"], "steps": summary["steps"],
+                     "wall_s": wall, "learner_steps_per_s": summary["learner_steps_per_s"],
+                     "seconds": summary["seconds"]})
+    return rows
+
+
 # ------------------------------------------------------------------ driver
 
 
@@ -247,6 +275,8 @@ def main(argv=None):
     p.add_argument("--devices", default=None, help="comma-separated devices (default: all available)")
     p.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
     p.add_argument("--out", default=os.environ.get("OUT", "runs/bench"), help="folder for bench.json")
+    p.add_argument("--protocol", choices=("none", "reduced", "full"), default="none",
+                   help="also time the evaluation protocol on the four grids")
     args = p.parse_args(argv)
     devices = args.devices.split(",") if args.devices else _device.available()
     result = {"host": platform.node(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "numpy": np.__version__,
@@ -258,6 +288,10 @@ def main(argv=None):
         result["devices"][name] = {"name": d.name, "sweeps": sweeps}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.protocol != "none":
+        for name in devices:
+            bench_protocol(name, "warmup", out)  # untimed: keeps compilation out of the timings
+            result["devices"][name]["protocol"] = bench_protocol(name, args.protocol, out)
     (out / "bench.json").write_text(json.dumps(result, indent=2))
     for name, info in result["devices"].items():
         print(f"\n[{name}: {info['name']}] sweeps")
@@ -266,6 +300,12 @@ def main(argv=None):
         for r in info["sweeps"]["sr_states"]:
             print(f"  SR states {r['states']:>6} ({r['sr_mib']:.1f} MiB/world): {r['updates_per_s']:.3g} updates/s, "
                   f"{r['gb_per_s']:.1f} GB/s")
+    for name, info in result["devices"].items():
+        for r in info.get("protocol", []):
+            print(f"  protocol ({r['scale']}) {r['grid']}: {r['learners']} learners x {r['steps']:,} steps in "
+                  f"{r['wall_s']:.1f} s ({r['learner_steps_per_s']:.3g} learner-steps/s while training)")
+        if info.get("protocol"):
+            print(f"  protocol ({info['protocol'][0]['scale']}) total: {sum(r['wall_s'] for r in info['protocol']):.1f} s")
     print(f"\n{'device':<8} {'measure':<50} {'size':<20} {'warp':>10} {'numpy':>10} {'ratio':>7}")
     for r in result["rows"]:
         print(f"{r['device']:<8} {r['what']:<50} {r['size']:<20} {r['warp']:>10.3g} {r['numpy']:>10.3g} "
