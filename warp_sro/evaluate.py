@@ -271,11 +271,10 @@ class Evaluation:
     def _recording(self):
         if not self.record:
             return None
-        r = rec.Recording(self.out / "run.rrd", "warp_sro_evaluate", views=[
+        return rec.Recording(self.out / "run.rrd", "warp_sro_evaluate", views=[
             ("series", rec.EVAL_RETURN, "return (mean over pairs and seeds)"),
             ("2d", rec.VISITATION, "exploration visits"),
         ])
-        return r
 
     def write_curves(self):
         c = self.cfg

@@ -14,7 +14,7 @@ import numpy as np
 from warp_sro import device as _device
 from warp_sro import eigen, figures, gridworld, runio
 from warp_sro import recording as rec
-from warp_sro.kmeans import KMeansConfig, Subgoals, find_subgoals
+from warp_sro.kmeans import KMeansConfig, Subgoals, check_k, find_subgoals
 from warp_sro.options import OptionConfig, Options, learn_options, subgoal_potential, termination_report
 from warp_sro.paper import protocol
 from warp_sro.sr import SRConfig, exact_sr, learn_sr, sr_error
@@ -54,8 +54,6 @@ def discover(
     sr_config = sr_config or SRConfig()
     option_config = option_config or OptionConfig()
     dev = _device.get(device)
-    from warp_sro.kmeans import check_k
-
     check_k(k, world.nstate)
     exact = exact_sr(world, sr_config.gamma)
     seconds = {}
