@@ -27,6 +27,17 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     for f in ("curves.png", "visitation.png", "run.rrd", "config.json"):
         assert (out / f).stat().st_size > 0
     assert not (out / "checkpoint.npz").exists()
+    # The recording holds each method's curve, one point per evaluation, and the visitation maps.
+    from rerun.chunk import RrdReader
+
+    from warp_sro import recording as rec
+
+    rows = {}
+    for c in RrdReader(str(out / "run.rrd")).stream():
+        rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+    for m in evaluate.METHODS:
+        assert rows.get(f"/{rec.EVAL_RETURN}/{m}", 0) == 8, (m, sorted(rows))
+    assert any(p.startswith(f"/{rec.VISITATION}/") for p in rows)
     # Refuses to overwrite without --force.
     assert cli.main(["evaluate", *SMALL, "--out", str(out)]) == 2
 
