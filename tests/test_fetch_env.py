@@ -74,9 +74,20 @@ def test_trajectory_and_auto_reset_match_reference(device, ref, rng):
         np.testing.assert_allclose(reward.cpu().numpy(), -(dist > 0.05).astype(np.float32))
         assert not terminated.any()
         assert bool(truncated.all()) == (t == 49) and bool(truncated.any()) == (t == 49)
-    # a fixed action sequence gives the same gripper trajectory: float32 mujoco_warp against float64
-    # MuJoCo C drifts apart slowly (the mocap target is relative to the current gripper position, so
-    # nothing pulls the two back together): measured 4e-5 m after 10 steps, 1.5e-4 m after 50 steps
+    # Aggressive random actions (|a| up to 1.3, clipped) drive the fingers onto the table. The
+    # smooth, contact-free sequence of test_smooth_trajectory_matches_reference_within_1e-4 keeps the
+    # issue's 1e-4 m over 50 steps; here the two engines drift further apart, because (measured):
+    # - the model options match (Newton, 100 iterations, 50 line-search iterations, tolerance 1e-8,
+    #   pyramidal cone, Euler, margin 0.001), and rounding MuJoCo C's qpos, qvel and warm start to
+    #   float32 after every substep moves its trajectory by under 1e-6 m: storage precision is not it;
+    # - MuJoCo C itself at tolerance 1e-4 instead of 1e-8 moves by up to 1.5e-4 m over 50 steps: the
+    #   trajectory is sensitive to how far the constraint solver converges, and float32 mujoco_warp
+    #   converges less far (its arithmetic, not a setting);
+    # - the largest jumps come when a finger box touches the table box within the 0.001 m margin:
+    #   a contact at dist 0.00099 m in MuJoCo C is absent in mujoco_warp one step (the gripper heights
+    #   differ by 1e-5 m), and that step alone adds 1-2e-4 m.
+    # The mocap target is relative to the current gripper, so nothing pulls the two back together.
+    # Measured on this sequence: 8.7e-5 m over the first 20 steps, 2.0e-4 m over 50 steps.
     np.testing.assert_allclose(grip[:20], ref_grip[:20], atol=1e-4)
     np.testing.assert_allclose(grip, ref_grip, atol=2.5e-4)
     np.testing.assert_allclose(final["observation"].cpu().numpy()[:, 5:8], ref_obs[-1][:, 5:8], atol=1e-4)  # velocity * dt
@@ -88,6 +99,37 @@ def test_trajectory_and_auto_reset_match_reference(device, ref, rng):
     np.testing.assert_allclose(env.d.qvel.numpy(), np.tile(ref.initial_qvel, (NWORLD, 1)), atol=1e-6)
     assert not np.allclose(obs["desired_goal"].cpu().numpy(), goal)
     assert not info["elapsed"].any()
+
+
+def _smooth_actions(n, steps=50, period=25):
+    """a_i(t) = A_i sin(2 pi t / period) per world and axis: every axis goes out and comes back (the
+    position follows 1 - cos), with z amplitudes > 0 so the gripper only rises above its start and
+    stays clear of the table."""
+    amp = np.array([[0.6, -0.4, 0.5], [-0.5, 0.6, 0.3], [0.3, 0.5, 0.6]])[np.arange(n) % 3]
+    s = np.sin(2 * np.pi * np.arange(steps) / period)[:, None, None]
+    a = np.zeros((steps, n, 4), dtype=np.float32)
+    a[..., :3] = s * amp[None]
+    return a
+
+
+def test_smooth_trajectory_matches_reference_within_1e4(device, ref):
+    """The issue's parity criterion on a smooth, contact-free action sequence: the gripper trajectory
+    of mujoco_warp (float32) and MuJoCo C (float64) agree within 1e-4 m over 50 steps."""
+    env = FetchReachVec(NWORLD, device, seed=0)
+    env.reset(seed=0)
+    actions = _smooth_actions(NWORLD)
+    grip, ref_grip = np.zeros((2, 50, NWORLD, 3))
+    for w in range(NWORLD):
+        ref.reset()
+        for t in range(50):
+            ref_grip[t, w] = ref.step(actions[t, w])[:3]
+            assert ref.d.ncon == 4  # only the resting base contacts: the sequence never touches the table
+    for t in range(50):
+        _, _, _, _, info = env.step(torch.as_tensor(actions[t]))
+        grip[t] = info["final_obs"]["achieved_goal"].cpu().numpy()
+    assert np.abs(ref_grip - ref_grip[0]).max() > 0.05  # the arm moved
+    # measured: 2.3e-5 m over the 50 steps (gripper moved up to 0.16 m)
+    np.testing.assert_allclose(grip, ref_grip, atol=1e-4)
 
 
 def test_tensors_alias_warp_arrays_and_start_bank(device, rng):

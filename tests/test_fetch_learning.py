@@ -23,23 +23,38 @@ def _weights(seq):
     return [(m.weight.detach().double().numpy(), m.bias.detach().double().numpy()) for m in lin]
 
 
-def test_td_target_and_option_reward_match_hand_computation(rng):
+def _np_softmax(x):
+    e = np.exp(x - x.max(-1, keepdims=True))
+    return e / e.sum(-1, keepdims=True)
+
+
+@pytest.mark.parametrize("kind, n_inputs", [("tanh", 3), ("tanh", None), ("soft", 3)])
+def test_td_target_and_option_reward_match_hand_computation(rng, kind, n_inputs):
     torch.manual_seed(0)
-    net = sfm.SuccessorFeatures(10, 6, 16)
-    target = sfm.SuccessorFeatures(10, 6, 16)  # different weights: the target network
+    net = sfm.SuccessorFeatures(10, 6, 16, kind, n_inputs)
+    target = sfm.SuccessorFeatures(10, 6, 16, kind, n_inputs)  # different weights: the target network
     obs = torch.as_tensor(rng.normal(size=(32, 10)), dtype=torch.float32)
     nxt = torch.as_tensor(rng.normal(size=(32, 10)), dtype=torch.float32)
     net.set_normaliser(obs)
     target.load_state_dict({**target.state_dict(), "obs_mean": net.obs_mean, "obs_std": net.obs_std})
     mean, std = net.obs_mean.double().numpy(), net.obs_std.double().numpy()
 
+    k = 10 if n_inputs is None else n_inputs  # phi reads the first k observation entries
+
     def phi_np(m, o):
-        return _np_mlp(_weights(m.phi_net), (o - mean) / std, [True, True])
+        x = (o[:, :k] - mean[:k]) / std[:k]
+        if kind == "tanh":
+            return _np_mlp(_weights(m.phi_net), x, [True, True])
+        return _np_softmax(_np_mlp(_weights(m.phi_net), x, [True, True, False]))  # soft aggregation
 
     o, n = obs.double().numpy(), nxt.double().numpy()
     psi_next = _np_mlp(_weights(target.psi_net), phi_np(target, n), [True, False])
     y = sfm.td_target(target, net.phi(obs), nxt, 0.99)
     np.testing.assert_allclose(y.numpy(), ref.sf_td_target(phi_np(net, o), psi_next, 0.99), rtol=1e-5, atol=1e-5)
+    if n_inputs == 3:  # phi of the gripper position only: velocities and fingers do not reach it
+        moved = obs.clone()
+        moved[:, 3:] += torch.as_tensor(rng.normal(size=(32, 7)), dtype=torch.float32)
+        torch.testing.assert_close(net.phi(moved), net.phi(obs), rtol=0, atol=0)
     # option reward psi_g . (phi(s') - phi(s)), then clip(r / scale, -1, 1)
     centres = rng.normal(size=(3, 6)).astype(np.float32)
     reward = ppo.OptionReward(net, centres, scale=[0.5, 1.0, 2.0])
@@ -61,9 +76,18 @@ def _random_walk(rng, n=4096):
             "next_obs": torch.as_tensor(obs(nxt_pos, step), dtype=torch.float32)}
 
 
-def test_phi_does_not_collapse_and_td_does_not_train_phi(rng):
+# Bounds of the collapse test; measured with phi reading the position (the default): linear
+# read-out residual (fraction of position variance) 0.10 soft, 0.005 tanh; soft phi: mean largest
+# entry 0.71, cell spread 0.51 of the walk's, all 8 cells used.
+RESID_MAX = {"soft": 0.2, "tanh": 0.1}
+SOFT_MAX_MEAN = 0.6
+CELL_SPREAD = 0.65
+
+
+@pytest.mark.parametrize("kind", ["soft", "tanh"])
+def test_phi_does_not_collapse_and_td_does_not_train_phi(rng, kind):
     data = _random_walk(rng)
-    cfg = sfm.SFConfig(feature_dim=8, hidden=32, updates=600, batch_size=128, target_update=100)
+    cfg = sfm.SFConfig(feature_dim=8, hidden=32, updates=600, batch_size=128, target_update=100, phi_kind=kind)
     sf, hist = sfm.train_sf(data, cfg, seed=0)
     with torch.no_grad():
         phi = sf.phi(data["obs"][:1024])
@@ -73,12 +97,22 @@ def test_phi_does_not_collapse_and_td_does_not_train_phi(rng):
     X = torch.cat([phi, torch.ones(len(phi), 1)], 1).double()
     coef = torch.linalg.lstsq(X, pos.double()).solution
     resid = (X @ coef - pos.double()).pow(2).mean(0) / pos.double().var(0)
-    assert resid.max() < 0.1, resid
+    assert resid.max() < RESID_MAX[kind], resid
     assert hist["recon"][-1][1] < 0.25 * hist["recon"][0][1]
+    if kind == "soft":
+        # a soft state aggregation: rows are distributions, mostly on one cell, cells are used, and
+        # each cell is a compact region of positions (smaller spread than the whole walk's)
+        assert phi.min() >= 0 and torch.allclose(phi.sum(-1), torch.ones(len(phi)), atol=1e-5)
+        assert phi.max(-1).values.mean() > SOFT_MAX_MEAN
+        cell = phi.argmax(-1)
+        used = [c for c in range(8) if (cell == c).sum() >= 20]
+        assert len(used) >= 4, torch.bincount(cell, minlength=8)
+        spread = np.mean([pos[cell == c].std(0).mean().item() for c in used])
+        assert spread < CELL_SPREAD * pos.std(0).mean().item(), spread
     # the TD loss reaches the psi head only: phi = 0 is never a direction it pushes
     sf.zero_grad()
-    target = sfm.SuccessorFeatures(10, 8, 32)
-    td, _ = sfm.sf_losses(sf, target, data["obs"][:64], data["next_obs"][:64], 0.99)
+    target = sfm.SuccessorFeatures(10, 8, 32, kind, 3)
+    td, _, _ = sfm.sf_losses(sf, target, data["obs"][:64], data["next_obs"][:64], 0.99)
     td.backward()
     assert all(p.grad is None or not p.grad.any() for p in sf.phi_net.parameters())
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in sf.psi_net.parameters())

@@ -25,6 +25,10 @@ class FetchRunConfig:
     sf_updates: int = 3000
     feature_dim: int = 10
     hidden: int = 64
+    phi: str = "tanh"  # "tanh": autoencoder code; "soft": softmax state aggregation (see warp_sro.fetch.sf)
+    phi_inputs: str = "position"  # what phi reads: the gripper position, or "all" 10 observation entries
+    aggregation_weight: float = 0.5
+    sf_target_update: int = 250
     gamma: float = 0.99
     k: int = 5
     psi_samples: int = 4096
@@ -44,6 +48,14 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--sf-updates", type=int, default=d.sf_updates, help="SF gradient steps")
     p.add_argument("--feature-dim", type=int, default=d.feature_dim, help="size of phi and psi")
     p.add_argument("--hidden", type=int, default=d.hidden, help="hidden width of the SF networks")
+    p.add_argument("--phi", choices=("soft", "tanh"), default=d.phi,
+                   help="phi: soft state aggregation (softmax) or the plain tanh autoencoder code")
+    p.add_argument("--phi-inputs", choices=("position", "all"), default=d.phi_inputs,
+                   help="phi reads the gripper position (default) or the whole 10-d observation")
+    p.add_argument("--aggregation-weight", type=float, default=d.aggregation_weight,
+                   help="weight of the soft-aggregation loss on phi (--phi soft)")
+    p.add_argument("--sf-target-update", type=int, default=d.sf_target_update,
+                   help="SF updates between target-network copies")
     p.add_argument("--gamma", type=float, default=d.gamma)
     p.add_argument("--k", type=int, default=d.k, help="number of sub-goals / options")
     p.add_argument("--psi-samples", type=int, default=d.psi_samples, help="psi vectors clustered")
@@ -61,6 +73,10 @@ def run(args):
     from warp_sro.fetch.env import FetchReachVec
 
     cfg = FetchRunConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(FetchRunConfig)})
+    if cfg.device == "cpu":
+        # The networks are tiny (64 wide): a second intra-op thread gains nothing, and on a shared
+        # 2-core machine its spin-waiting made the default run several times slower (measured).
+        torch.set_num_threads(1)
     if cfg.worlds < cfg.k:
         raise ValueError(f"--worlds {cfg.worlds} must be >= --k {cfg.k} (world w runs option w % k)")
     out = runio.prepare(args.out, args.force)
@@ -88,7 +104,9 @@ def run(args):
             recording.scalar(f"{rec.FETCH_LOSS}/sf_td", td)
             recording.scalar(f"{rec.FETCH_LOSS}/sf_recon", recon)
 
-    sfc = sfm.SFConfig(feature_dim=cfg.feature_dim, hidden=cfg.hidden, gamma=cfg.gamma, updates=cfg.sf_updates)
+    sfc = sfm.SFConfig(feature_dim=cfg.feature_dim, hidden=cfg.hidden, gamma=cfg.gamma, updates=cfg.sf_updates,
+                       target_update=cfg.sf_target_update, phi_kind=cfg.phi, aggregation_weight=cfg.aggregation_weight,
+                       phi_inputs=cfg.phi_inputs)
     sf, sf_hist = sfm.train_sf(data, sfc, cfg.seed, log_sf, progress)
     torch.save({"state_dict": sf.state_dict(), "config": dataclasses.asdict(sfc)}, out / "sf.pt")
 
@@ -149,11 +167,16 @@ def run(args):
 
 
 def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo_s) -> dict:
+    """Two confusion tables over options x clusters, from the roll-outs' final states: by psi (the
+    k-means assignment of psi(final state)) and by position (the cluster whose mean end-effector
+    position is nearest the final end-effector position; "nearer its own cluster's region")."""
     k = cfg.k
     final = traj[-1]
     confusion = np.zeros((k, k), dtype=int)
     np.add.at(confusion, (option, end_cluster), 1)
     dist = np.linalg.norm(final[:, None, :] - goals.ee_centres[None], axis=-1)  # (n, k)
+    confusion_ee = np.zeros((k, k), dtype=int)
+    np.add.at(confusion_ee, (option, dist.argmin(1)), 1)
     options = []
     for o in range(k):
         sel = option == o
@@ -166,16 +189,24 @@ def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo
             "mean_distance_to_each_centre": d_all,
             "nearest_centre": int(np.argmin(d_all)),
             "start_to_end_m": float(np.linalg.norm(traj[-1, sel] - traj[0, sel], axis=-1).mean()),
+            "mean_distance_to_own_centre": float(d_all[o]),
+            "fraction_ending_in_own_cluster_psi": float(confusion[o, o] / max(confusion[o].sum(), 1)),
+            "fraction_ending_nearest_own_centre_ee": float(confusion_ee[o, o] / max(confusion_ee[o].sum(), 1)),
         })
     t = hist["timing"]
     return {
         "sf_loss": {"td_final": sf_hist["td"][-1][1], "recon_final": sf_hist["recon"][-1][1],
-                    "td_first": sf_hist["td"][0][1], "recon_first": sf_hist["recon"][0][1]},
+                    "td_first": sf_hist["td"][0][1], "recon_first": sf_hist["recon"][0][1],
+                    "aggregation_final": sf_hist["aggregation"][-1][1]},
         "cluster_sizes": goals.sizes,
         "cluster_ee_centres": goals.ee_centres,
         "options": options,
         "confusion_options_x_end_cluster": confusion,
         "confusion_diagonal_fraction": float(np.trace(confusion) / max(confusion.sum(), 1)),
+        "confusion_options_x_nearest_ee_centre": confusion_ee,
+        "confusion_ee_diagonal_fraction": float(np.trace(confusion_ee) / max(confusion_ee.sum(), 1)),
+        "options_mostly_in_own_cluster_psi": int(sum(int(np.argmax(confusion[o]) == o) for o in range(k))),
+        "options_mostly_nearest_own_centre_ee": int(sum(int(np.argmax(confusion_ee[o]) == o) for o in range(k))),
         "options_nearest_own_centre": int(sum(o["nearest_centre"] == o["option"] for o in options)),
         "ppo_reward_first_last": [hist["reward"][0], hist["reward"][-1]],
         "ppo_time_split_s": t,
@@ -189,10 +220,13 @@ def print_summary(s: dict):
     print(f"SF loss: TD {s['sf_loss']['td_final']:.4g}, reconstruction {s['sf_loss']['recon_final']:.4g}")
     print(f"cluster sizes: {[int(v) for v in s['cluster_sizes']]}")
     print(f"env steps/s (random policy, physics + env kernels): {s['env_steps_per_s_random_policy']:.4g}")
-    print("options x end cluster (psi of the final state):")
+    print("options x end cluster: by psi of the final state | by nearest cluster centre (end effector)")
+    ce = np.asarray(s["confusion_options_x_nearest_ee_centre"])
     for o, row in enumerate(np.asarray(s["confusion_options_x_end_cluster"])):
-        print(f"  option {o}: {' '.join(f'{v:5d}' for v in row)}   distance to own centre "
-              f"{s['options'][o]['distance_to_own_centre']:.3f} m")
+        print(f"  option {o}: {' '.join(f'{v:5d}' for v in row)} | {' '.join(f'{v:5d}' for v in ce[o])}   "
+              f"mean final position to own centre {s['options'][o]['distance_to_own_centre']:.3f} m")
+    print(f"options mostly in their own cluster: {s['options_mostly_in_own_cluster_psi']} of {len(ce)} by psi, "
+          f"{s['options_mostly_nearest_own_centre_ee']} by position")
     print(f"PPO time split (s): {', '.join(f'{k} {v:.2f}' for k, v in s['ppo_time_split_s'].items())}")
 
 

@@ -22,9 +22,12 @@ from warp_sro._launch import Progress
 class PPOConfig:
     horizon: int = 25  # env steps of one option episode (the env is truncated there)
     rollout: int = 25  # steps per world per PPO iteration
-    epochs: int = 4
+    # 8 epochs at lr 1e-3 (the authors: lr 3e-4): the CPU default has only 8 PPO iterations; on a
+    # kinematic stand-in of the arm (position += 0.05 a) with the same SF reward, 4 epochs at 3e-4
+    # left 1-2 of 5 options ending elsewhere, 8 at 1e-3 ended all 5 in their own cluster (measured)
+    epochs: int = 8
     minibatches: int = 4
-    lr: float = 3e-4
+    lr: float = 1e-3
     gamma: float = 0.99
     lam: float = 0.95
     clip: float = 0.2

@@ -4,6 +4,31 @@ Collapse guard: phi is an autoencoder code. It is trained only by reconstructing
 observation from phi(s); the TD loss trains the psi head alone (phi detached, and the TD target
 comes from a target copy of psi). phi = 0 would make the TD loss zero, but it cannot satisfy the
 reconstruction loss, and the TD loss never pulls phi towards it.
+
+What phi reads (``phi_inputs``): by default only the gripper position (observation[:3]). The
+observation's velocity terms (gripper velocity * dt, finger velocities) are, under the random
+policy, the last action's noise, and the finger positions are held at 0. Fed to phi, they let a
+policy collect the option reward psi_g . (phi(s') - phi(s)) by choosing its velocity (moving in
+the direction whose features psi_g weights most) rather than by going to g's region. Measured: with
+all 10 inputs (the authors' choice, ``"all"``) and PPO at 4 epochs, lr 3e-4, the CPU default run
+ended 2 of 5 options mostly in their own cluster, 0.13-0.25 m beyond their centres towards the
+workspace edge; with the position only and PPO at 8 epochs, lr 1e-3 it ends 5 of 5, every roll-out
+in its own cluster, 0.02-0.04 m from the centres (seed 0; docs/fetch.md). On a kinematic stand-in of
+the arm (position += 0.05 a, same SF reward and PPO) the inputs are what matters: with the new PPO
+settings, all 10 inputs end the options 0.30-0.46 m from their centres, the position 0.02-0.06 m.
+
+What phi is (``phi_kind``):
+
+- ``"tanh"`` (default): the autoencoder code above (tanh).
+- ``"soft"``: a soft state aggregation, phi(s) = softmax(logits(s)), non-negative and summing to
+  one, trained by the reconstruction loss plus an aggregation loss: the mean per-state entropy of
+  phi (low: each state sits mostly in one cell) minus the entropy of the batch-mean phi (high: all
+  cells used). psi(s)[j] is then the discounted occupancy of cell j, the tabular SR with cells for
+  states, and psi_g . phi(s) peaks on g's cell as the tabular psi_g[s] peaks at g. Tried as the
+  fix for the overshoot above; measured on a kinematic stand-in of the arm (position += 0.05 a,
+  the same SF reward and PPO): it too ends 5 of 5 options in their own cluster once phi reads the
+  position only, but 0.12-0.25 m from their centres (psi_g . phi is flat inside a cell, so a policy
+  stops anywhere in it), against 0.02-0.06 m for tanh. Kept for comparison.
 """
 
 from __future__ import annotations
@@ -18,6 +43,9 @@ from torch import nn
 from warp_sro._launch import Progress
 
 
+INPUTS = {"position": 3, "all": None}  # how many leading observation entries phi reads (None: all)
+
+
 @dataclasses.dataclass
 class SFConfig:
     feature_dim: int = 10  # size of phi and psi (the authors: 10)
@@ -28,28 +56,46 @@ class SFConfig:
     updates: int = 3000  # gradient steps
     target_update: int = 250  # copy psi into the target network every this many updates
     recon_weight: float = 1.0
+    phi_kind: str = "tanh"  # "tanh": autoencoder code; "soft": softmax state aggregation
+    aggregation_weight: float = 0.5  # weight of the aggregation loss (soft phi only)
+    phi_inputs: str = "position"  # "position": observation[:3] (the gripper); "all": the 10-d observation
 
     def validate(self):
         if not 0.0 <= self.gamma < 1.0:
             raise ValueError(f"gamma = {self.gamma} must be in [0, 1)")
+        if self.phi_kind not in ("soft", "tanh"):
+            raise ValueError(f"phi_kind {self.phi_kind!r}: choose 'soft' or 'tanh'")
+        if self.phi_inputs not in INPUTS:
+            raise ValueError(f"phi_inputs {self.phi_inputs!r}: choose one of {sorted(INPUTS)}")
         if min(self.feature_dim, self.hidden, self.batch_size, self.target_update) < 1 or self.updates < 0:
             raise ValueError("SF sizes, batch size and target update period must be >= 1")
 
 
 class SuccessorFeatures(nn.Module):
-    """phi: obs (10) -> hidden -> feature_dim (tanh); psi: phi -> hidden -> feature_dim; decoder:
-    phi -> hidden -> obs. Observations are normalised by fixed statistics stored as buffers."""
+    """phi: obs (10) -> hidden -> feature_dim (softmax for phi_kind "soft", tanh for "tanh"); psi:
+    phi -> hidden -> feature_dim; decoder: phi -> hidden -> obs. Observations are normalised by
+    fixed statistics stored as buffers. phi and the decoder see the first ``n_inputs`` entries of the
+    observation (None: all of it)."""
 
-    def __init__(self, obs_dim: int = 10, feature_dim: int = 10, hidden: int = 64):
+    def __init__(self, obs_dim: int = 10, feature_dim: int = 10, hidden: int = 64, phi_kind: str = "tanh",
+                 n_inputs: int | None = None):
         super().__init__()
+        self.phi_kind = phi_kind
+        self.n_inputs = n = obs_dim if n_inputs is None else int(n_inputs)
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
         self.register_buffer("obs_std", torch.ones(obs_dim))
-        self.phi_net = nn.Sequential(nn.Linear(obs_dim, hidden), nn.Tanh(), nn.Linear(hidden, feature_dim), nn.Tanh())
+        obs_dim = n
+        last = nn.Softmax(-1) if phi_kind == "soft" else nn.Tanh()
+        self.phi_net = nn.Sequential(nn.Linear(obs_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
+                                     nn.Linear(hidden, feature_dim), last) if phi_kind == "soft" else \
+            nn.Sequential(nn.Linear(obs_dim, hidden), nn.Tanh(), nn.Linear(hidden, feature_dim), last)
         self.psi_net = nn.Sequential(nn.Linear(feature_dim, hidden), nn.Tanh(), nn.Linear(hidden, feature_dim))
         self.decoder = nn.Sequential(nn.Linear(feature_dim, hidden), nn.Tanh(), nn.Linear(hidden, obs_dim))
 
     def normalise(self, obs):
-        return (obs - self.obs_mean) / self.obs_std
+        """The normalised inputs of phi (the first n_inputs observation entries)."""
+        n = self.n_inputs
+        return (obs[..., :n] - self.obs_mean[:n]) / self.obs_std[:n]
 
     def set_normaliser(self, obs, min_std: float = 1e-3):
         self.obs_mean.copy_(obs.mean(0))
@@ -71,13 +117,22 @@ def td_target(sf_target: SuccessorFeatures, phi_t, next_obs, gamma: float):
         return phi_t.detach() + gamma * sf_target.psi(next_obs)
 
 
+def aggregation_loss(phi, eps: float = 1e-8):
+    """Mean entropy of the rows of phi (n, d) minus the entropy of their mean: low when every state
+    is in one cell and the cells are used evenly (its minimum, -log d)."""
+    h_rows = -(phi * (phi + eps).log()).sum(-1).mean()
+    p = phi.mean(0)
+    return h_rows + (p * (p + eps).log()).sum()
+
+
 def sf_losses(sf: SuccessorFeatures, sf_target: SuccessorFeatures, obs, next_obs, gamma: float):
-    """(TD loss, reconstruction loss) on a batch of transitions."""
+    """(TD loss, reconstruction loss, aggregation loss; 0 for tanh phi) on a batch of transitions."""
     phi = sf.phi(obs)
     psi = sf.psi_net(phi.detach())
     td = ((psi - td_target(sf_target, phi, next_obs, gamma)) ** 2).sum(-1).mean()
     recon = ((sf.decoder(phi) - sf.normalise(obs)) ** 2).sum(-1).mean()
-    return td, recon
+    agg = aggregation_loss(phi) if sf.phi_kind == "soft" else torch.zeros((), device=phi.device)
+    return td, recon, agg
 
 
 @torch.no_grad()
@@ -112,23 +167,24 @@ def collect_random(env, steps: int, seed: int = 0, progress: bool = False):
 
 def train_sf(data: dict, config: SFConfig | None = None, seed: int = 0, on_update=None, progress: bool = False):
     """TD-train successor features on transitions {"obs", "next_obs"}. Returns (sf, history) with
-    history = {"td": [...], "recon": [...]} per update; on_update(i, td, recon) is called every 50."""
+    history = {"td": [...], "recon": [...], "aggregation": [...]} every 50 updates; on_update(i, td, recon) is called every 50."""
     config = config or SFConfig()
     config.validate()
     obs, nxt = data["obs"], data["next_obs"]
     dev = obs.device
     torch.manual_seed(seed)
-    sf = SuccessorFeatures(obs.shape[1], config.feature_dim, config.hidden).to(dev)
+    sf = SuccessorFeatures(obs.shape[1], config.feature_dim, config.hidden, config.phi_kind,
+                           INPUTS[config.phi_inputs]).to(dev)
     sf.set_normaliser(obs)
     target = copy.deepcopy(sf).requires_grad_(False)
     opt = torch.optim.Adam(sf.parameters(), lr=config.lr)
     g = torch.Generator(device=dev).manual_seed(int(seed))
-    hist = {"td": [], "recon": []}
+    hist = {"td": [], "recon": [], "aggregation": []}
     bar = Progress(config.updates, "successor features", enabled=progress)
     for i in range(config.updates):
         idx = torch.randint(0, obs.shape[0], (config.batch_size,), generator=g, device=dev)
-        td, recon = sf_losses(sf, target, obs[idx], nxt[idx], config.gamma)
-        loss = td + config.recon_weight * recon
+        td, recon, agg = sf_losses(sf, target, obs[idx], nxt[idx], config.gamma)
+        loss = td + config.recon_weight * recon + config.aggregation_weight * agg
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -138,6 +194,7 @@ def train_sf(data: dict, config: SFConfig | None = None, seed: int = 0, on_updat
             td_v, rc_v = float(td.detach()), float(recon.detach())
             hist["td"].append((i, td_v))
             hist["recon"].append((i, rc_v))
+            hist["aggregation"].append((i, float(agg.detach())))
             if on_update is not None:
                 on_update(i, td_v, rc_v)
         bar.update(i + 1)
