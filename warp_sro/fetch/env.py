@@ -13,6 +13,7 @@ by the next ``step``; clone what you keep.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 
@@ -273,8 +274,8 @@ class FetchReachVec(_Base):
         a = torch.as_tensor(actions, dtype=torch.float32, device=self.action.device)
         if a.shape != (self.nworld, 4):
             raise ValueError(f"actions must have shape ({self.nworld}, 4), got {tuple(a.shape)}")
-        self.action.copy_(a)
         with self._stream():
+            self.action.copy_(a)
             if self.device.is_cuda:
                 if self._graph is None and self._steps > 0:  # first step eager: kernels compile outside capture
                     with wp.ScopedCapture(device=self.device) as cap:
@@ -295,10 +296,26 @@ class FetchReachVec(_Base):
         self._graph = None
 
     # ---- launches -------------------------------------------------------------------------------
+    @contextlib.contextmanager
     def _stream(self):
-        if self.device.is_cuda:
-            return wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream(self.action.device)))
-        return wp.ScopedDevice(self.device)
+        """Launch on torch's current stream, so that torch reads the results in order. torch's
+        default (legacy) stream cannot be captured into a CUDA graph: there, run the step (torch
+        copies included) on Warp's stream, ordered against torch's stream by events."""
+        if not self.device.is_cuda:
+            with wp.ScopedDevice(self.device):
+                yield
+            return
+        ts = torch.cuda.current_stream(self.action.device)
+        if ts.cuda_stream != 0:
+            with wp.ScopedStream(wp.stream_from_torch(ts)):
+                yield
+            return
+        ws = wp.get_stream(self.device)
+        tws = wp.stream_to_torch(ws)
+        tws.wait_stream(ts)  # Warp's stream waits for torch's pending work (the actions)
+        with torch.cuda.stream(tws), wp.ScopedStream(ws):
+            yield
+        ts.wait_stream(tws)  # torch's stream waits for the step before reading its outputs
 
     def _step_body(self):
         m, d, spec, dev, mjw = self.m, self.d, self.spec, self.device, self._mjw
