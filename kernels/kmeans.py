@@ -3,6 +3,8 @@
 Data are shared by the restarts of a world: batch b = world * nrestart + restart reads
 x[b // nrestart]."""
 
+import functools
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -92,29 +94,6 @@ def _kmeanspp_pick(
 
 
 @wp.kernel
-def _kmeans_assign(
-    # in:
-    x: wp.array3d(dtype=float),  # (nworld, n, d)
-    centres: wp.array3d(dtype=float),  # (nbatch, k, d)
-    nrestart: int,
-    # out:
-    labels_out: wp.array2d(dtype=wp.int32),  # (nbatch, n)
-    dist_out: wp.array2d(dtype=float),  # (nbatch, n) squared distance to the assigned centre
-):
-    # label(x_i) = argmin_c ||x_i - mu_c||^2 (ties: the lowest c)
-    b, i = wp.tid()
-    best = float(3.0e38)
-    best_c = int(0)
-    for c in range(centres.shape[1]):
-        d = _sq_dist(x, b // nrestart, i, centres, b, c)
-        if d < best:
-            best = d
-            best_c = c
-    labels_out[b, i] = best_c
-    dist_out[b, i] = best
-
-
-@wp.kernel
 def _kmeans_accumulate(
     # in:
     x: wp.array3d(dtype=float),  # (nworld, n, d)
@@ -144,3 +123,51 @@ def _kmeans_finalize(
     n = counts[b, c]
     if n > 0.0:
         centres[b, c, j] = sums[b, c, j] / n
+
+
+@functools.cache
+def assign_kernel(K: int):
+    """The assignment kernel, specialised for K centres: the point's K distances accumulate together, so
+    each coordinate x_ij is loaded once for all centres and the K sums run in parallel lanes.
+    centres_t is the transposed (nbatch, d, K) layout."""
+
+    @wp.kernel(module="unique")
+    def _kmeans_assign_k(
+        # in:
+        x: wp.array3d(dtype=float),  # (nworld, n, d)
+        centres_t: wp.array3d(dtype=float),  # (nbatch, d, K)
+        nrestart: int,
+        # out:
+        labels_out: wp.array2d(dtype=wp.int32),  # (nbatch, n)
+        dist_out: wp.array2d(dtype=float),  # (nbatch, n)
+    ):
+        b, i = wp.tid()
+        w = b // nrestart
+        acc = wp.vector(0.0, length=K, dtype=float)
+        for j in range(x.shape[2]):
+            xij = x[w, i, j]
+            for c in range(wp.static(K)):
+                e = xij - centres_t[b, j, c]
+                acc[c] = acc[c] + e * e
+        # label(x_i) = argmin_c ||x_i - mu_c||^2 (ties: the lowest c)
+        best = acc[0]
+        best_c = int(0)
+        for c in range(1, wp.static(K)):
+            if acc[c] < best:
+                best = acc[c]
+                best_c = c
+        labels_out[b, i] = best_c
+        dist_out[b, i] = best
+
+    return _kmeans_assign_k
+
+
+@wp.kernel
+def _kmeans_transpose(
+    # in:
+    centres: wp.array3d(dtype=float),  # (nbatch, k, d)
+    # out:
+    centres_t_out: wp.array3d(dtype=float),  # (nbatch, d, k)
+):
+    b, c, j = wp.tid()
+    centres_t_out[b, j, c] = centres[b, c, j]

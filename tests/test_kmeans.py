@@ -13,18 +13,6 @@ def _arr(a, d, dtype=float):
     return wp.array(np.ascontiguousarray(a), dtype=dtype, device=d)
 
 
-def test_assign_kernel(device, rng):
-    x = rng.normal(size=(2, 40, 7)).astype(np.float32)
-    centres = rng.normal(size=(6, 4, 7)).astype(np.float32)  # 2 worlds x 3 restarts
-    labels = poison(wp.empty((6, 40), dtype=wp.int32, device=device))
-    dist = poison(wp.empty((6, 40), dtype=float, device=device))
-    wp.launch(kk._kmeans_assign, dim=(6, 40), inputs=[_arr(x, device), _arr(centres, device), 3],
-              outputs=[labels, dist], device=device)
-    want_l, want_d = ref.kmeans_assign(x, centres, 3)
-    np.testing.assert_array_equal(labels.numpy(), want_l)
-    np.testing.assert_allclose(dist.numpy(), want_d, rtol=1e-5)
-
-
 def test_accumulate_and_finalize_kernels(device, rng):
     x = rng.normal(size=(2, 50, 5)).astype(np.float32)
     labels = rng.integers(0, 3, size=(4, 50)).astype(np.int32)
@@ -112,3 +100,18 @@ def test_subgoal_is_most_cosine_similar_row(rng):
     idx = kmeans.cosine_argmax(x, cen)
     cos = (x[0] / np.linalg.norm(x[0], axis=1, keepdims=True)) @ (cen[0] / np.linalg.norm(cen[0], axis=1, keepdims=True)).T
     np.testing.assert_array_equal(idx[0], cos.argmax(0))
+
+
+@pytest.mark.parametrize("k", [1, 4, 10])
+def test_specialised_assign_and_transpose_kernels(device, rng, k):
+    x = rng.normal(size=(2, 33, 9)).astype(np.float32)
+    centres = rng.normal(size=(4, k, 9)).astype(np.float32)  # 2 worlds x 2 restarts
+    ct = poison(wp.empty((4, 9, k), dtype=float, device=device))
+    wp.launch(kk._kmeans_transpose, dim=(4, k, 9), inputs=[_arr(centres, device)], outputs=[ct], device=device)
+    np.testing.assert_array_equal(ct.numpy(), centres.transpose(0, 2, 1))
+    labels = poison(wp.empty((4, 33), dtype=wp.int32, device=device))
+    dist = poison(wp.empty((4, 33), dtype=float, device=device))
+    wp.launch(kk.assign_kernel(k), dim=(4, 33), inputs=[_arr(x, device), ct, 2], outputs=[labels, dist], device=device)
+    want_l, want_d = ref.kmeans_assign(x, centres, 2)
+    np.testing.assert_array_equal(labels.numpy(), want_l)
+    np.testing.assert_allclose(dist.numpy(), want_d, rtol=1e-5, atol=1e-6)

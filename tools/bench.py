@@ -27,7 +27,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warp_sro import device as _device  # noqa: E402
 from warp_sro import gridworld, kmeans, options, sr  # noqa: E402
-from warp_sro.kernels import kmeans as kk  # noqa: E402
 
 BYTES_PER_TD_ELEMENT = 12  # read psi[s', j], read psi[s, j], write psi[s, j] (float32)
 
@@ -113,10 +112,10 @@ def bench_kmeans_assign(x_np, k, nrestart, dev):
     centres = wp.array(x_np[:, rng.integers(0, n, k)].repeat(nrestart, axis=0), dtype=float, device=dev)
     labels = wp.zeros((nworld * nrestart, n), dtype=wp.int32, device=dev)
     dist = wp.zeros((nworld * nrestart, n), dtype=float, device=dev)
+    centres_t = wp.zeros((nworld * nrestart, d, k), dtype=float, device=dev)
 
-    def run():
-        wp.launch(kk._kmeans_assign, dim=(nworld * nrestart, n), inputs=[x, centres, nrestart],
-                  outputs=[labels, dist], device=dev)
+    def run():  # the assignment step of kmeans.lloyd_step (transpose + K-specialised kernel)
+        kmeans.assign(x, centres, centres_t, labels, dist, nrestart)
 
     t = timeit(run, dev)
     return nworld * nrestart * n / t  # point assignments per second (each k distances of length d)

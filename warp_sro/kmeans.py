@@ -80,14 +80,15 @@ def kmeans(x, k: int, config: KMeansConfig | None = None, seed: int = 0, device=
     counts = wp.zeros((nbatch, k), dtype=float, device=device)
     prev = None
     it = 0
+    centres_t = wp.zeros((nbatch, d, k), dtype=float, device=device)
     for it in range(1, config.iterations + 1):
-        lloyd_step(x, centres, labels, dist, sums, counts, R)
+        lloyd_step(x, centres, labels, dist, sums, counts, R, centres_t)
         if it % 5 == 0 or it == config.iterations:
             now = labels.numpy().copy()  # .numpy() is a view on the CPU
             if prev is not None and np.array_equal(now, prev):
                 break
             prev = now
-    wp.launch(_k._kmeans_assign, dim=(nbatch, n), inputs=[x, centres, R], outputs=[labels, dist], device=device)
+    assign(x, centres, centres_t, labels, dist, R)
     inertia = dist.numpy().astype(np.float64).sum(axis=1).reshape(nworld, R)
     best = inertia.argmin(axis=1)
     pick = np.arange(nworld) * R + best
@@ -96,12 +97,23 @@ def kmeans(x, k: int, config: KMeansConfig | None = None, seed: int = 0, device=
     return KMeansResult(lab, centres.numpy()[pick], inertia[np.arange(nworld), best], sizes, it)
 
 
-def lloyd_step(x, centres, labels, dist, sums, counts, nrestart: int):
+def assign(x, centres, centres_t, labels, dist, nrestart: int):
+    """labels, dist <- nearest centre of every point (the K-specialised kernel on a transposed
+    copy of the centres: each coordinate is read once for all K centres)."""
+    nbatch, k, d = centres.shape
+    wp.launch(_k._kmeans_transpose, dim=(nbatch, k, d), inputs=[centres], outputs=[centres_t], device=x.device)
+    wp.launch(_k.assign_kernel(k), dim=(nbatch, x.shape[1]), inputs=[x, centres_t, nrestart],
+              outputs=[labels, dist], device=x.device)
+
+
+def lloyd_step(x, centres, labels, dist, sums, counts, nrestart: int, centres_t=None):
     """One Lloyd iteration in place: assign every point, then move every centre to its mean."""
     nbatch, k, d = centres.shape
     n = x.shape[1]
     dev = x.device
-    wp.launch(_k._kmeans_assign, dim=(nbatch, n), inputs=[x, centres, nrestart], outputs=[labels, dist], device=dev)
+    if centres_t is None:
+        centres_t = wp.empty((nbatch, d, k), dtype=float, device=dev)
+    assign(x, centres, centres_t, labels, dist, nrestart)
     sums.zero_()
     counts.zero_()
     wp.launch(_k._kmeans_accumulate, dim=(nbatch, n, d), inputs=[x, labels, nrestart], outputs=[sums, counts], device=dev)
