@@ -103,11 +103,15 @@ def _kmeans_accumulate(
     sums: wp.array3d(dtype=float),  # (nbatch, k, d)
     counts: wp.array2d(dtype=float),  # (nbatch, k)
 ):
-    b, i, j = wp.tid()
-    c = labels[b, i]
-    wp.atomic_add(sums, b, c, j, x[b // nrestart, i, j])
-    if j == 0:
-        wp.atomic_add(counts, b, c, 1.0)
+    # Thread (batch, coordinate j) owns column j of the sums: no atomics, a fixed order, so the
+    # result is the same on every device and every run.
+    b, j = wp.tid()
+    w = b // nrestart
+    for i in range(x.shape[1]):
+        c = labels[b, i]
+        sums[b, c, j] = sums[b, c, j] + x[w, i, j]
+        if j == 0:
+            counts[b, c] = counts[b, c] + 1.0
 
 
 @wp.kernel

@@ -20,7 +20,7 @@ def test_accumulate_and_finalize_kernels(device, rng):
     centres0 = rng.normal(size=(4, 3, 5)).astype(np.float32)
     sums = wp.zeros((4, 3, 5), dtype=float, device=device)
     counts = wp.zeros((4, 3), dtype=float, device=device)
-    wp.launch(kk._kmeans_accumulate, dim=(4, 50, 5), inputs=[_arr(x, device), _arr(labels, device, wp.int32), 2],
+    wp.launch(kk._kmeans_accumulate, dim=(4, 5), inputs=[_arr(x, device), _arr(labels, device, wp.int32), 2],
               outputs=[sums, counts], device=device)
     centres = _arr(centres0, device)
     wp.launch(kk._kmeans_finalize, dim=(4, 3, 5), inputs=[sums, counts], outputs=[centres], device=device)

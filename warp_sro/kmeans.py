@@ -116,7 +116,7 @@ def lloyd_step(x, centres, labels, dist, sums, counts, nrestart: int, centres_t=
     assign(x, centres, centres_t, labels, dist, nrestart)
     sums.zero_()
     counts.zero_()
-    wp.launch(_k._kmeans_accumulate, dim=(nbatch, n, d), inputs=[x, labels, nrestart], outputs=[sums, counts], device=dev)
+    wp.launch(_k._kmeans_accumulate, dim=(nbatch, d), inputs=[x, labels, nrestart], outputs=[sums, counts], device=dev)
     wp.launch(_k._kmeans_finalize, dim=(nbatch, k, d), inputs=[sums, counts], outputs=[centres], device=dev)
 
 
