@@ -311,12 +311,9 @@ def _final(world, sr, config, km_cfg, opt_cfg, seed, dev, learn_final, steps, it
     return Result(sr_np, l1, reached.sum(axis=1), sg, opts, steps, n, iterations)
 
 
-def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = None, nworld: int = 5,
-                           seed: int = 0, device=None, start: int | None = None,
-                           kmeans_config: KMeansConfig | None = None, option_config: OptionConfig | None = None,
-                           learn_final: bool = True, on_iteration=None) -> Result:
-    """Algorithm 1 for ``nworld`` independent worlds at once; ``on_iteration(i, Iteration)``
-    after each round."""
+def _setup(world: GridWorld, config, option_config, nworld: int, device, start):
+    """What Algorithm 1 and the plain baseline both start from: validated settings, the device,
+    the start state, the transition table, the start of every world and an empty SR."""
     config = config or IncrementalConfig()
     config.validate()
     dev = _device.get(device)
@@ -324,8 +321,18 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
     start = world.bottom_left() if start is None else int(start)
     table = world.device_table(dev)
     start_d = wp.full(nworld, start, dtype=wp.int32, device=dev)
-    rng = init_rng(seed, (nworld, config.episodes), dev)
     sr = wp.zeros((nworld, world.nstate, world.nstate), dtype=float, device=dev)
+    return config, dev, opt_cfg, start, table, start_d, sr
+
+
+def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = None, nworld: int = 5,
+                           seed: int = 0, device=None, start: int | None = None,
+                           kmeans_config: KMeansConfig | None = None, option_config: OptionConfig | None = None,
+                           learn_final: bool = True, on_iteration=None) -> Result:
+    """Algorithm 1 for ``nworld`` independent worlds at once; ``on_iteration(i, Iteration)``
+    after each round."""
+    config, dev, opt_cfg, start, table, start_d, sr = _setup(world, config, option_config, nworld, device, start)
+    rng = init_rng(seed, (nworld, config.episodes), dev)
     options = None
     steps = 0
     iterations = []
@@ -365,14 +372,7 @@ def plain_sr_options(world: GridWorld, budget: int, config: IncrementalConfig | 
     """Plain SR-options in the finite-horizon task: the uniform random walk from ``start`` in
     episodes of ``config.horizon`` steps, ceil(budget / horizon) episodes per world, the SR by TD(0)
     on every step; then k-means++ on the reached states and k options."""
-    config = config or IncrementalConfig()
-    config.validate()
-    dev = _device.get(device)
-    opt_cfg = _option_config(config, option_config)
-    start = world.bottom_left() if start is None else int(start)
-    table = world.device_table(dev)
-    start_d = wp.full(nworld, start, dtype=wp.int32, device=dev)
-    sr = wp.zeros((nworld, world.nstate, world.nstate), dtype=float, device=dev)
+    config, dev, opt_cfg, start, table, start_d, sr = _setup(world, config, option_config, nworld, device, start)
     total = -(-int(budget) // config.horizon)
     done = 0
     c = 0
