@@ -132,6 +132,33 @@ def test_smooth_trajectory_matches_reference_within_1e4(device, ref):
     np.testing.assert_allclose(grip, ref_grip, atol=1e-4)
 
 
+def test_kinematic_callback_equals_full_forward(device, rng):
+    """The step callback recomputes only kinematics, com_pos and com_vel where FetchReach-v4 calls
+    mj_forward: trajectory and observations must equal those with mujoco_warp.forward, through
+    aggressive actions and an auto-reset (episodes of 6 steps)."""
+    from warp_sro.kernels import fetch as _k
+
+    class FullForward(FetchReachVec):
+        def _callback(self):
+            wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.spec], outputs=[self.d.qpos], device=self.device)
+            self._mjw.forward(self.m, self.d)
+
+    actions = rng.uniform(-1, 1, (8, NWORLD, 4)).astype(np.float32)
+    runs = []
+    for cls in (FetchReachVec, FullForward):
+        env = cls(NWORLD, device, seed=0)
+        env.set_episode_length(6)
+        out = []
+        for a in actions:
+            obs, reward, _, truncated, info = env.step(torch.as_tensor(a))
+            out.append(np.concatenate([info["final_obs"]["observation"].cpu().numpy(), obs["observation"].cpu().numpy(),
+                                       env.d.qpos.numpy(), env.d.qvel.numpy()], axis=1))
+        assert truncated.cpu().numpy().sum() == 0 and env.elapsed.cpu().numpy()[0] == 2  # reset at step 6
+        runs.append(np.array(out))
+    assert np.abs(runs[0][1:] - runs[0][:-1]).max() > 1e-3  # the arm moved
+    np.testing.assert_allclose(runs[0], runs[1], atol=1e-6)
+
+
 def test_tensors_alias_warp_arrays_and_start_bank(device, rng):
     env = FetchReachVec(NWORLD, device, seed=0)
     obs, _ = env.reset(seed=1)

@@ -41,9 +41,36 @@ def _sync(env):
         torch.cuda.synchronize()
 
 
+def _graph(env, fn):
+    """``fn`` captured once as a CUDA graph (a plain call on the CPU)."""
+    if not env.device.is_cuda:
+        return fn
+    with wp.ScopedDevice(env.device), wp.ScopedCapture() as cap:
+        fn()
+    return lambda: wp.capture_launch(cap.graph)
+
+
+def _solver_stats(env, advance, steps=10):
+    """Solver iterations of the last substep of each env step, the mean over worlds and the maximum
+    (on CUDA the solver loops until every world has converged, so the maximum sets the cost), and
+    the mean constraint rows per world."""
+    niter = np.stack([env.d.solver_niter.numpy() for _ in range(steps) if advance() or True])
+    nefc = env.d.nefc.numpy()
+    return {"mean": float(niter.mean()), "max_mean_over_steps": float(niter.max(axis=1).mean())}, float(nefc.mean())
+
+
 def bench_env(n, device, steps):
+    """Three measures on the same worlds:
+    - ours: ``env.step`` (torch action copy + one graph of mocap, 20 physics steps, callback,
+      observe, reset), wall clock;
+    - bare, same states: the same env loop split into three graphs (mocap | 20 x mujoco_warp.step |
+      callback + observe + reset), the physics graph timed alone by device events (CUDA) or the
+      clock (CPU): bare ``mujoco_warp.step`` throughput on exactly the states the env visits;
+    - bare, at rest: 20 x mujoco_warp.step with the mocap left where it is (the arm settles, and the
+      solver converges in fewer iterations: a lighter workload, reported for comparison).
+    """
     env = FetchReachVec(n, device, seed=0)
-    dev = env.action.device
+    dev, cuda = env.action.device, env.device.is_cuda
     g = torch.Generator(device=dev).manual_seed(0)
     acts = [torch.rand((n, 4), generator=g, device=dev) * 2 - 1 for _ in range(8)]
     for i in range(3):  # eager step (compiles), then graph capture on CUDA
@@ -54,30 +81,54 @@ def bench_env(n, device, steps):
         env.step(acts[i % 8])
     _sync(env)
     ours = steps * n / (time.perf_counter() - t)
-    # bare mujoco_warp.step: the same 20 substeps on the same data, captured once
-    graph = None
-    if env.device.is_cuda:
-        with wp.ScopedDevice(env.device):
-            with wp.ScopedCapture() as cap:
-                env.physics_step()
-        graph = cap.graph
+    niter_env, nefc_env = _solver_stats(env, lambda: env.step(acts[0]))
 
-    def bare():
-        if graph is not None:
-            wp.capture_launch(graph)
-        else:
-            with wp.ScopedDevice(env.device):
-                env.physics_step()
+    # bare mujoco_warp.step on the states the env visits
+    wacts = [wp.from_torch(a.contiguous()) for a in acts]
+    stages = [_graph(env, f) for f in (env._set_mocap, env.physics_step, env._after_physics)]
+    clock = np.zeros(3)
+    with wp.ScopedDevice(env.device):
+        if cuda:
+            ev = [[wp.Event(enable_timing=True) for _ in range(4)] for _ in range(steps)]
+        for i in range(steps + 2):
+            wp.copy(env._action, wacts[i % 8])
+            if i < 2:  # warm-up
+                for f in stages:
+                    f()
+                continue
+            for j, f in enumerate(stages):
+                if cuda:
+                    wp.record_event(ev[i - 2][j])
+                else:
+                    t0 = time.perf_counter()
+                f()
+                if not cuda:
+                    clock[j] += time.perf_counter() - t0
+            if cuda:
+                wp.record_event(ev[i - 2][3])
+        _sync(env)
+        if cuda:
+            clock = np.array([[wp.get_event_elapsed_time(e[j], e[j + 1]) for j in range(3)] for e in ev]).sum(0) / 1e3
+    bare_same = steps * n / clock[1]
 
+    # bare mujoco_warp.step at rest
+    bare = _graph(env, env.physics_step)
     bare()
     _sync(env)
     t = time.perf_counter()
     for _ in range(steps):
         bare()
     _sync(env)
-    bare_sps = steps * n / (time.perf_counter() - t)
-    return env, {"worlds": n, "env_steps_per_s": ours, "bare_env_steps_per_s": bare_sps,
-                 "bare_physics_steps_per_s": bare_sps * env.config.n_substeps, "ratio": ours / bare_sps}
+    bare_rest = steps * n / (time.perf_counter() - t)
+    niter_rest, nefc_rest = _solver_stats(env, bare)
+    return env, {"worlds": n, "env_steps_per_s": ours,
+                 "bare_env_steps_per_s": bare_same, "bare_physics_steps_per_s": bare_same * env.config.n_substeps,
+                 "ratio": ours / bare_same,
+                 "split_s_per_step": {"mocap": clock[0] / steps, "physics": clock[1] / steps, "callback_observe_reset": clock[2] / steps},
+                 "physics_share_of_split": clock[1] / clock.sum(),
+                 "solver_iterations": {"env": niter_env, "at_rest": niter_rest},
+                 "constraint_rows": {"env": nefc_env, "at_rest": nefc_rest},
+                 "bare_at_rest_env_steps_per_s": bare_rest, "ratio_to_at_rest": ours / bare_rest}
 
 
 def bench_ppo(env, iterations, rollout):
@@ -123,7 +174,8 @@ def main(argv=None):
     for n in worlds:
         env, row = bench_env(n, a.device, steps)
         rows.append(row)
-        print(f"worlds {n}: env {row['env_steps_per_s']:.4g} /s, bare {row['bare_env_steps_per_s']:.4g} /s", file=sys.stderr)
+        print(f"worlds {n}: env {row['env_steps_per_s']:.4g} /s, bare {row['bare_env_steps_per_s']:.4g} /s, "
+              f"at rest {row['bare_at_rest_env_steps_per_s']:.4g} /s", file=sys.stderr, flush=True)
     ppo_row = bench_ppo(env, a.ppo_iterations, a.ppo_rollout)
     gym_row = bench_gym(a.gym_steps)
     out = {"device": a.device, "device_name": str(wp.get_device(a.device).name), "env": rows, "ppo": ppo_row,
@@ -132,9 +184,13 @@ def main(argv=None):
     with open(path, "w") as f:
         json.dump(out, f, indent=2)
     print(f"\nFetch-Reach env steps/s on {a.device} ({out['device_name']}); JSON: {path}")
-    print(f"{'worlds':>8} {'ours':>12} {'bare step':>12} {'ours/bare':>10}")
+    print("bare = 20 x mujoco_warp.step on the states the env visits; at rest = with the mocap left in place;\n"
+          "max iters = solver iterations of the slowest world, last substep, mean over 10 env steps")
+    print(f"{'worlds':>8} {'ours':>11} {'bare':>11} {'ours/bare':>9} {'at rest':>11} {'ours/rest':>9} {'max iters env/rest':>19}")
     for r in rows:
-        print(f"{r['worlds']:>8} {r['env_steps_per_s']:>12.4g} {r['bare_env_steps_per_s']:>12.4g} {r['ratio']:>10.1%}")
+        it = r["solver_iterations"]
+        print(f"{r['worlds']:>8} {r['env_steps_per_s']:>11.4g} {r['bare_env_steps_per_s']:>11.4g} {r['ratio']:>9.1%} "
+              f"{r['bare_at_rest_env_steps_per_s']:>11.4g} {r['ratio_to_at_rest']:>9.1%} {it['env']['max_mean_over_steps']:>7.1f}/{it['at_rest']['max_mean_over_steps']:<7.1f}")
     s = ppo_row["per_iteration_s"]
     print(f"PPO iteration ({ppo_row['worlds']} worlds x {ppo_row['rollout_steps']} steps): {ppo_row['iteration_s']:.3f} s = "
           f"simulation {s['simulation']:.3f} + networks {s['networks']:.3f} + host copies {s['host']:.4f}")

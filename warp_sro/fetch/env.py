@@ -2,10 +2,11 @@
 
 Per env step (one CUDA graph on GPUs): the mocap kernel sets every world's mocap target to its
 welded gripper body + 0.05 * clip(a[:3]) with a fixed orientation; ``mujoco_warp.step`` runs 20
-times; the finger joints are put back to 0 and ``mujoco_warp.forward`` recomputes kinematics
-(FetchReach-v4's ``_step_callback``); the observe kernel writes observation, reward, success and the
-episode clock; worlds at 50 steps are reset in place (same-step auto reset: ``info["final_obs"]``
-holds the last observation of the finished episode).
+times; the finger joints are put back to 0 and the kinematics are recomputed (FetchReach-v4's
+``_step_callback``, which calls ``mj_forward``: see :meth:`FetchReachVec._callback`); the observe
+kernel writes observation, reward, success and the episode clock; worlds at 50 steps are reset in
+place (same-step auto reset: ``info["final_obs"]`` holds the last observation of the finished
+episode).
 
 Every returned tensor is a torch view of a Warp array (``wp.to_torch``, no copy) and is overwritten
 by the next ``step``; clone what you keep.
@@ -318,16 +319,32 @@ class FetchReachVec(_Base):
         ts.wait_stream(tws)  # torch's stream waits for the step before reading its outputs
 
     def _step_body(self):
-        m, d, spec, dev, mjw = self.m, self.d, self.spec, self.device, self._mjw
-        wp.launch(_k._fetch_set_mocap, dim=self.nworld, inputs=[spec, self._action, self._welded],
-                  outputs=[d.mocap_pos, d.mocap_quat], device=dev)
-        for _ in range(self.config.n_substeps):
-            mjw.step(m, d)
-        # FetchReach-v4 _step_callback: fingers back to 0, then forward
-        wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[spec], outputs=[d.qpos], device=dev)
-        mjw.forward(m, d)
+        self._set_mocap()
+        self.physics_step()
+        self._after_physics()
+
+    def _set_mocap(self):
+        d = self.d
+        wp.launch(_k._fetch_set_mocap, dim=self.nworld, inputs=[self.spec, self._action, self._welded],
+                  outputs=[d.mocap_pos, d.mocap_quat], device=self.device)
+
+    def _after_physics(self):
+        self._callback()
         self._observe(count_step=1)
         self._reset(self._truncated)
+
+    def _callback(self):
+        """FetchReach-v4's ``_step_callback``: finger joints back to 0, then ``mj_forward``. The
+        observation reads only positions and velocities (site_xpos, xpos, subtree_com, cvel), and
+        the next ``mujoco_warp.step`` recomputes everything else from qpos/qvel/qacc_warmstart (which
+        forward does not write), so the kinematic stages of forward give the same trajectory and
+        observation as the whole of it (collision, constraints and solver skipped: tested against
+        MuJoCo C in tests/test_fetch_env.py)."""
+        m, d, mjw = self.m, self.d, self._mjw
+        wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.spec], outputs=[d.qpos], device=self.device)
+        mjw.kinematics(m, d)  # xpos, xquat, xipos, site_xpos
+        mjw.com_pos(m, d)  # subtree_com, cdof
+        mjw.com_vel(m, d)  # cvel
 
     def physics_step(self):
         """Only the physics of one env step (20 ``mujoco_warp.step``), for benchmarks."""
