@@ -1,4 +1,7 @@
-"""Successor features, sub-goals and PPO of the fetch stage against NumPy references (no physics)."""
+"""Successor features, sub-goals and PPO of the fetch stage against NumPy references, and one tiny
+`warp-sro fetch` run end to end."""
+
+import json
 
 import numpy as np
 import pytest
@@ -150,6 +153,9 @@ class _FakeSF:
     def psi(self, obs):
         return 10.0 * obs[:, :3]
 
+    def phi(self, obs):
+        return obs[:, :3]
+
 
 def test_subgoals_cluster_separable_psi(rng):
     centres = np.array([[1.2, 0.6, 0.4], [1.5, 0.9, 0.4], [1.3, 0.7, 0.7]])
@@ -165,3 +171,58 @@ def test_subgoals_cluster_separable_psi(rng):
         assert len(set(members.tolist())) == 1
         np.testing.assert_allclose(g.ee_centres[c], centres[members[0]], atol=0.005)
         np.testing.assert_allclose(g.psi_centres[c], 10 * g.ee_centres[c], atol=1e-3)
+
+
+def test_reward_peaks_find_the_argmax_of_the_potential(rng):
+    from warp_sro.fetch.subgoals import reward_peaks
+
+    phi = rng.normal(size=(50, 4))
+    centres = rng.normal(size=(3, 4))
+    ee = rng.normal(size=(50, 3))
+    peak_ee, peak = reward_peaks(phi, centres, ee)
+    for g in range(3):
+        u = [float(phi[i] @ centres[g]) for i in range(50)]  # U_g(s) = psi_g . phi(s), state by state
+        assert peak[g] == pytest.approx(max(u))
+        np.testing.assert_array_equal(peak_ee[g], ee[int(np.argmax(u))])
+
+
+def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
+    """A tiny `warp-sro fetch` run on the CPU: every promised file, a summary whose confusion table
+    counts every roll-out, and sf.pt / options.pt that load back (on the CPU) into the same networks."""
+    pytest.importorskip("mujoco_warp")
+    from warp_sro.cli import main
+    from warp_sro.fetch.cli import load_run, save_options, save_sf
+
+    out = tmp_path / "fetch"
+    argv = ["fetch", "--worlds", "10", "--k", "2", "--sf-steps", "6", "--sf-updates", "60", "--psi-samples", "40",
+            "--ppo-steps", "50", "--horizon", "5", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    for name in ("config.json", "sf.pt", "options.pt", "clusters.png", "option_trajectories.png", "summary.json", "run.rrd"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    confusion = np.array(summary["confusion_options_x_end_cluster"])
+    assert confusion.shape == (2, 2) and confusion.sum() == 10  # every world's roll-out, one option each
+    assert sum(summary["cluster_sizes"]) == 40
+    assert all(o["reward_peak_nearest_centre"] in (0, 1) for o in summary["options"])
+    _, policy, reward = load_run(out)
+    assert reward.centres.shape == (2, 10) and policy.k == 2
+    # save -> load gives the same networks (weights saved on the CPU)
+    sfc, pc = sfm.SFConfig(feature_dim=6, hidden=16, phi_kind="soft", phi_inputs="all"), ppo.PPOConfig(hidden=8)
+    torch.manual_seed(0)
+    sf = sfm.SuccessorFeatures(10, 6, 16, "soft", None)
+    sf.set_normaliser(torch.randn(50, 10) * 0.2 + 1.0)
+    policy = ppo.OptionPolicy(sf.obs_mean, sf.obs_std, 3, pc.hidden, pc.init_log_std)
+    reward = ppo.OptionReward(sf, torch.randn(3, 6).numpy(), scale=[0.5, 1.0, 2.0])
+    save_sf(out / "sf.pt", sf, sfc)
+    save_options(out / "options.pt", policy, pc, reward)
+    sf2, policy2, reward2 = load_run(out)
+    obs, nxt = torch.randn(7, 10) * 0.2 + 1.0, torch.randn(7, 10) * 0.2 + 1.0
+    option = torch.tensor([0, 1, 2, 0, 1, 2, 0])
+    with torch.no_grad():
+        torch.testing.assert_close(sf2.psi(obs), sf.psi(obs), rtol=0, atol=0)
+        torch.testing.assert_close(reward2(obs, nxt, option), reward(obs, nxt, option), rtol=0, atol=0)
+        torch.testing.assert_close(policy2.dist(obs, option).mean, policy.dist(obs, option).mean, rtol=0, atol=0)
+        torch.testing.assert_close(policy2.value(obs, option), policy.value(obs, option), rtol=0, atol=0)
+    with pytest.raises(FileNotFoundError, match="finished `warp-sro fetch` run"):
+        load_run(tmp_path)
+    assert main(argv) == 2  # the folder holds a run: --force is needed to overwrite it

@@ -108,7 +108,7 @@ def run(args):
                        target_update=cfg.sf_target_update, phi_kind=cfg.phi, aggregation_weight=cfg.aggregation_weight,
                        phi_inputs=cfg.phi_inputs)
     sf, sf_hist = sfm.train_sf(data, sfc, cfg.seed, log_sf, progress)
-    torch.save({"state_dict": sf.state_dict(), "config": dataclasses.asdict(sfc)}, out / "sf.pt")
+    save_sf(out / "sf.pt", sf, sfc)
 
     # 2. sub-goals: k-means on psi
     goals = sg.find_subgoals(sf, data["obs"], cfg.k, cfg.psi_samples, cfg.seed)
@@ -117,6 +117,8 @@ def run(args):
         recording.points3d(rec.FETCH_CLUSTERS, goals.ee, colors=rec.colour(goals.labels), static=True)
         recording.points3d(f"{rec.FETCH_CLUSTERS}/centres", goals.ee_centres, colors=rec.colour(np.arange(cfg.k)),
                            radii=0.02, static=True)
+        recording.points3d(f"{rec.FETCH_CLUSTERS}/reward_peaks", goals.reward_peak_ee,
+                           colors=rec.colour(np.arange(cfg.k)), radii=0.012, static=True)
 
     # 3. option policies by PPO from random start states (states of the random-policy data)
     pc = ppo.PPOConfig(horizon=cfg.horizon, rollout=cfg.horizon, reward_scale=cfg.reward_scale)
@@ -144,8 +146,7 @@ def run(args):
     t_ppo = time.perf_counter()
     hist = ppo.train_options(env, policy, reward, pc, iterations, cfg.seed, log_ppo, progress)
     ppo_s = time.perf_counter() - t_ppo
-    torch.save({"state_dict": policy.state_dict(), "config": dataclasses.asdict(pc), "k": cfg.k,
-                "psi_centres": goals.psi_centres, "reward_scale": reward.scale.cpu().numpy()}, out / "options.pt")
+    save_options(out / "options.pt", policy, pc, reward)
 
     # 4. roll every option out from random starts; where do they end?
     option, traj, final = ppo.rollout_options(env, policy, cfg.horizon, cfg.seed + 2)
@@ -164,6 +165,50 @@ def run(args):
     if not args.quiet:
         print_summary(summary)
     return summary
+
+
+def _cpu_state(module) -> dict:
+    """A module's state dict on the CPU, so that a GPU run's weights load on any machine."""
+    return {k: v.detach().cpu() for k, v in module.state_dict().items()}
+
+
+def save_sf(path, sf, sfc):
+    import torch
+
+    torch.save({"state_dict": _cpu_state(sf), "config": dataclasses.asdict(sfc)}, path)
+
+
+def save_options(path, policy, pc, reward):
+    import torch
+
+    torch.save({"state_dict": _cpu_state(policy), "config": dataclasses.asdict(pc), "k": policy.k,
+                "psi_centres": reward.centres.cpu().numpy(), "reward_scale": reward.scale.cpu().numpy()}, path)
+
+
+def load_run(run_dir, device="cpu"):
+    """The trained networks of a ``warp-sro fetch`` run folder: (sf, policy, reward), with
+    ``reward`` the frozen option reward psi_g . (phi(s') - phi(s)) (clipped and scaled as trained)."""
+    import pathlib
+
+    import torch
+
+    from warp_sro.fetch import ppo, sf as sfm
+
+    run_dir = pathlib.Path(run_dir)
+    for name in ("sf.pt", "options.pt"):
+        if not (run_dir / name).exists():
+            raise FileNotFoundError(f"{run_dir / name} not found: is {run_dir} a finished `warp-sro fetch` run folder?")
+    s = torch.load(run_dir / "sf.pt", map_location="cpu", weights_only=False)
+    c = sfm.SFConfig(**s["config"])
+    obs_dim = s["state_dict"]["obs_mean"].shape[0]
+    sf = sfm.SuccessorFeatures(obs_dim, c.feature_dim, c.hidden, c.phi_kind, sfm.INPUTS[c.phi_inputs])
+    sf.load_state_dict(s["state_dict"])
+    o = torch.load(run_dir / "options.pt", map_location="cpu", weights_only=False)
+    pc = ppo.PPOConfig(**o["config"])
+    policy = ppo.OptionPolicy(torch.zeros(obs_dim), torch.ones(obs_dim), o["k"], pc.hidden, pc.init_log_std)
+    policy.load_state_dict(o["state_dict"])
+    sf, policy = sf.to(device).eval(), policy.to(device).eval()
+    return sf, policy, ppo.OptionReward(sf, o["psi_centres"], o["reward_scale"])
 
 
 def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo_s) -> dict:
@@ -192,6 +237,8 @@ def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo
             "mean_distance_to_own_centre": float(d_all[o]),
             "fraction_ending_in_own_cluster_psi": float(confusion[o, o] / max(confusion[o].sum(), 1)),
             "fraction_ending_nearest_own_centre_ee": float(confusion_ee[o, o] / max(confusion_ee[o].sum(), 1)),
+            "reward_peak_ee": goals.reward_peak_ee[o],
+            "reward_peak_nearest_centre": int(np.argmin(np.linalg.norm(goals.ee_centres - goals.reward_peak_ee[o], axis=1))),
         })
     t = hist["timing"]
     return {
@@ -208,6 +255,7 @@ def summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo
         "options_mostly_in_own_cluster_psi": int(sum(int(np.argmax(confusion[o]) == o) for o in range(k))),
         "options_mostly_nearest_own_centre_ee": int(sum(int(np.argmax(confusion_ee[o]) == o) for o in range(k))),
         "options_nearest_own_centre": int(sum(o["nearest_centre"] == o["option"] for o in options)),
+        "options_whose_reward_peaks_nearest_own_centre": int(sum(o["reward_peak_nearest_centre"] == o["option"] for o in options)),
         "ppo_reward_first_last": [hist["reward"][0], hist["reward"][-1]],
         "ppo_time_split_s": t,
         "env_steps_per_s_random_policy": env_sps,
@@ -227,6 +275,9 @@ def print_summary(s: dict):
               f"mean final position to own centre {s['options'][o]['distance_to_own_centre']:.3f} m")
     print(f"options mostly in their own cluster: {s['options_mostly_in_own_cluster_psi']} of {len(ce)} by psi, "
           f"{s['options_mostly_nearest_own_centre_ee']} by position")
+    print(f"options whose reward potential psi_g . phi peaks nearest their own centre: "
+          f"{s['options_whose_reward_peaks_nearest_own_centre']} of {len(ce)} "
+          f"(peaks nearest centres {[o['reward_peak_nearest_centre'] for o in s['options']]})")
     print(f"PPO time split (s): {', '.join(f'{k} {v:.2f}' for k, v in s['ppo_time_split_s'].items())}")
 
 
@@ -249,7 +300,11 @@ def plot_clusters(path, goals):
     cols = rec.colour(goals.labels) / 255.0
     ax.scatter(goals.ee[:, 0], goals.ee[:, 1], goals.ee[:, 2], c=cols, s=3, alpha=0.6)
     c = goals.ee_centres
-    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=rec.colour(np.arange(len(c))) / 255.0, s=120, marker="*", edgecolors="k")
+    kc = rec.colour(np.arange(len(c))) / 255.0
+    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=kc, s=120, marker="*", edgecolors="k", label="cluster centre")
+    p = goals.reward_peak_ee
+    ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=kc, s=70, marker="X", edgecolors="k", label="peak of psi_g . phi")
+    ax.legend(loc="upper left", fontsize=7)
     ax.set_title("End-effector positions coloured by psi cluster (Figure 7)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -15,7 +15,9 @@ from warp_sro.kmeans import KMeansConfig, kmeans
 class FetchSubgoals:
     """psi_centres (k, d): the sub-goals in psi space; labels (n,): cluster of every sampled state;
     ee (n, 3): the end-effector position of every sampled state; ee_centres (k, 3): mean
-    end-effector position per cluster; sizes (k,); inertia."""
+    end-effector position per cluster; sizes (k,); inertia; reward_peak_ee (k, 3): for each option,
+    the end-effector position of the sampled state where its reward potential peaks (see
+    :func:`reward_peaks`)."""
 
     psi_centres: np.ndarray
     labels: np.ndarray
@@ -23,6 +25,7 @@ class FetchSubgoals:
     ee_centres: np.ndarray
     sizes: np.ndarray
     inertia: float
+    reward_peak_ee: np.ndarray
 
 
 @torch.no_grad()
@@ -40,7 +43,17 @@ def find_subgoals(sf, obs: torch.Tensor, k: int = 5, samples: int = 4096, seed: 
     labels = res.labels[0]
     ee = o[:, :3].cpu().numpy().astype(np.float64)
     ee_centres = np.stack([ee[labels == c].mean(0) if (labels == c).any() else np.full(3, np.nan) for c in range(k)])
-    return FetchSubgoals(res.centres[0], labels, ee, ee_centres, res.sizes[0], float(res.inertia[0]))
+    peak_ee, _ = reward_peaks(sf.phi(o).float().cpu().numpy(), res.centres[0], ee)
+    return FetchSubgoals(res.centres[0], labels, ee, ee_centres, res.sizes[0], float(res.inertia[0]), peak_ee)
+
+
+def reward_peaks(phi: np.ndarray, psi_centres: np.ndarray, ee: np.ndarray):
+    """Where each option's reward leads. The option reward r = psi_g . (phi(s') - phi(s)) sums along
+    a trajectory to the gain of the potential U_g(s) = psi_g . phi(s), so an option run long enough
+    heads for the states where U_g peaks. Returns, over the sampled states (phi (n, d), ee (n, 3)),
+    the end-effector position of the argmax of U_g for every option (k, 3) and the peak values (k,)."""
+    potential = np.asarray(phi) @ np.asarray(psi_centres).T  # (n, k): U_g(s)
+    return np.asarray(ee)[potential.argmax(0)], potential.max(0)
 
 
 def assign(psi: np.ndarray, centres: np.ndarray) -> np.ndarray:
