@@ -73,47 +73,48 @@ def bench_env(n, device, steps):
     dev, cuda = env.action.device, env.device.is_cuda
     g = torch.Generator(device=dev).manual_seed(0)
     acts = [torch.rand((n, 4), generator=g, device=dev) * 2 - 1 for _ in range(8)]
-    for i in range(3):  # eager step (compiles), then graph capture on CUDA
+    wacts = [wp.from_torch(a.contiguous()) for a in acts]
+    for i in range(3):  # warm-up: eager step (compiles), then the env's graph capture on CUDA
         env.step(acts[i % 8])
+    stages = [_graph(env, f) for f in (env._set_mocap, env.physics_step, env._after_physics)]
+    bare = _graph(env, env.physics_step)
+    for f in stages + [bare]:
+        f()
+    # Both timed loops start from the reset state and apply the same actions: the same trajectory.
+    # (reset() without a seed keeps the captured graph; goals do not affect the physics.)
+    env.reset()
     _sync(env)
     t = time.perf_counter()
     for i in range(steps):
         env.step(acts[i % 8])
     _sync(env)
     ours = steps * n / (time.perf_counter() - t)
-    niter_env, nefc_env = _solver_stats(env, lambda: env.step(acts[0]))
 
-    # bare mujoco_warp.step on the states the env visits
-    wacts = [wp.from_torch(a.contiguous()) for a in acts]
-    stages = [_graph(env, f) for f in (env._set_mocap, env.physics_step, env._after_physics)]
+    env.reset()
     clock = np.zeros(3)
     with wp.ScopedDevice(env.device):
-        if cuda:
-            ev = [[wp.Event(enable_timing=True) for _ in range(4)] for _ in range(steps)]
-        for i in range(steps + 2):
+        ev = [[wp.Event(enable_timing=True) for _ in range(4)] for _ in range(steps)] if cuda else None
+        for i in range(steps):
             wp.copy(env._action, wacts[i % 8])
-            if i < 2:  # warm-up
-                for f in stages:
-                    f()
-                continue
             for j, f in enumerate(stages):
                 if cuda:
-                    wp.record_event(ev[i - 2][j])
+                    wp.record_event(ev[i][j])
                 else:
                     t0 = time.perf_counter()
                 f()
                 if not cuda:
                     clock[j] += time.perf_counter() - t0
             if cuda:
-                wp.record_event(ev[i - 2][3])
+                wp.record_event(ev[i][3])
         _sync(env)
         if cuda:
             clock = np.array([[wp.get_event_elapsed_time(e[j], e[j + 1]) for j in range(3)] for e in ev]).sum(0) / 1e3
     bare_same = steps * n / clock[1]
+    env.reset()
+    niter_env, nefc_env = _solver_stats(env, lambda: env.step(acts[0]))
 
-    # bare mujoco_warp.step at rest
-    bare = _graph(env, env.physics_step)
-    bare()
+    # bare mujoco_warp.step at rest: from the reset state, mocap left at its initial target
+    env.reset()
     _sync(env)
     t = time.perf_counter()
     for _ in range(steps):

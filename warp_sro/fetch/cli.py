@@ -1,8 +1,10 @@
 """``warp-sro fetch``: Deep Successor Options on batched Fetch-Reach (paper Section 4.6, Figure 7).
 
 random-policy transitions -> successor features (TD) -> k-means on psi -> PPO option policies ->
-roll-outs, figures, summary. The defaults finish in a few minutes on a 2-core CPU; a GPU run:
-``warp-sro fetch --device cuda --worlds 8192 --sf-steps 500 --sf-updates 20000 --ppo-steps 20000000``.
+roll-outs, figures, summary. The defaults finish in about 3.5 minutes on a 2-core CPU. A large GPU run,
+``warp-sro fetch --device cuda --worlds 8192 --sf-steps 500 --sf-updates 20000 --ppo-steps 20000000``,
+takes about 4 minutes on an H100; seed 0 gave 3 of 5 options ending in their own cluster (README,
+"Where each option's reward leads": summary.json's reward peaks tell which options the reward misleads).
 """
 
 from __future__ import annotations
