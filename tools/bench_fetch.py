@@ -1,7 +1,9 @@
-"""Fetch-Reach throughput: our batched env (physics + obs/reward/reset kernels, one CUDA graph per
-env step on GPUs) against bare ``mujoco_warp.step`` (20 substeps, CUDA-graph captured) on the same
-worlds in the same run; the PPO iteration time split; gymnasium-robotics FetchReach-v4 (one
-process, CPU, under ``python -O``) as a peer. Compilation is kept out of the timings (warm-up first).
+"""Fetch-Reach throughput. On the same worlds in the same run: our batched env (physics + mocap,
+callback, observation/reward/reset kernels; one CUDA graph per env step on GPUs), bare
+``mujoco_warp.step`` on exactly the states the env visits, and bare ``mujoco_warp.step`` with the arm
+at rest; the solver iterations behind the difference; the PPO iteration time split; and
+gymnasium-robotics FetchReach-v4 (one process, CPU, under ``python -O``) as a peer. Compilation is
+kept out of the timings (warm-up first).
 
     python3 tools/bench_fetch.py --device cuda --worlds 1024 8192 32768 --json $OUT/bench_fetch.json
 """
