@@ -56,9 +56,13 @@ def _solver_stats(env, advance, steps=10):
     """Solver iterations of the last substep of each env step, the mean over worlds and the maximum
     (on CUDA the solver loops until every world has converged, so the maximum sets the cost), and
     the mean constraint rows per world."""
-    niter = np.stack([env.d.solver_niter.numpy() for _ in range(steps) if advance() or True])
-    nefc = env.d.nefc.numpy()
-    return {"mean": float(niter.mean()), "max_mean_over_steps": float(niter.max(axis=1).mean())}, float(nefc.mean())
+    niter, nefc = [], []
+    for _ in range(steps):
+        advance()
+        niter.append(env.d.solver_niter.numpy())
+        nefc.append(env.d.nefc.numpy())
+    niter = np.stack(niter)
+    return {"mean": float(niter.mean()), "max_mean_over_steps": float(niter.max(axis=1).mean())}, float(np.mean(nefc))
 
 
 def bench_env(n, device, steps):
