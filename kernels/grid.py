@@ -2,9 +2,10 @@
 
 import warp as wp
 
+from .constants import NUM_ACTIONS
+
 wp.set_module_options({"enable_backward": False})
 
-NUM_ACTIONS = wp.constant(5)
 
 
 @wp.kernel

@@ -3,11 +3,12 @@ termination."""
 
 import warp as wp
 
+from .constants import NUM_ACTIONS
+
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})
 
-NUM_ACTIONS = wp.constant(5)
 
 
 @wp.func

@@ -2,11 +2,12 @@
 
 import warp as wp
 
+from .constants import NUM_ACTIONS
+
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})
 
-NUM_ACTIONS = wp.constant(5)
 
 
 @wp.kernel

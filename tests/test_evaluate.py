@@ -42,33 +42,52 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     assert cli.main(["evaluate", *SMALL, "--out", str(out)]) == 2
 
 
-def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
+def test_ctrl_c_stops_at_a_safe_point_and_resumes_to_the_same_result(tmp_path, monkeypatch):
+    import os
+    import signal
+
     full = tmp_path / "full"
     assert cli.main(["evaluate", *SMALL, "--out", str(full), "--no-rrd"]) == 0
     part = tmp_path / "part"
     calls = {"n": 0}
-    original = evaluate.SMDPLearners.evaluate
+    original = evaluate.SMDPLearners.train
 
-    def flaky(self, horizon):
+    def train(self, nstep, per_launch=256, stop=None):
         calls["n"] += 1
-        if calls["n"] == 4:
-            raise KeyboardInterrupt
-        return original(self, horizon)
+        if calls["n"] == 4:  # Ctrl-C in the middle of a training block (between two launches)
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, nstep, 64, stop)
 
-    monkeypatch.setattr(evaluate.SMDPLearners, "evaluate", flaky)
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", train)
     assert cli.main(["evaluate", *SMALL, "--out", str(part), "--no-rrd"]) == 130
     assert (part / "checkpoint.npz").exists()
+    assert json.loads((part / "status.json").read_text())["state"] == "interrupted"
     assert len(list(csv.DictReader((part / "curves.csv").open()))) == 6 * 2 * 3  # finished work is kept
-    monkeypatch.setattr(evaluate.SMDPLearners, "evaluate", original)
+    step = int(np.load(part / "checkpoint.npz")["step"][0])
+    assert 1500 < step < 2000, step  # stopped inside the 4th block, where counter and state agree
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
     assert cli.main(["evaluate", "--resume", str(part), "--quiet", "--no-rrd"]) == 0
-    assert (full / "curves.csv").read_text() == (part / "curves.csv").read_text()
+    assert (full / "curves.csv").read_bytes() == (part / "curves.csv").read_bytes()
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--methods", "q,bogus"], "unknown method"),
-    (["--pairs", "0"], "--pairs"),
-    (["--steps", "3"], "--steps"),
+    (["--methods", "q,bogus"], "methods = 'bogus'"),
+    (["--methods", "sr,sr,q"], "sr named twice"),
+    (["--pairs", "0"], "pairs = 0"),
+    (["--steps", "3"], "steps = 3"),
+    (["--steps", "0"], "steps = 0"),
+    (["--k", "0"], "k = 0"),
+    (["--eval-horizon", "0"], "eval_horizon = 0"),
+    (["--eval-horizon", "-3"], "eval_horizon = -3"),
+    (["--e", "-1"], "e = -1"),
+    (["--e", "nan"], "e = nan"),
+    (["--eps-start", "2"], "smdp.eps_start = 2"),
+    (["--eps-end", "-1"], "smdp.eps_end = -1"),
+    (["--seed", "-1"], "seed = -1"),
+    (["--seed", str(2**31)], "31-bit"),
+    (["--steps", str(2**31)], "steps = 2147483648"),
 ])
-def test_bad_protocol_is_a_clear_error(tmp_path, capsys, args, needle):
+def test_bad_protocol_is_a_clear_error_before_anything_is_written(tmp_path, capsys, args, needle):
     assert cli.main(["evaluate", *SMALL, "--out", str(tmp_path / "x"), *args]) == 2
     assert needle in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()  # validation happens before the folder is made

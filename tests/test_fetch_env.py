@@ -140,7 +140,8 @@ def test_kinematic_callback_equals_full_forward(device, rng):
 
     class FullForward(FetchReachVec):
         def _callback(self):
-            wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.spec], outputs=[self.d.qpos], device=self.device)
+            wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.fetch_spec], outputs=[self.d.qpos],
+                      device=self.device)
             self._mjw.forward(self.m, self.d)
 
     actions = rng.uniform(-1, 1, (8, NWORLD, 4)).astype(np.float32)
@@ -207,3 +208,218 @@ def test_reference_matches_gymnasium_robotics(ref, rng):
     # reference the fixed [1, 0, 1, 0] / sqrt(2): a few 1e-5 m per step apart
     np.testing.assert_allclose(mine[:, :5], gym_obs[:, :5], atol=5e-4)
     np.testing.assert_allclose(mine[:3, :5], gym_obs[:3, :5], atol=5e-5)
+
+
+# ---- gymnasium interface: registration, spec / repr, render, per-world seeds, is_success -------------
+
+ENV_ID = "warp_sro/FetchReach-v4"
+
+
+def test_import_registers_with_gymnasium_without_torch():
+    """A fresh interpreter: `import gymnasium` alone does not know the id; `import warp_sro.fetch`
+    registers it (vector entry point as a string) without importing torch, mujoco or Warp."""
+    code = textwrap.dedent(f"""
+        import sys, gymnasium
+        assert {ENV_ID!r} not in gymnasium.registry
+        import warp_sro.fetch
+        spec = gymnasium.spec({ENV_ID!r})
+        print(spec.vector_entry_point, spec.entry_point, spec.max_episode_steps)
+        print(sorted(m for m in ("torch", "mujoco", "mujoco_warp", "warp") if m in sys.modules))
+        from gymnasium.envs.registration import load_env_creator
+        from warp_sro.fetch.env import FetchReachVec
+        print(load_env_creator(spec.vector_entry_point) is FetchReachVec)
+    """)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split("\n")[:3] == ["warp_sro.fetch.env:FetchReachVec None 50", "[]", "True"]
+
+
+def test_make_vec_spec_and_repr(device):
+    import gymnasium as gym
+
+    from warp_sro.fetch.env import FetchConfig
+
+    env = gym.make_vec(ENV_ID, num_envs=2, device=device, reward_type="dense")
+    assert type(env) is FetchReachVec and env.num_envs == env.nworld == 2
+    assert env.spec.id == ENV_ID and env.spec.max_episode_steps == 50
+    assert env.spec.kwargs["device"] == device and env.spec.kwargs["num_envs"] == 2
+    assert repr(env) == f"FetchReachVec({ENV_ID}, num_envs=2)"
+    assert env.config.reward_type == "dense" and env.config.max_episode_steps == env.fetch_spec.max_steps == 50
+    assert env.metadata["render_fps"] == 25 and env.observation_space["observation"].shape == (2, 10)
+    # the same worlds as the constructor's: same goals for a seed, dense reward -d
+    obs, _ = env.reset(seed=4)
+    direct = FetchReachVec(2, device, seed=0)
+    assert repr(direct) == "FetchReachVec(num_envs=2)" and direct.spec is None
+    direct_goal = direct.reset(seed=4)[0]["desired_goal"]
+    np.testing.assert_array_equal(obs["desired_goal"].cpu().numpy(), direct_goal.cpu().numpy())
+    _, reward, _, _, info = env.step(torch.zeros(2, 4))
+    f = info["final_obs"]
+    dist = torch.linalg.vector_norm(f["achieved_goal"] - f["desired_goal"], dim=1)
+    np.testing.assert_allclose(reward.cpu().numpy(), -dist.cpu().numpy(), rtol=1e-6)
+    # make_vec passes the registered max_episode_steps=50: a config's own length must be given too
+    with pytest.raises(ValueError, match="max_episode_steps=50 but config.max_episode_steps=10"):
+        gym.make_vec(ENV_ID, num_envs=2, device=device, config=FetchConfig(max_episode_steps=10))
+    short = gym.make_vec(ENV_ID, num_envs=2, device=device, max_episode_steps=10)
+    assert short.fetch_spec.max_steps == 10
+    with pytest.raises(ValueError, match="num_envs"):
+        FetchReachVec(2, device, num_envs=3)
+    with pytest.raises(TypeError, match="reward"):
+        FetchReachVec(2, device, rewards="dense")
+    assert FetchReachVec(num_envs=3, device=device).nworld == 3
+
+
+def _goals_of(seeds, offsets, centre, draws=1, r=0.15):
+    """The goal of the draws-th reset of streams rand_init(seeds, offsets) (no start bank)."""
+    s = Stream(rand_init(np.asarray(seeds), np.asarray(offsets)))
+    for _ in range(draws):
+        g = np.stack([np.float32(-r) + np.float32(2 * r) * s.randf() for _ in range(3)], axis=1)
+    return centre.astype(np.float32) + g
+
+
+def test_reset_with_per_world_seeds(device):
+    env = FetchReachVec(NWORLD, device, seed=0)
+    centre = env.initial.grip_start
+    env.reset(seed=3)
+    obs, _ = env.reset(seed=[5, np.int64(9), None])
+    goal = obs["desired_goal"].cpu().numpy().copy()  # on the CPU a view: the next reset overwrites it
+    # seeded worlds: stream rand_init(seed[w], 0); world 2 (None) keeps its stream rand_init(3, 2), on its 2nd goal
+    np.testing.assert_allclose(goal[:2], _goals_of([5, 9], [0, 0], centre), atol=1e-6)
+    np.testing.assert_allclose(goal[2], _goals_of([3], [2], centre, draws=2)[0], atol=1e-6)
+    assert not np.allclose(goal[2], _goals_of([3], [2], centre)[0])
+    # a seeded world gets what world 0 gets from the int seed
+    np.testing.assert_array_equal(env.reset(seed=9)[0]["desired_goal"].cpu().numpy()[0], goal[1])
+    # repeatable, and the seeded streams go on as streams: a second unseeded reset draws the next goals
+    np.testing.assert_array_equal(env.reset(seed=[5, 9, 9])[0]["desired_goal"].cpu().numpy()[:2], goal[:2])
+    np.testing.assert_allclose(env.reset()[0]["desired_goal"].cpu().numpy(),
+                               _goals_of([5, 9, 9], [0, 0, 0], centre, draws=2), atol=1e-6)
+    for bad in ([1, 2], [1, 2, 3.5], "abc"):
+        with pytest.raises(ValueError, match="sequence of 3"):
+            env.reset(seed=bad)
+
+
+def test_is_success_float_from_reset_and_step(device):
+    from warp_sro.fetch.env import FetchConfig
+
+    # target_range 0: every goal is the gripper start, where every reset begins: success at reset
+    env = FetchReachVec(2, device, config=FetchConfig(target_range=0.0), seed=0)
+    obs, info = env.reset(seed=1)
+    assert info["is_success"].dtype == torch.float32 and info["is_success"].shape == (2,)
+    np.testing.assert_array_equal(info["is_success"].cpu().numpy(), [1.0, 1.0])
+    assert info["_is_success"].all()
+    a = torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])  # world 0 leaves the goal, world 1 stays
+    for _ in range(4):
+        _, _, _, truncated, info = env.step(a)
+    f = info["final_obs"]
+    dist = torch.linalg.vector_norm(f["achieved_goal"] - f["desired_goal"], dim=1).cpu().numpy()
+    assert dist[0] > 0.05 > dist[1]
+    np.testing.assert_array_equal(info["is_success"].cpu().numpy(), [0.0, 1.0])
+    assert info["is_success"].dtype == torch.float32 and info["_is_success"].all()
+    assert info["final_info"]["is_success"] is info["is_success"]
+    assert info["final_info"]["_is_success"] is truncated and info["_final_info"] is truncated
+    # reset recomputes success for the reset states (not the last step's 0 for world 0)
+    _, info = env.reset()
+    np.testing.assert_array_equal(info["is_success"].cpu().numpy(), [1.0, 1.0])
+    # random goals: FetchReach-v4's d < 0.05, here mostly failures
+    env = FetchReachVec(4, device, seed=0)
+    obs, info = env.reset(seed=2)
+    d = torch.linalg.vector_norm(obs["achieved_goal"] - obs["desired_goal"], dim=1).cpu().numpy()
+    np.testing.assert_array_equal(info["is_success"].cpu().numpy(), (d < 0.05).astype(np.float32))
+    assert env.success.dtype == torch.bool  # the Warp-aliased bool stays as it was
+
+
+def _centroid(mask):
+    v, u = np.nonzero(mask)
+    return np.array([u.mean() + 0.5, v.mean() + 0.5])
+
+
+def test_sketch_places_goal_and_gripper():
+    from warp_sro.fetch.env import SKETCH_HALF_WIDTH, sketch
+
+    centre = np.array([1.3, 0.75, 0.5])
+    goal, grip = centre + [0.1, -0.05, 0.08], centre + [-0.12, 0.1, -0.02]
+    h, w = 120, 200
+    img = sketch(grip, goal, centre, 0.05, h, w)
+    assert img.shape == (h, w, 3) and img.dtype == np.uint8
+    half, s = w // 2, min(w // 2, h) / (2 * SKETCH_HALF_WIDTH)
+    for panel, ax in ((0, 1), (1, 2)):
+        view = img[:, panel * half:(panel + 1) * half]
+        red = np.all(view == [255, 0, 0], axis=-1)
+        blue = np.all(view == [0, 0, 255], axis=-1)
+        for mask, p, r in ((red, goal, 0.05), (blue, grip, 0.01)):
+            want = [half / 2 + (p[0] - centre[0]) * s, h / 2 - (p[ax] - centre[ax]) * s]
+            np.testing.assert_allclose(_centroid(mask), want, atol=0.5)
+            assert abs(mask.sum() - np.pi * (r * s) ** 2) < 0.2 * np.pi * (r * s) ** 2 + 3
+    assert (img == 255).all(axis=-1).mean() > 0.8
+
+
+def test_render_modes_and_fallback(device, monkeypatch):
+    import mujoco
+
+    from warp_sro.fetch.env import sketch
+
+    env = FetchReachVec(2, device, seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
+    with pytest.raises(ValueError, match="render_mode"):
+        FetchReachVec(2, device, render_mode="human")
+
+    def no_gl(*args, **kwargs):
+        raise mujoco.FatalError("no OpenGL here")
+
+    monkeypatch.setattr(mujoco, "Renderer", no_gl)  # as without a display and MUJOCO_GL
+    env = FetchReachVec(2, device, seed=0, render_mode="rgb_array", width=160, height=100)
+    env.step(torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 1.0, 0.0]]))
+    with pytest.warns(RuntimeWarning, match="no OpenGL here"):
+        frames = env.render()
+    assert isinstance(frames, tuple) and len(frames) == 2
+    grip, goal = env.obs["achieved_goal"].cpu().numpy(), env.obs["desired_goal"].cpu().numpy()
+    for w in range(2):
+        assert frames[w].shape == (100, 160, 3) and frames[w].dtype == np.uint8
+        np.testing.assert_array_equal(frames[w], sketch(grip[w], goal[w], env.initial.grip_start, 0.05, 100, 160))
+    assert not np.array_equal(frames[0], frames[1])
+    env.close()
+    assert env.closed
+
+
+def test_render_mujoco_headless():
+    """MuJoCo images through EGL (MUJOCO_GL=egl, a fresh interpreter): one frame per world, the red
+    goal sphere where each world's goal is (frames differ between worlds, the sphere stays while the
+    arm moves)."""
+    code = textwrap.dedent("""
+        import json, numpy as np, torch, warnings
+        from warp_sro.fetch.env import FetchReachVec
+        env = FetchReachVec(2, "cpu", seed=0, render_mode="rgb_array", width=320, height=240)
+        env.reset(seed=5)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            try:
+                a = env.render()
+            except RuntimeWarning as e:
+                print(json.dumps({"skip": str(e)})); raise SystemExit
+        b = env.render()
+        for _ in range(3):
+            env.step(torch.tensor([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, 0.0]]))
+        c = env.render()
+        def red(f):
+            v, u = np.nonzero((f[..., 0] > 150) & (f[..., 1] < 60) & (f[..., 2] < 60))
+            return [float(u.mean()), float(v.mean()), int(len(u))]
+        print(json.dumps({"shape": list(a[0].shape), "dtype": str(a[0].dtype), "n": len(a),
+                          "same": bool(all(np.array_equal(x, y) for x, y in zip(a, b))),
+                          "worlds_differ": bool(not np.array_equal(a[0], a[1])),
+                          "moved": float(np.abs(a[0].astype(int) - c[0]).mean()),
+                          "red": [red(f) for f in a], "red_after": [red(f) for f in c]}))
+    """)
+    import json
+    import os
+
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    if "skip" in out:
+        pytest.skip(f"no EGL renderer: {out['skip']}")
+    assert out["shape"] == [240, 320, 3] and out["dtype"] == "uint8" and out["n"] == 2
+    assert out["same"] and out["worlds_differ"] and out["moved"] > 0.5
+    (u0, v0, n0), (u1, v1, n1) = out["red"]
+    assert n0 > 3 and n1 > 3 and np.hypot(u0 - u1, v0 - v1) > 2  # the goals are apart on screen
+    np.testing.assert_allclose(np.array(out["red_after"])[:, :2], np.array(out["red"])[:, :2], atol=1.0)

@@ -1,6 +1,8 @@
-"""Successor features, sub-goals and PPO of the fetch stage against NumPy references, and one tiny
-`warp-sro fetch` run end to end."""
+"""Successor features, sub-goals and PPO of the fetch stage against NumPy references, the `warp-sro
+fetch` job's config (flags, aliases, validation before anything is written), and one tiny run end to end."""
 
+import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -186,24 +188,144 @@ def test_reward_peaks_find_the_argmax_of_the_potential(rng):
         np.testing.assert_array_equal(peak_ee[g], ee[int(np.argmax(u))])
 
 
+# ---------------------------------------------------------------- the job's config
+
+
+def test_fetch_config_composes_the_stage_configs_with_the_earlier_defaults():
+    from warp_sro.jobs.fetch import Config
+
+    c = Config()
+    # the earlier FetchRunConfig's defaults, each now defined once in its stage config
+    assert (c.worlds, c.sf_steps, c.psi_samples, c.k, c.ppo_steps, c.seed, c.device) == \
+        (128, 80, 4096, 5, 25600, 0, "cpu")
+    assert c.sf == sfm.SFConfig() and c.ppo == ppo.PPOConfig()
+    assert (c.sf.updates, c.sf.feature_dim, c.sf.hidden, c.sf.phi_kind, c.sf.phi_inputs, c.sf.aggregation_weight,
+            c.sf.target_update, c.sf.gamma) == (3000, 10, 64, "tanh", "position", 0.5, 250, 0.99)
+    assert (c.ppo.horizon, c.ppo.steps_per_iteration, c.ppo.reward_scale) == (25, 25, None)
+    assert c.iterations == 8  # 25,600 steps / (128 worlds x 25 steps)
+    names = {f.name for f in dataclasses.fields(Config)}
+    assert names == {"worlds", "sf_steps", "psi_samples", "k", "ppo_steps", "seed", "device", "sf", "ppo"}
+
+
+def test_fetch_earlier_flag_names_still_work():
+    from warp_sro.cli import parse
+
+    cfg, opts = parse("fetch", ["--worlds", "16", "--sf-steps", "3", "--sf-updates", "7", "--feature-dim", "4",
+                                "--hidden", "9", "--phi", "soft", "--phi-inputs", "all", "--aggregation-weight", "0.1",
+                                "--sf-target-update", "11", "--gamma=0.9", "--horizon", "6", "--reward-scale", "2",
+                                "--k", "3", "--psi-samples", "50", "--ppo-steps", "99", "--seed", "4", "--no-rrd"])
+    assert (cfg.worlds, cfg.sf_steps, cfg.k, cfg.psi_samples, cfg.ppo_steps, cfg.seed) == (16, 3, 3, 50, 99, 4)
+    assert cfg.sf == sfm.SFConfig(updates=7, feature_dim=4, hidden=9, phi_kind="soft", phi_inputs="all",
+                                  aggregation_weight=0.1, target_update=11, gamma=0.9)
+    assert cfg.ppo == ppo.PPOConfig(horizon=6, reward_scale=2.0)
+    assert cfg.ppo.steps_per_iteration == 6  # rollout None: one episode per world per iteration, as before
+    assert opts.rrd is False
+    cfg, _ = parse("fetch", ["--sf.updates", "5", "--ppo.reward-scale", "None", "--ppo.rollout", "10"])
+    assert cfg.sf.updates == 5 and cfg.ppo.reward_scale is None and cfg.ppo.steps_per_iteration == 10
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--ppo-steps", "0"], "ppo_steps"),  # ran one iteration (worlds x horizon steps) before
+    (["--reward-scale", "-1"], "ppo.reward_scale"),  # counted as "calibrated" before
+    (["--reward-scale", "0"], "ppo.reward_scale"),  # "calibrated" in earlier versions: now None
+    (["--sf-steps", "0"], "sf_steps"),  # failed inside torch.cat after the env compiled
+    (["--sf-updates", "0"], "sf.updates"),  # IndexError after writing sf.pt
+    (["--worlds", "4", "--k", "5"], "worlds"),
+    (["--worlds", "0"], "worlds"),
+    (["--k", "0"], "k"),
+    (["--psi-samples", "3"], "psi_samples"),
+    (["--seed", "-1"], "seed"),
+    (["--seed", "2147483647"], "seed"),
+    (["--gamma", "1.0"], "sf.gamma"),
+    (["--phi", "relu"], "sf.phi_kind"),
+    (["--phi-inputs", "velocity"], "sf.phi_inputs"),
+    (["--sf-target-update", "0"], "sf.target_update"),
+    (["--aggregation-weight", "-0.5"], "sf.aggregation_weight"),
+    (["--sf.lr", "0"], "sf.lr"),
+    (["--sf.batch-size", "0"], "sf.batch_size"),
+    (["--feature-dim", "0"], "sf.feature_dim"),
+    (["--horizon", "0"], "ppo.horizon"),
+    (["--ppo.rollout", "0"], "ppo.rollout"),
+    (["--ppo.epochs", "0"], "ppo.epochs"),
+    (["--ppo.clip", "1.5"], "ppo.clip"),
+    (["--ppo.lam", "nan"], "ppo.lam"),
+    (["--ppo.lr", "-1e-3"], "ppo.lr"),
+    (["--device", "tpu"], "device"),
+])
+def test_fetch_bad_settings_are_refused_before_anything_is_written(tmp_path, capsys, monkeypatch, args, field):
+    """Each bad setting is refused by name, with its value and what is allowed, before the run folder
+    exists and before anything is simulated."""
+    from warp_sro.cli import main
+    from warp_sro.jobs import fetch
+
+    def must_not_run(*a, **k):
+        raise AssertionError("execute ran: the refusal came too late")
+
+    monkeypatch.setattr(fetch, "execute", must_not_run)
+    out = tmp_path / "fetch"
+    assert main(["fetch", *args, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {field} = " in err or (field == "device" and "device 'tpu'" in err), err
+    assert not (out / "config.json").exists() and not out.exists()
+
+
+def test_fetch_config_validate_names_the_field():
+    from warp_sro.config import ConfigError
+    from warp_sro.jobs.fetch import Config, prepare
+
+    with pytest.raises(ConfigError, match=r"ppo_steps = 0: must be an integer >= 1") as err:
+        Config(ppo_steps=0).validate()
+    assert err.value.field == "ppo_steps"
+    with pytest.raises(ConfigError, match=r"ppo.reward_scale = -1"):
+        Config(ppo=ppo.PPOConfig(reward_scale=-1.0)).validate()
+    with pytest.raises(ConfigError, match=r"worlds = 4: must be >= k \(5\)"):
+        Config(worlds=4).validate()
+    with pytest.raises(ConfigError, match=r"sf.updates = 0"):
+        sfm.train_sf({"obs": torch.zeros(4, 10), "next_obs": torch.zeros(4, 10)}, sfm.SFConfig(updates=0))
+    # prepare resolves ppo.rollout (None: the horizon) so config.json records the number run
+    p = prepare(Config(ppo=ppo.PPOConfig(horizon=7)))
+    assert p.cfg.ppo.rollout == 7 and p.device == "cpu" and p.cfg.ppo.reward_scale is None
+
+
+# ---------------------------------------------------------------- end to end
+
+
 def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
-    """A tiny `warp-sro fetch` run on the CPU: every promised file, a summary whose confusion table
-    counts every roll-out, and sf.pt / options.pt that load back (on the CPU) into the same networks."""
+    """A tiny `warp-sro fetch` run on the CPU (earlier flag names): every promised file, config.json
+    in the jobs' layout, metrics.csv with every logged scalar, a summary whose confusion table counts
+    every roll-out, and sf.pt / options.pt that load back (on the CPU) into the same networks."""
     pytest.importorskip("mujoco_warp")
     from warp_sro.cli import main
-    from warp_sro.fetch.cli import load_run, save_options, save_sf
+    from warp_sro.jobs.fetch import load_run, save_options, save_sf
 
     out = tmp_path / "fetch"
     argv = ["fetch", "--worlds", "10", "--k", "2", "--sf-steps", "6", "--sf-updates", "60", "--psi-samples", "40",
             "--ppo-steps", "50", "--horizon", "5", "--out", str(out), "--quiet"]
     assert main(argv) == 0
-    for name in ("config.json", "sf.pt", "options.pt", "clusters.png", "option_trajectories.png", "summary.json", "run.rrd"):
+    for name in ("config.json", "status.json", "sf.pt", "options.pt", "clusters.png", "option_trajectories.png",
+                 "summary.json", "metrics.csv", "run.rrd"):
         assert (out / name).stat().st_size > 0, name
+    record = json.loads((out / "config.json").read_text())
+    assert record["job"] == "fetch" and record["device"] == "cpu"
+    c = record["config"]
+    assert (c["worlds"], c["k"], c["sf"]["updates"], c["ppo"]["horizon"], c["ppo"]["rollout"]) == (10, 2, 60, 5, 5)
+    assert c["ppo"]["reward_scale"] is None
+    assert json.loads((out / "status.json").read_text())["state"] == "complete"
     summary = json.loads((out / "summary.json").read_text())
     confusion = np.array(summary["confusion_options_x_end_cluster"])
     assert confusion.shape == (2, 2) and confusion.sum() == 10  # every world's roll-out, one option each
     assert sum(summary["cluster_sizes"]) == 40
     assert all(o["reward_peak_nearest_centre"] in (0, 1) for o in summary["options"])
+    assert summary["ppo_env_steps"] == 50  # one iteration of 10 worlds x 5 steps
+    # metrics.csv: every scalar of the recording (SF losses every 50 updates and at the last,
+    # PPO losses and each option's mean reward per iteration)
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    got = {(r["phase"], int(r["step"]), r["name"]) for r in rows}
+    assert all(np.isfinite(float(r["value"])) for r in rows)
+    want = {("sf_update", i, f"fetch/loss/{n}") for i in (0, 50, 59) for n in ("sf_td", "sf_recon")}
+    want |= {("ppo_iteration", 0, f"fetch/loss/{n}") for n in ("ppo_policy", "ppo_value", "option_reward/0",
+                                                                "option_reward/1")}
+    assert got == want and len(rows) == len(want)
     _, policy, reward = load_run(out)
     assert reward.centres.shape == (2, 10) and policy.k == 2
     # save -> load gives the same networks (weights saved on the CPU)
@@ -226,3 +348,45 @@ def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
     with pytest.raises(FileNotFoundError, match="finished `warp-sro fetch` run"):
         load_run(tmp_path)
     assert main(argv) == 2  # the folder holds a run: --force is needed to overwrite it
+
+
+def test_fetch_interrupt_stops_at_a_safe_point(tmp_path, monkeypatch, capsys):
+    """SIGINT during the random-policy transitions stops the run after them: status.json says
+    interrupted, nothing of the later phases is written, and the message says to rerun with --force."""
+    pytest.importorskip("mujoco_warp")
+    from warp_sro import runio
+    from warp_sro.cli import main
+
+    collect = sfm.collect_random
+
+    def collect_then_interrupt(*a, **k):
+        result = collect(*a, **k)
+        runio._stop.update(requested=True, signal="SIGINT")  # as the SIGINT handler does
+        return result
+
+    monkeypatch.setattr(sfm, "collect_random", collect_then_interrupt)
+    out = tmp_path / "fetch"
+    assert main(["fetch", "--worlds", "4", "--k", "2", "--sf-steps", "2", "--sf-updates", "5", "--psi-samples", "8",
+                 "--ppo-steps", "8", "--horizon", "2", "--no-rrd", "--out", str(out), "--quiet"]) == 130
+    assert "stopped by SIGINT after the random-policy transitions" in capsys.readouterr().err
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "interrupted" and "--force" in status["reason"]
+    assert (out / "config.json").exists() and not (out / "sf.pt").exists() and not (out / "summary.json").exists()
+
+
+def test_fetch_fixed_reward_scale_without_recording(tmp_path):
+    """--ppo.reward-scale 0.5: every option's reward is scaled by 0.5 (no calibration); --no-rrd
+    writes no run.rrd, and metrics.csv still has every number."""
+    pytest.importorskip("mujoco_warp")
+    from warp_sro.cli import main
+
+    out = tmp_path / "fetch"
+    assert main(["fetch", "--worlds", "6", "--k", "3", "--sf-steps", "3", "--sf.updates", "10", "--psi-samples", "18",
+                 "--ppo-steps", "12", "--ppo.horizon", "2", "--ppo.reward-scale", "0.5", "--no-rrd", "--out", str(out),
+                 "--quiet"]) == 0
+    assert not (out / "run.rrd").exists()
+    o = torch.load(out / "options.pt", weights_only=False)
+    np.testing.assert_array_equal(o["reward_scale"], [0.5, 0.5, 0.5])
+    assert o["config"]["reward_scale"] == 0.5 and o["config"]["rollout"] == 2
+    names = {r["name"] for r in csv.DictReader((out / "metrics.csv").open())}
+    assert {"fetch/loss/sf_td", "fetch/loss/ppo_policy", "fetch/loss/option_reward/2"} <= names

@@ -1,14 +1,17 @@
+import csv
 import json
 
 import numpy as np
 import pytest
 import warp as wp
 
-from warp_sro import cli, gridworld, sr
+from warp_sro import cli, gridworld, runio, sr
 from warp_sro import incremental as inc
+from warp_sro.config import ConfigError
 from warp_sro.gridworld import init_rng
+from warp_sro.jobs import incremental as job
 from warp_sro.kernels import incremental as kinc
-from warp_sro.options import Options
+from warp_sro.options import OptionConfig, Options
 
 from conftest import poison
 from reference import incremental as ref
@@ -138,8 +141,8 @@ def test_subgoal_spread_in_an_open_room():
 
 def test_each_iteration_reaches_at_least_as_many_states():
     world = gridworld.load("grid-1")
-    cfg = inc.IncrementalConfig(horizon=30, iterations=5, episodes=4, k=3, option_steps=2000)
-    r = inc.incremental_sr_options(world, cfg, nworld=2, seed=3, device="cpu")
+    cfg = inc.IncrementalConfig(horizon=30, iterations=5, episodes=4, k=3)
+    r = inc.incremental_sr_options(world, cfg, nworld=2, seed=3, device="cpu", option_config=OptionConfig(steps=2000))
     reached = np.array([it.reached for it in r.iterations])  # (iterations, nworld)
     assert (np.diff(reached, axis=0) >= 0).all(), reached
     assert (reached[-1] > reached[0]).all(), reached
@@ -151,15 +154,42 @@ def test_each_iteration_reaches_at_least_as_many_states():
         assert np.take_along_axis(it.candidates, it.subgoals, axis=1).all()
 
 
-SMALL = ["--env", "grid-1", "--horizon", "30", "--iterations", "4", "--episodes", "3", "--k", "2",
-         "--option-steps", "1000", "--seeds", "2", "--quiet"]
+@pytest.mark.parametrize("field,value,words", [
+    ("horizon", 0, [">= 1"]), ("iterations", 0, [">= 1"]), ("episodes", 0, [">= 1"]), ("k", 0, [">= 1"]),
+    ("sr_min", -1.0, ["[0.0, 100.0]"]), ("sr_max", 101.0, ["[0.0, 100.0]"]), ("gamma", 1.0, ["[0.0, 1.0)"]),
+    ("alpha", 0.0, ["(0.0, 1.0]"]), ("reach_threshold", -0.5, ["[0.0, inf]"]),
+    ("option_starts", "some", ["reached, all"]), ("horizon", 2.5, ["integer"]),
+])
+def test_config_errors_name_the_field(field, value, words):
+    cfg = inc.IncrementalConfig(**{field: value})
+    with pytest.raises(ConfigError) as err:
+        cfg.validate()
+    assert err.value.field == f"incremental.{field}"
+    for w in [f"incremental.{field} = {value!r}", *words]:
+        assert w in str(err.value), str(err.value)
+
+
+def test_k_is_bounded_by_the_states_of_the_map():
+    world = gridworld.load("grid-1")
+    inc.IncrementalConfig(k=world.nstate).validate(world)
+    with pytest.raises(ConfigError, match=rf"incremental.k = {world.nstate + 1}: .*<= {world.nstate}"):
+        inc.IncrementalConfig(k=world.nstate + 1).validate(world)
+
+
+# Today's flag names, and the same run in the flag names of earlier versions.
+SMALL = ["--env", "grid-1", "--incremental.horizon", "30", "--incremental.iterations", "4",
+         "--incremental.episodes", "3", "--incremental.k", "2", "--options.steps", "1000", "--seeds", "2", "--quiet"]
+SMALL_OLD = ["--env", "grid-1", "--horizon", "30", "--iterations", "4", "--episodes", "3", "--k", "2",
+             "--option-steps", "1000", "--seeds", "2", "--quiet"]
 
 
 def test_cli_writes_the_run_folder(tmp_path):
     out = tmp_path / "run"
     assert cli.main(["incremental", *SMALL, "--out", str(out)]) == 0
-    for f in ("config.json", "summary.json", "final.npz", "l1_norms.png", "final_subgoals.png", "run.rrd"):
+    for f in ("config.json", "summary.json", "final.npz", "l1_norms.png", "final_subgoals.png", "run.rrd",
+              "metrics.csv"):
         assert (out / f).stat().st_size > 0, f
+    assert json.loads((out / "status.json").read_text())["state"] == "complete"
     assert sorted(p.name for p in out.glob("iteration_*.npz")) == [f"iteration_0{i}.npz" for i in range(1, 5)]
     it = np.load(out / "iteration_02.npz")
     assert it["l1"].shape == (2, 121) and it["candidates"].dtype == bool and it["subgoals"].shape[0] == 2
@@ -168,8 +198,23 @@ def test_cli_writes_the_run_folder(tmp_path):
     eb = s["equal_budget"]
     assert eb["incremental"]["total_steps"] <= eb["plain"]["total_steps"] < eb["incremental"]["total_steps"] + 30
     assert len(eb["plain"]["states_reached"]["per_seed"]) == 2 and "sd" in eb["incremental"]["subgoal_spread"]
-    cfg = json.loads((out / "config.json").read_text())
-    assert cfg["incremental"]["horizon"] == 30 and cfg["start"] == [13, 1]
+    rec_cfg = json.loads((out / "config.json").read_text())
+    assert rec_cfg["job"] == "incremental" and rec_cfg["device"] == "cpu"
+    c = rec_cfg["config"]
+    # Resolved: the start cell is written out; the option steps are the one setting of options.
+    assert c["incremental"]["horizon"] == 30 and c["start"] == "13,1" and c["options"]["steps"] == 1000
+    assert "option_steps" not in c["incremental"]
+    # metrics.csv: the states reached of every iteration (mean and per seed), as in summary.json.
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert list(rows[0]) == ["phase", "step", "name", "value"]
+    reached = {int(r["step"]): float(r["value"]) for r in rows
+               if r["phase"] == "iteration" and r["name"] == "curves/states_reached/incremental"}
+    assert reached == {x["iteration"]: x["states_reached"]["mean"] for x in s["iterations"]}
+    for seed in (0, 1):
+        per = [float(r["value"]) for r in rows if r["name"] == f"curves/states_reached/incremental/seed_{seed}"]
+        assert per == [x["states_reached"]["per_seed"][seed] for x in s["iterations"]]
+    final = {r["name"]: float(r["value"]) for r in rows if r["phase"] == "final"}
+    assert final["curves/states_reached/final/plain"] == eb["plain"]["states_reached"]["mean"]
     from rerun.chunk import RrdReader
 
     from warp_sro import recording as rec
@@ -183,21 +228,85 @@ def test_cli_writes_the_run_folder(tmp_path):
         assert "/" + p in rows, (p, sorted(rows))
     assert rows["/" + rec.L1_NORM] == 4  # one L1-norm image per iteration
     assert reader.blueprints()
+    # Not resumable: refused, and the finished run is left as it was.
+    assert cli.main(["incremental", "--resume", "--out", str(out)]) == 2
+    assert json.loads((out / "status.json").read_text())["state"] == "complete"
+
+
+def test_old_flag_names_and_a_rerun_from_config_json_give_the_same_run(tmp_path):
+    old = ["--sr-min", "10", "--sr-max", "50", "--reach-threshold", "0.5", "--sr-gamma", "0.9", "--sr-alpha", "0.2",
+           "--option-walkers", "8", "--option-lr", "0.2", "--option-gamma", "0.99", "--kmeans-restarts", "3",
+           "--option-starts", "all"]
+    new = ["--incremental.sr-min", "10", "--incremental.sr-max", "50", "--incremental.reach-threshold", "0.5",
+           "--incremental.gamma", "0.9", "--incremental.alpha", "0.2", "--options.walkers", "8", "--options.lr", "0.2",
+           "--options.gamma", "0.99", "--kmeans.restarts", "3", "--incremental.option-starts", "all"]
+    cfg_old, _ = cli.parse("incremental", [*SMALL_OLD, *old])
+    cfg_new, _ = cli.parse("incremental", [*SMALL, *new])
+    assert cfg_old == cfg_new
+    assert (cfg_new.incremental.gamma, cfg_new.options.walkers, cfg_new.kmeans.restarts) == (0.9, 8, 3)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli.main(["incremental", *SMALL_OLD, *old, "--out", str(a), "--no-rrd"]) == 0
+    assert cli.main(["incremental", "--config", str(a / "config.json"), "--out", str(b), "--no-rrd", "--quiet"]) == 0
+    for f in ["final.npz"] + [f"iteration_0{i}.npz" for i in range(1, 5)]:
+        za, zb = np.load(a / f), np.load(b / f)
+        assert za.files == zb.files
+        for k in za.files:
+            assert za[k].tobytes() == zb[k].tobytes(), (f, k)
+    strip = lambda d: {k: v for k, v in d.items() if k not in ("seconds", "iterations")}  # noqa: E731
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    assert strip(sa) == strip(sb)
+
+
+def test_k_larger_than_the_states_is_refused_before_anything_is_written(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert cli.main(["incremental", *SMALL_OLD, "--k", "700", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "incremental.k = 700" in err and "<= 121" in err, err
+    assert not (out / "config.json").exists()
 
 
 @pytest.mark.parametrize("extra,words", [
-    (["--sr-min", "-1"], ["--sr-min -1", "[0, 100]"]),
-    (["--sr-max", "101"], ["--sr-max 101", "[0, 100]"]),
-    (["--sr-min", "40", "--sr-max", "40"], ["--sr-min 40", "below --sr-max 40"]),
-    (["--sr-min", "50", "--sr-max", "10"], ["--sr-min 50", "below --sr-max 10"]),
-    (["--horizon", "0"], ["--horizon 0", "at least 1"]),
-    (["--start", "0,0"], ["--start 0,0", "is a wall", "--start 13,1"]),
+    (["--incremental.horizon", "0"], ["incremental.horizon = 0", ">= 1"]),
+    (["--horizon", "0"], ["incremental.horizon = 0", ">= 1"]),
+    (["--sr-gamma", "1.0"], ["incremental.gamma = 1.0", "[0.0, 1.0)"]),
+    (["--sr-alpha", "0"], ["incremental.alpha = 0.0", "(0.0, 1.0]"]),
+    (["--sr-min", "-1"], ["incremental.sr_min = -1.0", "[0.0, 100.0]"]),
+    (["--sr-max", "101"], ["incremental.sr_max = 101.0", "[0.0, 100.0]"]),
+    (["--sr-min", "40", "--sr-max", "40"], ["incremental.sr_min = 40.0", "below incremental.sr_max (40.0)"]),
+    (["--sr-min", "50", "--sr-max", "10"], ["incremental.sr_min = 50.0", "below incremental.sr_max (10.0)"]),
+    (["--option-steps", "0"], ["options.steps = 0"]),
+    (["--kmeans-restarts", "0"], ["kmeans.restarts = 0"]),
+    (["--seeds", "0"], ["seeds = 0", ">= 1"]),
+    (["--seed", str(2**31)], ["seed = 2147483648", "31-bit"]),
+    (["--start", "0,0"], ["start = '0,0'", "is a wall", "--start 13,1"]),
     (["--start", "99,1"], ["outside", "--start ROW,COL"]),
     (["--start", "a,b"], ["write ROW,COL"]),
+    (["--env", "grid-9"], ["env = 'grid-9'", "no map named"]),
 ])
-def test_cli_errors_name_the_value_and_the_fix(tmp_path, capsys, extra, words):
-    assert cli.main(["incremental", *SMALL, "--out", str(tmp_path / "x"), *extra]) == 2
+def test_cli_errors_name_the_field_and_nothing_is_written(tmp_path, capsys, extra, words):
+    out = tmp_path / "x"
+    assert cli.main(["incremental", *SMALL_OLD, "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err
     for w in words:
         assert w in err, err
-    assert not (tmp_path / "x" / "summary.json").exists()
+    assert not (out / "config.json").exists()
+
+
+def test_an_interrupt_stops_between_iterations_and_keeps_them(tmp_path, capsys, monkeypatch):
+    original = job.log_iteration
+
+    def stop_after_two(log, world, i, it):
+        original(log, world, i, it)
+        if i == 1:  # as SIGINT's handler does
+            runio._stop["requested"], runio._stop["signal"] = True, "SIGINT"
+
+    monkeypatch.setattr(job, "log_iteration", stop_after_two)
+    out = tmp_path / "x"
+    assert cli.main(["incremental", *SMALL, "--out", str(out), "--no-rrd"]) == 130
+    err = capsys.readouterr().err
+    assert "stopped by SIGINT after iteration 2 of 4" in err and "--force" in err, err
+    assert sorted(p.name for p in out.glob("iteration_*.npz")) == ["iteration_01.npz", "iteration_02.npz"]
+    assert not (out / "summary.json").exists()
+    assert json.loads((out / "status.json").read_text())["state"] == "interrupted"
+    steps = {r["step"] for r in csv.DictReader((out / "metrics.csv").open())}
+    assert steps == {"1", "2"}

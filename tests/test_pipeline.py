@@ -18,8 +18,11 @@ def test_subgoals_writes_the_run_folder(tmp_path):
     out = _run(tmp_path, "a")
     for f in ("config.json", "subgoals.json", "sr.npy", "options.npz", "sr_state.png", "subgoals.png", "run.rrd"):
         assert (out / f).stat().st_size > 0, f
-    cfg = json.loads((out / "config.json").read_text())
+    rec = json.loads((out / "config.json").read_text())
+    assert rec["job"] == "subgoals" and set(rec) >= {"config", "command_line", "versions", "git_commit", "device"}
+    cfg = rec["config"]
     assert cfg["k"] == 2 and cfg["sr"]["updates"] == 200000 and cfg["env"] == "grid-1"
+    assert {"warp-lang", "numpy", "mujoco", "mujoco-warp", "torch", "rerun-sdk", "python"} <= set(rec["versions"])
     res = json.loads((out / "subgoals.json").read_text())
     assert len(res["subgoals"]) == 2 and len(res["labels"]) == 121 and sum(res["cluster_sizes"]) == 121
     assert res["sr_error"] < 0.1 and res["options_terminate_from_every_state"]

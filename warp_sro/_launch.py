@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import sys
-import time
-
 import warp as wp
+
+from warp_sro.runio import check_stop
 
 
 class Repeater:
@@ -41,6 +40,7 @@ class Repeater:
                     for _ in range(m):
                         self.body()
             done += m
+            check_stop()  # a safe point: every launch so far has completed its state updates
             if progress is not None:
                 progress.update(done)
             if on_chunk is not None:
@@ -50,30 +50,26 @@ class Repeater:
 
 
 class Progress:
-    """A minimal progress bar on stderr (only when stderr is a terminal, or when forced)."""
+    """A tqdm bar (terminal or Jupyter: ``tqdm.auto``) with elapsed time, ETA and a unit.
 
-    def __init__(self, total: int, label: str, enabled: bool | None = None):
-        self.total = max(1, int(total))
-        self.label = label
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self.t0 = time.perf_counter()
-        self._last = 0.0
+    ``update(done)`` takes the absolute count. enabled: True / False, or None for tqdm's rule
+    (shown when stderr is a terminal or in a notebook). ``scale`` converts the caller's count to
+    the unit shown (e.g. walker steps -> TD updates)."""
+
+    def __init__(self, total: int, label: str, enabled: bool | None = None, unit: str = "it", scale: float = 1.0):
+        from tqdm.auto import tqdm
+
+        self.scale = float(scale)
+        self.bar = tqdm(total=int(max(1, total) * self.scale), desc=label, unit=unit, unit_scale=True,
+                        disable=(not enabled) if enabled is not None else None, leave=True, dynamic_ncols=True,
+                        mininterval=0.2)
+        self._n = 0
 
     def update(self, done: int):
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self._last < 0.1 and done < self.total:
-            return
-        self._last = now
-        frac = min(done / self.total, 1.0)
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        rate = done / max(now - self.t0, 1e-9)
-        sys.stderr.write(f"\r{self.label:<22} [{bar}] {100 * frac:5.1f}% {rate:9.3g}/s")
-        sys.stderr.flush()
+        n = int(done * self.scale)
+        if n > self._n:
+            self.bar.update(n - self._n)
+            self._n = n
 
     def close(self):
-        if self.enabled:
-            self.update(self.total)
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.bar.close()

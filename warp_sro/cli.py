@@ -1,69 +1,172 @@
-"""The ``warp-sro`` command line: one subcommand per job.
+"""The ``warp-sro`` command line: one subcommand per job, generated from the job's config
+dataclass by tyro (the single source of every setting and its default).
 
-Each job lives in its stage module, which provides ``add_arguments(parser)`` and ``run(args)``;
-modules are imported only when their subcommand runs (torch and mujoco load only for ``fetch``).
+    warp-sro JOB [--config FILE] [flags]      FILE: TOML, YAML, or a run's own config.json;
+                                              flags override it
+    warp-sro JOB --config runs/x/config.json --out runs/y      reruns run x exactly
+    warp-sro sweep SPEC | compare RUN ... | plot RUN
+
+Nested settings are ``--sr.gamma``, ``--options.lr``, ``--smdp.eps-end``, ...; the flag names of
+earlier versions (``--sr-gamma``, ``--option-lr``, ``--eps-end``, ...) are aliases listed in each
+job's ``ALIASES`` and still work. Job modules load only when their subcommand runs.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
+import dataclasses
 import sys
+from typing import Annotated
 
-# subcommand -> (module, help)
-COMMANDS = {
-    "subgoals": ("warp_sro.pipeline", "learn the SR, find sub-goals by k-means++ and learn their options"),
-    "evaluate": ("warp_sro.evaluate", "SMDP Q-learning evaluation of the six methods (Figure 4c)"),
-    "reproduce": ("warp_sro.reproduce", "the whole Figure 4: four grids, six methods, a report page"),
-    "incremental": ("warp_sro.incremental", "Incremental Successor Options (Algorithm 1, Figures 5 and 6)"),
-    "fetch": ("warp_sro.fetch.cli", "Deep Successor Options on batched Fetch-Reach (Figure 7)"),
+from warp_sro import __version__
+
+EXTRA = {
+    "sweep": ("warp_sro.jobs.sweep", "many runs of one job over axes of its config, on Ray"),
+    "compare": ("warp_sro.jobs.compare", "a table and a figure comparing runs or sweeps"),
+    "plot": ("warp_sro.jobs.compare", "redraw a run's figures from its files"),
 }
 
 
-def add_common(parser: argparse.ArgumentParser, out_default: str):
-    """Options every job has: device, seed, output folder, overwrite, recording, progress."""
-    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    parser.add_argument("--out", default=out_default, help=f"output folder (default: {out_default})")
-    parser.add_argument("--force", action="store_true", help="overwrite a run folder that already holds results")
-    parser.add_argument("--no-rrd", dest="rrd", action="store_false", help="do not write the rerun recording run.rrd")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars on stderr")
+def _usage() -> str:
+    from warp_sro.jobs import JOBS
+
+    rows = [f"  {name:<12} {help_text}" for name, (_, help_text) in {**JOBS, **EXTRA}.items()]
+    return ("usage: warp-sro [--version] COMMAND [--config FILE] [flags]\n\n"
+            "Successor Options (Ramesh, Tomar & Ravindran, IJCAI 2019) on batched Warp kernels.\n\n"
+            "commands:\n" + "\n".join(rows) + "\n\n`warp-sro COMMAND --help` lists its flags and defaults.")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="warp-sro",
-        description="Successor Options (Ramesh, Tomar & Ravindran, IJCAI 2019) on batched Warp kernels.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (module, help_text) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(_module=module)
-        # Arguments are added lazily below, only for the subcommand given (keeps --help fast).
-        p.set_defaults(_name=name)
-    return parser
+def rewrite_aliases(argv: list[str], aliases: dict[str, str]) -> list[str]:
+    """Earlier flag names -> today's (``--sr-gamma 0.9`` -> ``--sr.gamma 0.9``; also ``--x=v``)."""
+    out = []
+    for a in argv:
+        name, eq, value = a.partition("=")
+        if name in aliases:
+            new = aliases[name]
+            out.extend(new if isinstance(new, list) else [new + (eq + value if eq else "")])
+        else:
+            out.append(a)
+    return out
+
+
+def _take_option(argv: list[str], flag: str) -> tuple[str | None, list[str]]:
+    """Remove ``flag VALUE`` (or ``flag=VALUE``) from argv; return the value."""
+    rest, value, i = [], None, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == flag:
+            if i + 1 >= len(argv):
+                raise ValueError(f"{flag} needs a value")
+            value = argv[i + 1]
+            i += 2
+            continue
+        if a.startswith(flag + "="):
+            value = a.split("=", 1)[1]
+        else:
+            rest.append(a)
+        i += 1
+    return value, rest
+
+
+def parse(job: str, argv: list[str]):
+    """(config, RunOptions) of ``warp-sro JOB argv``; raises SystemExit on --help or a bad flag."""
+    import tyro
+
+    from warp_sro import jobs
+    from warp_sro.config import from_dict, load_file
+
+    mod = jobs.module(job)
+    argv = rewrite_aliases(argv, getattr(mod, "ALIASES", {}))
+    # `--resume DIR` (the earlier form) means `--resume --out DIR`.
+    for i, a in enumerate(argv[:-1]):
+        if a == "--resume" and not argv[i + 1].startswith("-"):
+            argv = argv[:i] + ["--resume", "--out", argv[i + 1]] + argv[i + 2:]
+            break
+    config_file, argv = _take_option(argv, "--config")
+    base = from_dict(mod.Config, load_file(config_file)) if config_file else mod.Config()
+    opts_base = jobs.RunOptions()
+    if "--resume" in argv and not config_file:
+        out, _ = _take_option(list(argv), "--out")
+        out = out or mod.OUT
+        from pathlib import Path
+
+        if (Path(out) / "config.json").exists():
+            base = jobs.load_saved(job, Path(out))
+
+    Args = args_class(job)
+    args = tyro.cli(Args, args=argv, default=Args(base, opts_base), prog=f"warp-sro {job}")
+    return args.cfg, args.run
+
+
+def args_class(job: str):
+    """The dataclass tyro parses: the job's settings and the run options, both without a flag
+    prefix (--pairs, --out; nested settings keep theirs: --sr.gamma)."""
+    import tyro
+
+    from warp_sro import jobs
+
+    mod = jobs.module(job)
+    Args = dataclasses.make_dataclass("Args", [("cfg", Annotated[mod.Config, tyro.conf.arg(name="")]),
+                                               ("run", Annotated[jobs.RunOptions, tyro.conf.arg(name="")])])
+    aliases = getattr(mod, "ALIASES", {})
+    Args.__doc__ = jobs.JOBS[job][1] + (f". Earlier flag names that still work: {', '.join(aliases)}; "
+                                        "--config FILE loads settings from TOML, YAML or a run's config.json."
+                                        if aliases else "")
+    return Args
+
+
+def flags(job: str) -> set[str]:
+    """Every flag of a job's command line (for the test that flags and fields match)."""
+    import tyro
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        parser = tyro.extras.get_parser(args_class(job))
+    out = set()
+
+    def walk(p):
+        for action in p._actions:
+            out.update(o for o in action.option_strings if o.startswith("--"))
+            for sub in getattr(action, "choices", None) or {}:
+                if hasattr(action.choices[sub], "_actions"):
+                    walk(action.choices[sub])
+
+    walk(parser)
+    return out - {"--help"}
 
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        if argv and argv[0] not in ("-h", "--help"):
-            parser.error(f"unknown command {argv[0]!r}; choose one of: {', '.join(COMMANDS)}")
-        parser.print_help()
+    from warp_sro import jobs
+    from warp_sro.runio import Interrupted
+
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
         return 0 if argv else 2
+    if argv[0] == "--version":
+        print(f"warp-sro {__version__}")
+        return 0
     name = argv[0]
-    module = importlib.import_module(COMMANDS[name][0])
-    sub = argparse.ArgumentParser(prog=f"warp-sro {name}", description=COMMANDS[name][1],
-                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    module.add_arguments(sub)
-    args = sub.parse_args(argv[1:])
+    if name in EXTRA:
+        import importlib
+
+        return importlib.import_module(EXTRA[name][0]).main(name, argv[1:])
+    if name not in jobs.JOBS:
+        print(f"warp-sro: unknown command {name!r}; choose one of: {', '.join([*jobs.JOBS, *EXTRA])}", file=sys.stderr)
+        return 2
     try:
-        module.run(args)
-    except KeyboardInterrupt:
-        print("\ninterrupted: finished work is saved in the run folder", file=sys.stderr)
+        cfg, opts = parse(name, argv[1:])
+        jobs.launch(name, cfg, opts)
+    except SystemExit as err:  # tyro: --help (0) or a bad flag (2)
+        return int(err.code or 0)
+    except Interrupted as err:
+        print(f"\nwarp-sro {name}: {err.message}", file=sys.stderr)
         return 130
-    except (ValueError, FileExistsError, FileNotFoundError) as err:
+    except KeyboardInterrupt:
+        print(f"\nwarp-sro {name}: stopped at once (second Ctrl-C); the last checkpoint is kept", file=sys.stderr)
+        return 130
+    except (ValueError, FileExistsError, FileNotFoundError, OSError) as err:
         print(f"warp-sro {name}: error: {err}", file=sys.stderr)
         return 2
     return 0

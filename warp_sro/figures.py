@@ -13,8 +13,8 @@ import numpy as np  # noqa: E402
 from warp_sro.recording import PALETTE, label_rgb  # noqa: E402
 
 
-def _map_axes(ax, world, title):
-    ax.set_title(title, fontsize=10)
+def _map_axes(ax, world, title, fontsize=10):
+    ax.set_title(title, fontsize=fontsize)
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_xlim(-0.5, world.shape[1] - 0.5)
@@ -82,6 +82,49 @@ def curve(x, ys: dict, path, xlabel: str, ylabel: str, title: str = "", logy: bo
     return Path(path)
 
 
+def curve_panels(panels: dict, path, xlabel: str = "training steps", ylabel: str = "return"):
+    """Figure 4c: one panel per grid, a line per method (mean over seeds) with a +-1 s.e. band.
+
+    panels: {title: {label: (steps (n,), per-seed values (seeds, n))}}."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.8), squeeze=False)
+    for ax, (title, lines) in zip(axes[0], panels.items()):
+        for i, (label, (x, y)) in enumerate(lines.items()):
+            y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+            mean = y.mean(axis=0)
+            se = y.std(axis=0, ddof=1) / np.sqrt(len(y)) if len(y) > 1 else np.zeros_like(mean)
+            col = PALETTE[i % len(PALETTE)] / 255
+            ax.plot(x, mean, label=label, color=col)
+            ax.fill_between(x, mean - se, mean + se, color=col, alpha=0.2)
+        ax.set_title(title)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel(ylabel)
+    axes[0, -1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def read_curves(path) -> dict:
+    """curves.csv -> {method: (steps (n,), returns (seeds, n))}."""
+    import csv
+
+    rows = list(csv.DictReader(Path(path).open()))
+    out = {}
+    for m in dict.fromkeys(r["method"] for r in rows):
+        sel = [r for r in rows if r["method"] == m]
+        seeds = sorted({int(r["seed"]) for r in sel})
+        evals = sorted({int(r["eval"]) for r in sel})
+        y = np.full((len(seeds), len(evals)), np.nan)
+        steps = np.zeros(len(evals), dtype=np.int64)
+        for r in sel:
+            y[seeds.index(int(r["seed"])), evals.index(int(r["eval"]))] = float(r["return"])
+            steps[evals.index(int(r["eval"]))] = int(r["step"])
+        out[m] = (steps, y)
+    return out
+
+
 def visitation(world, visits: np.ndarray, subgoals, titles, path):
     """Figure 4b: state visitation (log scale) of exploration under each options : actions ratio,
     with the sub-goals as stars."""
@@ -97,6 +140,132 @@ def visitation(world, visits: np.ndarray, subgoals, titles, path):
             ax.plot(c, r, marker="*", color="cyan", markersize=12, markeredgecolor="black")
         _map_axes(ax, world, title)
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="log10 share of visits")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+# ---------------------------------------------------------------- Incremental Successor Options
+
+
+def _heat_axes(ax, world, values, title, vmax=None):
+    """Per-state values (an SR L1 norm) as a viridis map from 0, walls dark grey."""
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.15")
+    im = ax.imshow(np.ma.masked_invalid(world.to_grid(values)), cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
+    _map_axes(ax, world, title, fontsize=9)
+    return im
+
+
+def _mark(ax, world, start, goal=None):
+    """The start state (white square) and the goal (red diamond)."""
+    r, c = world.cells[start]
+    ax.plot(c, r, marker="s", color="white", markersize=7, markeredgecolor="black", linestyle="none")
+    if goal is not None:
+        r, c = world.cells[goal]
+        ax.plot(c, r, marker="D", color="red", markersize=6, markeredgecolor="white", linestyle="none")
+
+
+def _stars(ax, world, states, colour=(1.0, 0.15, 0.15)):
+    for s in np.asarray(states):
+        r, c = world.cells[s]
+        ax.plot(c, r, marker="*", color=colour, markersize=14, markeredgecolor="black", markeredgewidth=1.0)
+
+
+def l1_norms(world, l1, reached, candidates, subgoals, path, start: int):
+    """Figure 5: |psi(s)|_1 of every state after UpdateSR of the first four iterations of one seed,
+    with the candidate states (dots) and the sub-goals found from them (stars).
+
+    Per iteration: l1 (nstate,), reached (states above the threshold), candidates (nstate,) bool,
+    subgoals (the sub-goal states; may be empty). Iterations past the fourth are not drawn."""
+    n = min(4, len(l1))
+    vmax = max(float(np.nanmax(l1[i])) for i in range(n)) or 1.0
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 0.8, 3.6 * world.shape[0] / world.shape[1] + 0.7),
+                             squeeze=False)
+    im = None
+    for i, ax in enumerate(axes[0]):
+        im = _heat_axes(ax, world, l1[i], f"iteration {i + 1}: {int(reached[i])} reached", vmax=vmax)
+        cand = np.flatnonzero(candidates[i])
+        ax.plot(world.cells[cand, 1], world.cells[cand, 0], ".", color="white", markersize=3, linestyle="none")
+        _stars(ax, world, subgoals[i])
+        _mark(ax, world, start)
+    fig.colorbar(im, ax=list(axes[0]), fraction=0.02, pad=0.01, label=r"$\|\psi(s)\|_1$")
+    fig.suptitle(f"{world.name}: SR L1 norm per iteration (dots: candidates, stars: sub-goals, square: start)",
+                 fontsize=10)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)
+
+
+def final_subgoals(world, panels, path, start: int, goal: int, total_steps: int):
+    """Figure 6: the final sub-goals of plain and of incremental SR-options at the same step budget,
+    over the L1 norm of each method's final SR (one seed).
+
+    panels: [(title, l1 (nstate,), sub-goal states)], drawn side by side on one colour scale."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.3 * len(panels), 3.9 * world.shape[0] / world.shape[1] + 0.8),
+                             squeeze=False)
+    im = None
+    vmax = max(float(np.max(l1)) for _, l1, _ in panels) or 1.0
+    for ax, (title, l1, subgoals) in zip(axes[0], panels):
+        im = _heat_axes(ax, world, l1, title, vmax=vmax)
+        _stars(ax, world, subgoals)
+        _mark(ax, world, start, goal)
+    fig.colorbar(im, ax=list(axes[0]), fraction=0.03, pad=0.02, label=r"$\|\psi(s)\|_1$")
+    fig.suptitle(f"{world.name}: final sub-goals at about {total_steps:,} env steps each", fontsize=10)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)
+
+
+# ---- Fetch-Reach (warp-sro fetch: Figure 7) -------------------------------------------------------
+
+
+def _workspace_axes(fig, pos):
+    ax = fig.add_subplot(pos, projection="3d")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    return ax
+
+
+def fetch_clusters(goals, path):
+    """Figure 7: the sampled end-effector positions coloured by their psi cluster, each cluster's
+    mean position (stars) and where each option's reward potential psi_g . phi peaks (crosses).
+    ``goals``: a ``warp_sro.fetch.subgoals.FetchSubgoals``."""
+    from warp_sro.recording import colour
+
+    fig = plt.figure(figsize=(6, 5))
+    ax = _workspace_axes(fig, 111)
+    cols = colour(goals.labels) / 255.0
+    ax.scatter(goals.ee[:, 0], goals.ee[:, 1], goals.ee[:, 2], c=cols, s=3, alpha=0.6)
+    c = goals.ee_centres
+    kc = colour(np.arange(len(c))) / 255.0
+    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=kc, s=120, marker="*", edgecolors="k", label="cluster centre")
+    p = goals.reward_peak_ee
+    ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=kc, s=70, marker="X", edgecolors="k", label="peak of psi_g . phi")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title("End-effector positions coloured by psi cluster (Figure 7)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def fetch_trajectories(goals, option, traj, path, max_worlds: int = 200):
+    """Option roll-outs: the end-effector path of (up to ``max_worlds``) worlds, coloured by the
+    world's option (option (n,), traj (steps + 1, n, 3)), with the cluster centres as stars."""
+    from warp_sro.recording import colour
+
+    fig = plt.figure(figsize=(6, 5))
+    ax = _workspace_axes(fig, 111)
+    n = traj.shape[1]
+    for w in range(min(n, max_worlds)):
+        col = colour(option[w]) / 255.0
+        ax.plot(traj[:, w, 0], traj[:, w, 1], traj[:, w, 2], color=col, lw=0.7, alpha=0.6)
+        ax.scatter(*traj[-1, w], color=col, s=6)
+    c = goals.ee_centres
+    ax.scatter(c[:, 0], c[:, 1], c[:, 2], c=colour(np.arange(len(c))) / 255.0, s=150, marker="*", edgecolors="k")
+    ax.set_title("Option roll-outs (colour: option; stars: cluster centres)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -19,9 +19,12 @@ import warp as wp
 from warp_sro import device as _device
 from warp_sro.kernels import grid as _k
 
-# Actions (paper Section 4.1): no-op, left, right, up, down.
+from warp_sro.kernels import constants as _kc
+
+# Actions (paper Section 4.1): no-op, left, right, up, down (their count lives in kernels/constants.py).
 ACTIONS = ("noop", "left", "right", "up", "down")
-NUM_ACTIONS = len(ACTIONS)
+NUM_ACTIONS = int(_kc.NUM_ACTIONS)
+assert len(ACTIONS) == NUM_ACTIONS
 # (drow, dcol) of each action; row 0 is the top line, so "up" is drow = -1.
 ACTION_DELTAS = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
 
@@ -184,7 +187,15 @@ def load(name_or_path: str | Path) -> GridWorld:
         raise FileNotFoundError(
             f"no map named {key!r}: use one of {', '.join(BUILTIN_MAPS)}, open-N / open-RxC, or a path to a map file"
         )
-    return parse_map(path.read_text(), name=str(path))
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise MapError(f"map file {path}: not a text file (a map is lines of '#' and '.')") from None
+    try:
+        return parse_map(text, name=str(path))
+    except MapError as err:
+        msg = str(err)
+        raise MapError(msg if str(path) in msg else f"map file {path}: {msg}") from None
 
 
 def _parse_size(text: str, key: str) -> tuple[int, int]:

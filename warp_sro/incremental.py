@@ -1,5 +1,6 @@
-"""Incremental Successor Options (paper Section 3.2, Algorithm 1, Figures 5 and 6) and the
-``warp-sro incremental`` job.
+"""Incremental Successor Options (paper Section 3.2, Algorithm 1, Figures 5 and 6): the algorithm
+only. The ``warp-sro incremental`` job (files, figures, recording, report) is
+``warp_sro.jobs.incremental``; its figures are ``figures.l1_norms`` and ``figures.final_subgoals``.
 
 In a finite-horizon task (grid-4, 100 steps per episode, every episode starting at the bottom-left
 free cell) a uniform random walk never builds the SR of distant states. Algorithm 1 alternates:
@@ -22,21 +23,22 @@ incremental SR-options, by the states reached and by the spread of the final sub
 
 Everything is batched over ``nworld`` worlds: independent replicates (seeds) of the whole run.
 The SR TD update, k-means++ and option learning are the kernels of the plain pipeline
-(``sr.sr_td_transitions``, ``kmeans.find_subgoals``, ``options.learn_options``).
+(``sr.sr_td_transitions``, ``kmeans.find_subgoals``, ``options.learn_options``); the option
+Q-learning settings (its steps included) are the ``OptionConfig`` passed in, the one place they
+are set.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
-from warp_sro import gridworld, runio
-from warp_sro import recording as rec
+from warp_sro import runio
+from warp_sro.config import INT32_MAX, ConfigError, check_choice, check_float, check_int
 from warp_sro.gridworld import GridWorld, init_rng
 from warp_sro.kernels import incremental as _k
 from warp_sro.kmeans import KMeansConfig, Subgoals, find_subgoals
@@ -44,68 +46,81 @@ from warp_sro.options import OptionConfig, OptionLearner, Options, rollout, subg
 from warp_sro.sr import sr_td_transitions
 
 
+# Q-learning transitions per option of the incremental runs (the job's ``options.steps`` default):
+# Algorithm 1 learns k options every iteration, so far fewer than the plain pipeline's 2,000 per state.
+OPTION_STEPS = 5_000
+
+
 @dataclasses.dataclass
 class IncrementalConfig:
-    """Settings of Algorithm 1 (paper's values where it gives them).
+    """Settings of Algorithm 1 (the paper's values where it gives them; the authors' code ran 9
+    iterations of 3 episodes with SR_max 30). The option Q-learning, its steps per option included,
+    is set by the options settings (an OptionConfig), not here."""
 
-    horizon: steps per episode (100). iterations: rounds of Algorithm 1 (the authors' code ran 9;
-        20 by default here: the gap to plain SR-options grows with the iterations, see docs).
-    episodes: exploration episodes per iteration and world (the code: 3; 10 here, since with 3 the
-        option learning dominates the step budget).
-    k: sub-goals (options) per iteration and of the final SR-options.
-    sr_min, sr_max: percentiles (0..100) of the reached states' L1 norms bounding the candidates
-        (paper: 5 and 40; the code: 5 and 30).
-    reach_threshold: a state is reached when its SR L1 norm |psi(s)|_1 exceeds this.
-    gamma, alpha: SR discount and constant TD(0) learning rate (alpha 0.1 as in the code).
-    option_steps: Q-learning transitions per option (summed over its walkers).
-    option_starts: where the option-learning walkers start: "reached" (uniformly over the states
-        the agent has reached, the default) or "all" (every state, as in the plain pipeline).
-    """
+    horizon: int = 100  # steps per episode (finite horizon; the paper: 100)
+    iterations: int = 20  # rounds of Algorithm 1 (the authors' code: 9; the gain over plain grows with them)
+    episodes: int = 10  # exploration episodes per iteration and seed (the code: 3; option learning then dominates)
+    k: int = 4  # sub-goals (options) per iteration and of the final SR-options (at most the map's states)
+    sr_min: float = 5.0  # SR_min: lower percentile (0..100) of the reached states' L1 norms (the paper: 5)
+    sr_max: float = 40.0  # SR_max: upper percentile (0..100), above sr_min (the paper: 40; the code: 30)
+    reach_threshold: float = 1.0  # a state is reached when its SR L1 norm |psi(s)|_1 exceeds this
+    gamma: float = 0.95  # SR discount, in [0, 1)
+    alpha: float = 0.1  # SR TD(0) learning rate, constant, in (0, 1] (the code: 0.1)
+    option_starts: str = "reached"  # where option-learning walkers start: reached (states reached so far) or all
 
-    horizon: int = 100
-    iterations: int = 20
-    episodes: int = 10
-    k: int = 4
-    sr_min: float = 5.0
-    sr_max: float = 40.0
-    reach_threshold: float = 1.0
-    gamma: float = 0.95
-    alpha: float = 0.1
-    option_steps: int = 5_000
-    option_starts: str = "reached"
-
-    def validate(self):
-        if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
-            raise ValueError(f"--horizon {self.horizon}: an episode needs at least 1 step; pass --horizon 1 or more "
-                             "(the paper uses 100)")
-        if self.iterations < 1:
-            raise ValueError(f"--iterations {self.iterations}: Algorithm 1 needs at least 1 iteration")
-        if self.episodes < 1:
-            raise ValueError(f"--episodes {self.episodes}: each iteration needs at least 1 episode")
-        if not isinstance(self.k, (int, np.integer)) or self.k < 1:
-            raise ValueError(f"--k {self.k}: the number of sub-goals must be an integer >= 1")
-        for name, v in (("--sr-min", self.sr_min), ("--sr-max", self.sr_max)):
-            if not 0.0 <= v <= 100.0:
-                raise ValueError(f"{name} {v}: SR_min and SR_max are percentiles of the reached states' L1 norms "
-                                 "and must lie in [0, 100] (the paper uses --sr-min 5 --sr-max 40)")
+    def validate(self, world: GridWorld | None = None, where: str = "incremental"):
+        """Every field in its allowed range, named ``incremental.<field>``; with ``world``, also k
+        against the map's states."""
+        check_int(f"{where}.horizon", self.horizon, 1, 1_000_000, hint=" (the paper uses 100)")
+        check_int(f"{where}.iterations", self.iterations, 1, 10_000)
+        check_int(f"{where}.episodes", self.episodes, 1, 1_000_000)
+        if self.horizon * self.episodes > INT32_MAX:
+            raise ConfigError(f"{where}.episodes", self.episodes,
+                              f"episodes x horizon ({self.episodes} x {self.horizon}) must be <= {INT32_MAX}")
+        if world is None:
+            check_int(f"{where}.k", self.k, 1)
+        else:
+            check_int(f"{where}.k", self.k, 1, world.nstate, hint=f" (the {world.nstate} states of {world.name})")
+        check_float(f"{where}.sr_min", self.sr_min, 0.0, 100.0, hint=" (a percentile; the paper uses 5)")
+        check_float(f"{where}.sr_max", self.sr_max, 0.0, 100.0, hint=" (a percentile; the paper uses 40)")
         if self.sr_min >= self.sr_max:
-            raise ValueError(f"--sr-min {self.sr_min} must be below --sr-max {self.sr_max}: the candidates lie "
-                             "strictly between the two percentiles (the paper uses --sr-min 5 --sr-max 40)")
-        if self.reach_threshold < 0:
-            raise ValueError(f"--reach-threshold {self.reach_threshold}: an L1 norm threshold must be >= 0")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"--sr-gamma {self.gamma}: the SR discount must be in [0, 1) for a finite SR")
-        if not 0.0 < self.alpha <= 1.0:
-            raise ValueError(f"--sr-alpha {self.alpha}: the TD learning rate must be in (0, 1]")
-        if self.option_starts not in ("reached", "all"):
-            raise ValueError(f"--option-starts {self.option_starts!r}: choose reached or all")
-        if self.option_steps < 1:
-            raise ValueError(f"--option-steps {self.option_steps}: options need at least 1 Q-learning step")
+            raise ConfigError(f"{where}.sr_min", self.sr_min,
+                              f"must be below {where}.sr_max ({self.sr_max}): the candidates lie strictly between "
+                              "the two percentiles (the paper uses sr_min 5, sr_max 40)")
+        check_float(f"{where}.reach_threshold", self.reach_threshold, 0.0)
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (below 1 for a finite SR)")
+        check_float(f"{where}.alpha", self.alpha, 0.0, 1.0, lo_open=True)
+        check_choice(f"{where}.option_starts", self.option_starts, ("reached", "all"))
 
     @property
     def exploration_steps(self) -> int:
         """Environment steps of UpdateSR per iteration and world."""
         return self.episodes * self.horizon
+
+
+def default_option_config() -> OptionConfig:
+    """The option Q-learning of incremental runs when none is given: the defaults with
+    ``OPTION_STEPS`` steps per option."""
+    return OptionConfig(steps=OPTION_STEPS)
+
+
+def parse_start(world: GridWorld, text: str | None, field: str = "start") -> int:
+    """The start state from ``ROW,COL`` (None: the bottom-left free cell); a ConfigError naming
+    ``field`` otherwise."""
+    bl = world.cells[world.bottom_left()]
+    hint = f"pass --start ROW,COL of a free cell, e.g. --start {bl[0]},{bl[1]} (the bottom-left free cell)"
+    if text is None:
+        return world.bottom_left()
+    try:
+        r, c = (int(v) for v in str(text).split(","))
+    except ValueError:
+        raise ConfigError(field, text, f"write ROW,COL (row 0 is the top line); {hint}") from None
+    rows, cols = world.shape
+    if not (0 <= r < rows and 0 <= c < cols):
+        raise ConfigError(field, text, f"cell (row {r}, col {c}) is outside {world.name} ({rows} x {cols}); {hint}")
+    if world.state_index[r, c] < 0:
+        raise ConfigError(field, text, f"cell (row {r}, col {c}) of {world.name} is a wall; {hint}")
+    return int(world.state_index[r, c])
 
 
 # ---------------------------------------------------------------- stages
@@ -267,12 +282,6 @@ class Result:
         return self.steps + self.final_option_steps
 
 
-def _option_config(config: IncrementalConfig, base: OptionConfig | None) -> OptionConfig:
-    c = dataclasses.replace(base or OptionConfig(), steps=int(config.option_steps))
-    c.validate()
-    return c
-
-
 def _learn(world, sr_np, states, opt_cfg, seed, dev, starts: np.ndarray | None = None) -> tuple[Options, int]:
     """LearnOption for every sub-goal (nworld, k) of every world at once (the plain pipeline's
     Q-learning kernels). ``starts`` (nworld, nstate) bool: the states the Q-learning walkers start
@@ -288,7 +297,7 @@ def _learn(world, sr_np, states, opt_cfg, seed, dev, starts: np.ndarray | None =
     return learner.result(), learner.nstep_total * opt_cfg.walkers * states.shape[1]
 
 
-def _cluster(sr_np, mask: np.ndarray, k: int, km_cfg, seed) -> np.ndarray | None:
+def _cluster(sr_np, mask: np.ndarray, k: int, km_cfg, seed, dev) -> Subgoals | None:
     """Sub-goals from the SR rows of the states in ``mask`` (nworld, nstate); k shrinks to the
     smallest number of such states of any world (None: some world has none)."""
     counts = mask.sum(axis=1)
@@ -296,28 +305,31 @@ def _cluster(sr_np, mask: np.ndarray, k: int, km_cfg, seed) -> np.ndarray | None
     if kk < 1:
         return None
     rows = [np.flatnonzero(m) for m in mask]
-    return find_subgoals(sr_np, kk, km_cfg, seed, rows=rows)
+    return find_subgoals(sr_np, kk, km_cfg, seed, rows=rows, device=dev)
 
 
 def _final(world, sr, config, km_cfg, opt_cfg, seed, dev, learn_final, steps, iterations) -> Result:
     l1 = sr_l1_norm(sr).numpy()
     sr_np = sr.numpy()
     reached = l1 > config.reach_threshold
-    sg = _cluster(sr_np, reached, config.k, km_cfg, seed + 7)
+    sg = _cluster(sr_np, reached, config.k, km_cfg, seed + 7, dev)
     if sg is None:
-        raise ValueError("no state reached the threshold in some world; lower --reach-threshold or raise --episodes")
+        raise ValueError("no state reached the threshold in some world; lower --incremental.reach-threshold or "
+                         "raise --incremental.episodes")
     starts = reached if config.option_starts == "reached" else None
     opts, n = _learn(world, sr_np, sg.states, opt_cfg, seed + 11, dev, starts) if learn_final else (None, 0)
     return Result(sr_np, l1, reached.sum(axis=1), sg, opts, steps, n, iterations)
 
 
 def _setup(world: GridWorld, config, option_config, nworld: int, device, start):
-    """What Algorithm 1 and the plain baseline both start from: validated settings, the device,
-    the start state, the transition table, the start of every world and an empty SR."""
+    """What Algorithm 1 and the plain baseline both start from: validated settings (the option
+    Q-learning: ``option_config``, default ``default_option_config()``), the device, the start
+    state, the transition table, the start of every world and an empty SR."""
     config = config or IncrementalConfig()
-    config.validate()
+    config.validate(world)
     dev = _device.get(device)
-    opt_cfg = _option_config(config, option_config)
+    opt_cfg = option_config or default_option_config()
+    opt_cfg.validate()
     start = world.bottom_left() if start is None else int(start)
     table = world.device_table(dev)
     start_d = wp.full(nworld, start, dtype=wp.int32, device=dev)
@@ -330,7 +342,8 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
                            kmeans_config: KMeansConfig | None = None, option_config: OptionConfig | None = None,
                            learn_final: bool = True, on_iteration=None) -> Result:
     """Algorithm 1 for ``nworld`` independent worlds at once; ``on_iteration(i, Iteration)``
-    after each round."""
+    after each round. Between rounds (a safe point) a requested stop (SIGINT/SIGTERM under
+    ``runio.interrupts()``) raises ``runio.Interrupted``."""
     config, dev, opt_cfg, start, table, start_d, sr = _setup(world, config, option_config, nworld, device, start)
     rng = init_rng(seed, (nworld, config.episodes), dev)
     options = None
@@ -346,7 +359,7 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
         cand, lo, hi = candidate_states(l1_d, config.sr_min, config.sr_max, config.reach_threshold)
         l1 = l1_d.numpy()
         sr_np = sr.numpy()
-        sg = _cluster(sr_np, cand, config.k, kmeans_config, seed + 1000 * (i + 1))
+        sg = _cluster(sr_np, cand, config.k, kmeans_config, seed + 1000 * (i + 1), dev)
         if sg is None:
             options, states = None, np.zeros((nworld, 0), dtype=np.int32)
         else:
@@ -362,6 +375,7 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
         iterations.append(it)
         if on_iteration is not None:
             on_iteration(i, it)
+        runio.check_stop(f"after iteration {i + 1} of {config.iterations}")
     return _final(world, sr, config, kmeans_config, opt_cfg, seed, dev, learn_final, steps, iterations)
 
 
@@ -383,85 +397,8 @@ def plain_sr_options(world: GridWorld, budget: int, config: IncrementalConfig | 
         update_sr(sr, run_episodes(world, table, start_d, rng, config.horizon, None, dev), config.gamma, config.alpha)
         done += m
         c += 1
+        runio.check_stop(f"during the plain SR-options baseline ({done:,} of {total:,} episodes)")
     return _final(world, sr, config, kmeans_config, opt_cfg, seed, dev, learn_final, total * config.horizon, [])
-
-
-# ---------------------------------------------------------------- figures
-
-
-def _heat_axes(ax, world, values, title, vmax=None):
-    import matplotlib.pyplot as plt
-
-    cmap = plt.get_cmap("viridis").with_extremes(bad="0.15")
-    im = ax.imshow(np.ma.masked_invalid(world.to_grid(values)), cmap=cmap, interpolation="nearest", vmin=0, vmax=vmax)
-    ax.set_title(title, fontsize=9)
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_xlim(-0.5, world.shape[1] - 0.5)
-    ax.set_ylim(world.shape[0] - 0.5, -0.5)
-    return im
-
-
-def _mark(ax, world, start, goal=None):
-    r, c = world.cells[start]
-    ax.plot(c, r, marker="s", color="white", markersize=7, markeredgecolor="black", linestyle="none")
-    if goal is not None:
-        r, c = world.cells[goal]
-        ax.plot(c, r, marker="D", color="red", markersize=6, markeredgecolor="white", linestyle="none")
-
-
-def _stars(ax, world, states, colour=(1.0, 0.15, 0.15)):
-    for s in np.asarray(states):
-        r, c = world.cells[s]
-        ax.plot(c, r, marker="*", color=colour, markersize=14, markeredgecolor="black", markeredgewidth=1.0)
-
-
-def figure_l1_norms(world, iterations: list, path, start: int, w: int = 0):
-    """Figure 5: |psi(s)|_1 of every state after UpdateSR of the first four iterations, with the
-    candidate states (dots) and the sub-goals found from them (stars)."""
-    import warp_sro.figures  # noqa: F401  (selects the Agg backend)
-    import matplotlib.pyplot as plt
-
-    its = iterations[:4]
-    vmax = max(float(np.nanmax(it.l1[w])) for it in its) or 1.0
-    fig, axes = plt.subplots(1, len(its), figsize=(3.6 * len(its) + 0.8, 3.6 * world.shape[0] / world.shape[1] + 0.7),
-                             squeeze=False)
-    im = None
-    for i, (ax, it) in enumerate(zip(axes[0], its)):
-        im = _heat_axes(ax, world, it.l1[w], f"iteration {i + 1}: {int(it.reached[w])} reached", vmax=vmax)
-        cand = np.flatnonzero(it.candidates[w])
-        ax.plot(world.cells[cand, 1], world.cells[cand, 0], ".", color="white", markersize=3, linestyle="none")
-        _stars(ax, world, it.subgoals[w])
-        _mark(ax, world, start)
-    fig.colorbar(im, ax=list(axes[0]), fraction=0.02, pad=0.01, label=r"$\|\psi(s)\|_1$")
-    fig.suptitle(f"{world.name}: SR L1 norm per iteration (dots: candidates, stars: sub-goals, square: start)",
-                 fontsize=10)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
-
-
-def figure_final_subgoals(world, plain: Result, inc: Result, path, start: int, goal: int, spread: dict, w: int = 0):
-    """Figure 6: the final sub-goals of plain SR-options and of incremental SR-options at the same
-    step budget, over the L1 norm of each method's final SR."""
-    import warp_sro.figures  # noqa: F401
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(8.6, 3.9 * world.shape[0] / world.shape[1] + 0.8))
-    im = None
-    vmax = max(float(plain.l1[w].max()), float(inc.l1[w].max())) or 1.0
-    for ax, (name, r) in zip(axes, (("SR-options", plain), ("Incremental SR-options", inc))):
-        key = "plain" if r is plain else "incremental"
-        im = _heat_axes(ax, world, r.l1[w], f"{name}: {int(r.reached[w])} reached, spread {spread[key][w]:.1f}",
-                        vmax=vmax)
-        _stars(ax, world, r.subgoals.states[w])
-        _mark(ax, world, start, goal)
-    fig.colorbar(im, ax=list(axes), fraction=0.03, pad=0.02, label=r"$\|\psi(s)\|_1$")
-    fig.suptitle(f"{world.name}: final sub-goals at about {inc.total_steps:,} env steps each",
-                 fontsize=10)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
 
 
 # ---------------------------------------------------------------- the comparison
@@ -525,179 +462,3 @@ def method_summary(world, r: Result, dist: np.ndarray, start: int, goal: int, th
         out["final_options_reach_subgoal_from_start"] = _stats(
             options_reach_subgoals(world, r.options, r.subgoals.states, start))
     return out
-
-
-# ---------------------------------------------------------------- command line
-
-
-def add_arguments(p):
-    from warp_sro.cli import add_common
-
-    d = IncrementalConfig()
-    o = OptionConfig()
-    p.add_argument("--env", default="grid-4", help="grid-1..grid-4, open-N, or a map file")
-    p.add_argument("--horizon", type=int, default=d.horizon, help="steps per episode (finite horizon)")
-    p.add_argument("--iterations", type=int, default=d.iterations, help="iterations of Algorithm 1")
-    p.add_argument("--episodes", type=int, default=d.episodes, help="exploration episodes per iteration and seed")
-    p.add_argument("--k", type=int, default=d.k, help="sub-goals (options) per iteration and of the final SR-options")
-    p.add_argument("--sr-min", type=float, default=d.sr_min, help="SR_min: lower percentile of reached L1 norms")
-    p.add_argument("--sr-max", type=float, default=d.sr_max, help="SR_max: upper percentile of reached L1 norms")
-    p.add_argument("--reach-threshold", type=float, default=d.reach_threshold,
-                   help="a state is reached when its SR L1 norm exceeds this")
-    p.add_argument("--seeds", type=int, default=5, help="independent seeds, batched as worlds")
-    p.add_argument("--start", default=None, help="ROW,COL of the start cell (default: the bottom-left free cell)")
-    p.add_argument("--sr-gamma", type=float, default=d.gamma, help="SR discount")
-    p.add_argument("--sr-alpha", type=float, default=d.alpha, help="SR TD(0) learning rate (constant)")
-    p.add_argument("--option-steps", type=int, default=d.option_steps, help="Q-learning transitions per option")
-    p.add_argument("--option-walkers", type=int, default=o.walkers, help="epsilon-greedy walkers per option")
-    p.add_argument("--option-lr", type=float, default=o.lr, help="option Q-learning rate")
-    p.add_argument("--option-gamma", type=float, default=o.gamma, help="option discount")
-    p.add_argument("--option-starts", choices=("reached", "all"), default=d.option_starts,
-                   help="where option-learning walkers start: reached states, or all states")
-    p.add_argument("--kmeans-restarts", type=int, default=KMeansConfig().restarts, help="k-means++ restarts")
-    add_common(p, "runs/incremental")
-
-
-def parse_start(world: GridWorld, text: str | None) -> int:
-    """The start state from ``--start ROW,COL`` (None: the bottom-left free cell)."""
-    bl = world.cells[world.bottom_left()]
-    hint = f"pass --start ROW,COL of a free cell, e.g. --start {bl[0]},{bl[1]} (the bottom-left free cell)"
-    if text is None:
-        return world.bottom_left()
-    try:
-        r, c = (int(v) for v in str(text).split(","))
-    except ValueError:
-        raise ValueError(f"--start {text!r}: write ROW,COL (row 0 is the top line); {hint}") from None
-    rows, cols = world.shape
-    if not (0 <= r < rows and 0 <= c < cols):
-        raise ValueError(f"--start {text}: cell (row {r}, col {c}) is outside {world.name} ({rows} x {cols}); {hint}")
-    if world.state_index[r, c] < 0:
-        raise ValueError(f"--start {text}: cell (row {r}, col {c}) of {world.name} is a wall; {hint}")
-    return int(world.state_index[r, c])
-
-
-def config_from(args) -> tuple[IncrementalConfig, OptionConfig, KMeansConfig]:
-    cfg = IncrementalConfig(horizon=args.horizon, iterations=args.iterations, episodes=args.episodes, k=args.k,
-                            sr_min=args.sr_min, sr_max=args.sr_max, reach_threshold=args.reach_threshold,
-                            gamma=args.sr_gamma, alpha=args.sr_alpha, option_steps=args.option_steps,
-                            option_starts=args.option_starts)
-    cfg.validate()
-    opt = OptionConfig(lr=args.option_lr, gamma=args.option_gamma, steps=args.option_steps,
-                       walkers=args.option_walkers)
-    opt.validate()
-    km = KMeansConfig(restarts=args.kmeans_restarts)
-    km.validate()
-    if args.seeds < 1:
-        raise ValueError(f"--seeds {args.seeds}: run at least 1 seed (5 or more for a mean and spread)")
-    return cfg, opt, km
-
-
-def run(args):
-    from warp_sro.pipeline import versions
-
-    world = gridworld.load(args.env)
-    cfg, opt_cfg, km_cfg = config_from(args)
-    start = parse_start(world, args.start)
-    goal = world.top_right()
-    dev = _device.get(args.device)
-    out = runio.prepare(args.out, args.force)
-    nworld = int(args.seeds)
-    config = {
-        "command": "incremental", "command_line": runio.command_line(), "env": args.env, "device": str(dev),
-        "seed": args.seed, "seeds": nworld, "start": world.cells[start].tolist(), "goal": world.cells[goal].tolist(),
-        "incremental": cfg, "options": opt_cfg, "kmeans": km_cfg, "versions": versions(),
-    }
-    runio.write_json(out / "config.json", config)
-    recording = None
-    if args.rrd:
-        recording = rec.Recording(out / "run.rrd", "warp_sro_incremental", views=[
-            ("2d", rec.L1_NORM, "SR L1 norm, candidates and sub-goals per iteration"),
-            ("series", rec.STATES_REACHED, "states reached"),
-            ("2d", f"{rec.FINAL_SUBGOALS}/plain", "SR-options: final sub-goals"),
-            ("2d", f"{rec.FINAL_SUBGOALS}/incremental", "incremental SR-options: final sub-goals"),
-        ])
-    quiet = args.quiet
-
-    def on_iteration(i, it: Iteration):
-        runio.save_npz(out / f"iteration_{i + 1:02d}.npz", l1=it.l1, candidates=it.candidates, subgoals=it.subgoals,
-                       subgoal_cells=world.cells[it.subgoals], sr_min=it.lo, sr_max=it.hi, reached=it.reached,
-                       option_fraction=it.option_fraction, options_reach=it.options_reach, steps=it.steps,
-                       cells=world.cells)
-        if recording is not None:
-            recording.time(i + 1, "iteration")
-            recording.heatmap(rec.L1_NORM, world.to_grid(it.l1[0]))
-            recording.points2d(rec.L1_CANDIDATES, rec.cell_xy(world.cells[np.flatnonzero(it.candidates[0])]),
-                               colors=[255, 255, 255], radii=0.15)
-            recording.points2d(rec.L1_SUBGOALS, rec.cell_xy(world.cells[it.subgoals[0]]), colors=[230, 30, 30],
-                               radii=0.45, labels=[f"g{j}" for j in range(it.subgoals.shape[1])])
-            recording.scalar(f"{rec.STATES_REACHED}/incremental", float(it.reached.mean()))
-        if not quiet:
-            print(f"iteration {i + 1}/{cfg.iterations}: states reached {it.reached.tolist()} "
-                  f"(mean {it.reached.mean():.1f}), candidates {it.candidates.sum(axis=1).tolist()}, "
-                  f"{it.steps:,} steps, {it.seconds:.1f} s", flush=True)
-
-    t0 = time.perf_counter()
-    cmp = compare(world, cfg, nworld, args.seed, dev, start, km_cfg, opt_cfg, on_iteration=on_iteration)
-    total = time.perf_counter() - t0
-    dist = world.distances()
-    inc, plain = cmp.incremental, cmp.plain
-    spread = {"plain": subgoal_spread(world, plain.subgoals.states, dist),
-              "incremental": subgoal_spread(world, inc.subgoals.states, dist)}
-    thr = cfg.reach_threshold
-    per_iter = []
-    for i, it in enumerate(inc.iterations):
-        per_iter.append({
-            "iteration": i + 1, "steps": int(it.steps), "states_reached": _stats(it.reached),
-            "candidates": it.candidates.sum(axis=1).tolist(), "sr_min_l1": it.lo.tolist(), "sr_max_l1": it.hi.tolist(),
-            "subgoals": [world.cells[g].tolist() for g in it.subgoals],
-            "option_step_fraction": _stats(it.option_fraction),
-            "options_reach_subgoal_from_start": it.options_reach.tolist(), "seconds": it.seconds,
-        })
-    ms = {name: method_summary(world, r, dist, start, goal, thr) for name, r in
-          (("incremental", inc), ("plain", plain), ("plain_exploration_only", cmp.plain_explore))}
-    diff = lambda key, other: _stats(np.array(ms["incremental"][key]["per_seed"]) - np.array(ms[other][key]["per_seed"]))  # noqa: E731
-    summary = {
-        "env": world.name, "seeds": nworld, "horizon": cfg.horizon, "reach_threshold": thr,
-        "start": world.cells[start].tolist(), "goal": world.cells[goal].tolist(),
-        "iterations": per_iter,
-        "budget": {
-            "exploration_steps": cfg.iterations * cfg.exploration_steps,
-            "incremental_option_learning_steps": int(inc.steps - cfg.iterations * cfg.exploration_steps),
-            "final_option_steps": int(inc.final_option_steps),
-            "incremental_total": int(inc.total_steps), "plain_total": int(plain.total_steps),
-            "note": "plain SR-options get ceil(incremental SR steps / horizon) random-walk episodes; both learn "
-                    "their k final options alike",
-        },
-        "equal_budget": {"incremental": ms["incremental"], "plain": ms["plain"],
-                         "incremental_minus_plain": {k: diff(k, "plain") for k in
-                                                     ("states_reached", "subgoal_spread")}},
-        "equal_exploration_steps": {"plain": ms["plain_exploration_only"],
-                                    "incremental_minus_plain": {k: diff(k, "plain_exploration_only") for k in
-                                                                ("states_reached", "subgoal_spread")}},
-        "seconds": {**cmp.seconds, "total": total},
-    }
-    runio.write_json(out / "summary.json", summary)
-    runio.save_npz(out / "final.npz", incremental_l1=inc.l1, plain_l1=plain.l1, plain_explore_l1=cmp.plain_explore.l1,
-                   incremental_subgoals=inc.subgoals.states, plain_subgoals=plain.subgoals.states,
-                   incremental_policy=inc.options.policy, incremental_beta=inc.options.beta,
-                   incremental_potential=inc.options.potential, plain_policy=plain.options.policy,
-                   plain_beta=plain.options.beta, plain_potential=plain.options.potential, cells=world.cells)
-    figure_l1_norms(world, inc.iterations, out / "l1_norms.png", start)
-    figure_final_subgoals(world, plain, inc, out / "final_subgoals.png", start, goal, spread)
-    if recording is not None:
-        for name, r in (("plain", plain), ("incremental", inc)):
-            recording.heatmap(f"{rec.FINAL_SUBGOALS}/{name}", world.to_grid(r.l1[0]), static=True)
-            recording.points2d(f"{rec.FINAL_SUBGOALS}/{name}/subgoals", rec.cell_xy(world.cells[r.subgoals.states[0]]),
-                               colors=[230, 30, 30], radii=0.45, static=True)
-        recording.close()
-    e, p = ms["incremental"], ms["plain"]
-    pe = ms["plain_exploration_only"]
-    print(f"{world.name}: horizon {cfg.horizon}, {cfg.iterations} iterations, k = {cfg.k}, {nworld} seeds, device {dev}")
-    print(f"states reached (|psi|_1 > {thr:g}), mean ± sd over seeds, at {inc.total_steps:,} env steps each:")
-    print(f"  incremental {e['states_reached']['mean']:.1f} ± {e['states_reached']['sd']:.1f}   "
-          f"plain {p['states_reached']['mean']:.1f} ± {p['states_reached']['sd']:.1f}   "
-          f"(plain with the {cfg.iterations * cfg.exploration_steps:,} exploration steps only: "
-          f"{pe['states_reached']['mean']:.1f} ± {pe['states_reached']['sd']:.1f})")
-    print(f"sub-goal spread (mean pairwise distance): incremental {e['subgoal_spread']['mean']:.1f} ± "
-          f"{e['subgoal_spread']['sd']:.1f}   plain {p['subgoal_spread']['mean']:.1f} ± {p['subgoal_spread']['sd']:.1f}")
-    print(f"time {total:.1f} s; wrote {out}/")

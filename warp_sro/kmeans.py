@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
+from warp_sro.config import check_int
 from warp_sro.kernels import kmeans as _k
 
 
@@ -20,9 +21,9 @@ class KMeansConfig:
     restarts: int = 8
     iterations: int = 100
 
-    def validate(self):
-        if self.restarts < 1 or self.iterations < 1:
-            raise ValueError(f"k-means restarts ({self.restarts}) and iterations ({self.iterations}) must be >= 1")
+    def validate(self, where: str = "kmeans"):
+        check_int(f"{where}.restarts", self.restarts, 1, 4096)
+        check_int(f"{where}.iterations", self.iterations, 1, 100_000)
 
 
 @dataclasses.dataclass
@@ -150,17 +151,18 @@ class Subgoals:
     points: np.ndarray
 
 
-def find_subgoals(sr, k: int, config: KMeansConfig | None = None, seed: int = 0, rows=None) -> Subgoals:
+def find_subgoals(sr, k: int, config: KMeansConfig | None = None, seed: int = 0, rows=None, device=None) -> Subgoals:
     """Cluster the SR rows (nworld, nstate, nstate) into k clusters and take, for each, the state
     whose SR row is most cosine-similar to the centre (paper Section 3.1).
 
     ``rows`` (optional, a list per world of state indices) restricts clustering to those states
-    (Incremental Successor Options clusters only the candidate states)."""
+    (Incremental Successor Options clusters only the candidate states). k-means runs on the SR's
+    device when it is a Warp array, else on ``device`` (never on Warp's default device by accident)."""
     sr_np = sr.numpy() if isinstance(sr, wp.array) else np.asarray(sr, dtype=np.float32)
     if sr_np.ndim == 2:
         sr_np = sr_np[None]
     nworld, nstate, _ = sr_np.shape
-    device = sr.device if isinstance(sr, wp.array) else None
+    device = sr.device if isinstance(sr, wp.array) else _device.get(device if device is not None else "cpu")
     if rows is None:
         check_k(k, nstate)
         data = sr if isinstance(sr, wp.array) and sr.ndim == 3 else sr_np

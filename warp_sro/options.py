@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
+from warp_sro.config import check_float, check_int
 from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
 from warp_sro.kernels import options as _k
@@ -36,15 +37,13 @@ class OptionConfig:
     steps: int | None = None
     walkers: int = 32
 
-    def validate(self):
-        if not 0.0 < self.lr <= 1.0:
-            raise ValueError(f"option lr must be in (0, 1], got {self.lr}")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"option gamma must be in [0, 1), got {self.gamma}")
-        if not (0.0 <= self.eps_end <= 1.0 and 0.0 <= self.eps_start <= 1.0):
-            raise ValueError(f"epsilon must be in [0, 1], got {self.eps_start} -> {self.eps_end}")
-        if self.walkers < 1 or (self.steps is not None and self.steps < 1):
-            raise ValueError(f"option walkers ({self.walkers}) and steps ({self.steps}) must be >= 1")
+    def validate(self, where: str = "options"):
+        check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True)
+        check_float(f"{where}.eps_start", self.eps_start, 0.0, 1.0)
+        check_float(f"{where}.eps_end", self.eps_end, 0.0, 1.0)
+        check_int(f"{where}.steps", self.steps, 1, 2**40, none_ok=True)
+        check_int(f"{where}.walkers", self.walkers, 1, 2**20)
 
     def steps_for(self, nstate: int) -> int:
         return int(self.steps) if self.steps is not None else 2000 * nstate
@@ -121,7 +120,8 @@ class OptionLearner:
         nbody, rest = divmod(nsteps, self.steps_per_launch)
         if log_every > 0:
             self._repeat.chunk = max(1, min(log_every // self.steps_per_launch, 1024))
-        bar = Progress(nsteps, "options (Q steps)", progress) if progress is not False else None
+        bar = (Progress(nsteps, "options", progress, unit="Q updates", scale=self.state.size)
+               if progress is not False else None)
 
         def hook(done):
             if bar is not None:

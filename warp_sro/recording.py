@@ -6,6 +6,7 @@ everything else (pass ``record=False`` / ``--no-rrd``). Entity paths are the con
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -46,15 +47,18 @@ def colour(i) -> np.ndarray:
 class Recording:
     """A recording saved to ``path`` with a default blueprint (a list of view specs).
 
-    views: [(kind, origin, name)] with kind in {"2d", "3d", "series"}.
+    views: [(kind, origin, name)] with kind in {"2d", "3d", "series"}. recording_id: the id shared
+    by the segments of one run (a resumed run writes ``run.2.rrd`` with the id of ``run.rrd``;
+    the viewer opens them together as one recording: ``rerun run.rrd run.2.rrd``).
     """
 
-    def __init__(self, path: str | Path, app_id: str, views=()):
+    def __init__(self, path: str | Path, app_id: str, views=(), recording_id: str | None = None):
         import rerun as rr
         import rerun.blueprint as rrb
 
         self.rr = rr
-        self.stream = rr.RecordingStream(app_id)
+        self.path = Path(path)
+        self.stream = rr.RecordingStream(app_id, recording_id=recording_id)
         kinds = {"2d": rrb.Spatial2DView, "3d": rrb.Spatial3DView, "series": rrb.TimeSeriesView}
         blueprint = rrb.Blueprint(rrb.Grid(*[kinds[k](origin=o, name=n) for k, o, n in views])) if views else None
         self.stream.save(str(path), default_blueprint=blueprint)
@@ -69,8 +73,10 @@ class Recording:
         self.stream.log(entity, self.rr.Image(np.ascontiguousarray(array)), static=static)
 
     def heatmap(self, entity: str, values: np.ndarray, static: bool = False):
-        """A float map (NaN on walls) as an RGB image with the viridis colour map."""
+        """A float map (NaN on walls) as an RGB image with the viridis colour map, and its raw
+        values as a tensor at ``entity/values``."""
         self.image(entity, heat_rgb(values), static=static)
+        self.stream.log(f"{entity}/values", self.rr.Tensor(np.asarray(values, dtype=np.float32)), static=static)
 
     def points2d(self, entity: str, xy, colors=None, radii=0.4, labels=None, static: bool = False):
         self.stream.log(entity, self.rr.Points2D(np.asarray(xy, dtype=np.float32), colors=colors, radii=radii,
@@ -84,9 +90,87 @@ class Recording:
         self.stream.log(entity, self.rr.LineStrips3D([np.asarray(s, dtype=np.float32) for s in strips], colors=colors),
                         static=static)
 
-    def close(self):
-        self.stream.flush()
+    def flush(self, timeout: float = 60.0):
+        """Write what was logged to the file (at checkpoints: what a checkpoint holds, the
+        recording holds too, so a killed run's recording loses nothing it had saved)."""
+        self.stream.flush(timeout_sec=timeout)
+
+    def close(self, timeout: float = 60.0):
+        """Flush to the file; a sink that cannot write (a full disk) fails after ``timeout`` s
+        instead of waiting forever."""
+        import shutil
+
+        self.stream.flush(timeout_sec=timeout)
         self.stream.disconnect()
+        free = shutil.disk_usage(self.path.parent).free if self.path.parent.exists() else 1
+        if free == 0:
+            raise OSError(28, f"no space left on the device: the recording {self.path} is incomplete")
+
+
+class RunLog:
+    """Where a run's scalars and images go: every scalar to ``metrics.csv`` (phase, step, name,
+    value: a tidy table pandas reads) and, when a recording is open, to run.rrd as well, so that
+    ``--no-rrd`` loses no number. ``time(step, phase)`` sets the step and phase of what follows.
+    With neither a folder nor a recording, it discards everything (in-memory runs)."""
+
+    FIELDS = ("phase", "step", "name", "value")
+
+    def __init__(self, metrics_path: str | Path | None = None, recording: Recording | None = None):
+        self.recording = recording
+        self.path = Path(metrics_path) if metrics_path is not None else None
+        self.phase, self.step = "", 0
+        self._file = None
+        if self.path is not None:
+            new = not self.path.exists() or self.path.stat().st_size == 0
+            self._file = self.path.open("a", buffering=1)
+            if new:
+                self._file.write(",".join(self.FIELDS) + "\n")
+
+    def truncate_after(self, phase: str, step: int):
+        """Drop rows of ``phase`` after ``step`` (a resumed run repeats them from its checkpoint)."""
+        if self.path is None:
+            return
+        import csv
+
+        self._file.close()
+        rows = list(csv.reader(self.path.open()))
+        keep = [rows[0]] + [r for r in rows[1:] if len(r) == 4 and not (r[0] == phase and int(r[1]) > step)]
+        from warp_sro.runio import write_text
+
+        write_text(self.path, "".join(",".join(r) + "\n" for r in keep))
+        self._file = self.path.open("a", buffering=1)
+
+    def time(self, step: int, phase: str):
+        self.phase, self.step = phase, int(step)
+        if self.recording is not None:
+            self.recording.time(step, phase)
+
+    def scalar(self, name: str, value: float):
+        if self._file is not None:
+            self._file.write(f"{self.phase},{self.step},{name},{float(value)!r}\n")
+        if self.recording is not None:
+            self.recording.scalar(name, value)
+
+    def flush(self):
+        if self._file is not None:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        if self.recording is not None:
+            self.recording.flush()
+
+    def __getattr__(self, name):
+        # image, heatmap, points2d, points3d, lines3d: recording only (no-ops without one)
+        if name in ("image", "heatmap", "points2d", "points3d", "lines3d"):
+            return getattr(self.recording, name) if self.recording is not None else (lambda *a, **k: None)
+        raise AttributeError(name)
+
+    def close(self):
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        if self.recording is not None:
+            rec, self.recording = self.recording, None
+            rec.close()
 
 
 def heat_rgb(values: np.ndarray) -> np.ndarray:

@@ -1,32 +1,257 @@
-"""Run folders: config.json, results, and the rule that finished results are not overwritten
-without ``--force``."""
+"""Run folders: one run at a time, nothing lost, nothing overwritten by accident.
+
+A run folder holds ``config.json`` (the resolved config, the command line, versions, git commit),
+``status.json`` (running / interrupted / failed / complete) and the job's outputs. The rules:
+
+- A folder is locked while a run uses it (``.lock``, an ``flock``: the kernel releases it when the
+  process dies, so a killed run's leftover never blocks); a second run is refused, naming the pid.
+- A folder holding a complete or interrupted run is refused without ``--force`` (``--resume``
+  continues an interrupted one); a failed run's folder is reused, since nothing in it is final.
+- ``--force`` moves the previous run's files into ``.previous/`` before anything is written, so
+  no file of the old run is left beside the new ones, and none is destroyed.
+- Interrupts (SIGINT, SIGTERM) set a flag; jobs poll it at safe points, where the checkpoint and
+  the step counter agree, save, and stop (``Interrupted``). A second Ctrl-C stops at once.
+- Every file is written atomically (temporary file, then rename).
+"""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import json
 import os
+import shutil
+import signal
+import socket
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
+LOCK = ".lock"
+PREVIOUS = ".previous"
+STATUS = "status.json"
 
-def prepare(out: str | Path, force: bool, resume: bool = False, marker: str = "config.json") -> Path:
-    """Create the run folder; refuse one that already holds a run unless force or resume."""
-    out = Path(out)
-    if out.exists() and (out / marker).exists() and not (force or resume):
-        raise FileExistsError(
-            f"{out} already holds a run ({marker} exists); pass --force to overwrite it, "
-            "--resume to continue it (where the command supports it), or choose another --out"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+
+class RunFolderError(ValueError):
+    """A run folder that cannot be used as asked (in use, holds results, not writable)."""
+
+
+class Interrupted(Exception):
+    """The run stopped at a safe point after SIGINT/SIGTERM; ``message`` says what was kept."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+# ---------------------------------------------------------------- interrupts
+
+_stop = {"requested": False, "signal": None}
+
+
+def stop_requested() -> bool:
+    return _stop["requested"]
+
+
+def check_stop(where: str = ""):
+    """Raise ``Interrupted`` if a stop was requested (for safe points with nothing to save)."""
+    if _stop["requested"]:
+        raise Interrupted(f"stopped by {_stop['signal']} {where}".strip())
+
+
+@contextlib.contextmanager
+def interrupts():
+    """SIGINT/SIGTERM set the stop flag instead of raising inside a kernel loop; a second SIGINT
+    raises KeyboardInterrupt at once. Outside the main thread (e.g. a Ray worker) nothing changes."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _stop["requested"], _stop["signal"] = False, None
+
+    def handler(signum, frame):
+        if _stop["requested"] and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        _stop["requested"] = True
+        _stop["signal"] = signal.Signals(signum).name
+        print(f"\n{_stop['signal']}: stopping at the next safe point (Ctrl-C again to stop at once)",
+              file=sys.stderr, flush=True)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _stop["requested"], _stop["signal"] = False, None
+
+
+# ---------------------------------------------------------------- the folder
+
+
+def _check_writable(out: Path):
+    for parent in [out, *out.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise RunFolderError(f"--out {out}: {parent} is a file, not a folder; choose another --out")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise RunFolderError(f"--out {out}: {parent} is not writable; choose another --out")
+            return
+
+
+def read_status(out: Path) -> dict | None:
+    try:
+        return json.loads((Path(out) / STATUS).read_text())
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+class RunFolder:
+    """The folder of one run, locked for its lifetime (a context manager).
+
+    mode: "new" (refuse a folder holding a run), "force" (move the old run aside), "resume"
+    (continue an interrupted run: the folder must hold one).
+    """
+
+    def __init__(self, out: str | Path, job: str, mode: str = "new"):
+        self.out = Path(out)
+        self.job = job
+        self.mode = mode
+        self._lock_fd = None
+
+    def __enter__(self) -> "RunFolder":
+        self.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.set_status("complete")
+        elif issubclass(exc_type, (Interrupted, KeyboardInterrupt)):
+            self.set_status("interrupted", reason=str(exc) or exc_type.__name__)
+        else:
+            with contextlib.suppress(OSError):
+                self.set_status("failed", reason=f"{exc_type.__name__}: {exc}")
+        self.release()
+        return False
+
+    # -- lock
+    def _acquire(self):
+        import fcntl
+
+        path = self.out / LOCK
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            if err.errno not in (errno.EAGAIN, errno.EACCES):
+                os.close(fd)
+                raise
+            holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise RunFolderError(f"{self.out} is in use by another run ({holder}); wait for it to finish, "
+                                 "stop it, or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%H:%M:%S')}"
+                      .encode(), 0)
+        self._lock_fd = fd
+
+    def release(self):
+        if self._lock_fd is not None:
+            import fcntl
+
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._lock_fd, 0)
+                fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+                os.close(self._lock_fd)
+            self._lock_fd = None
+
+    # -- opening
+    def open(self):
+        out = self.out
+        _check_writable(out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunFolderError(f"--out {out}: cannot create it ({err.strerror}); choose another --out") from None
+        self._acquire()
+        try:
+            self._check_contents()
+        except BaseException:
+            self.release()
+            raise
+
+    def _entries(self) -> list[Path]:
+        # Dot-files are ours (the lock, .previous, temporary files a killed write left behind).
+        return [p for p in self.out.iterdir() if not p.name.startswith(".")]
+
+    def _check_contents(self):
+        out = self.out
+        status = read_status(out)
+        state = status.get("state") if status else None
+        holds_run = (out / "config.json").exists()
+        entries = self._entries()
+        if self.mode == "resume":
+            if not holds_run:
+                raise RunFolderError(f"--resume {out}: no run there (no config.json); start one with --out {out}")
+            if status and status.get("job") not in (None, self.job):
+                raise RunFolderError(f"--resume {out}: that folder holds a {status.get('job')} run, not {self.job}; "
+                                     f"continue it with: warp-sro {status.get('job')} --resume --out {out}")
+            return
+        if not entries:
+            return
+        if self.mode == "force":
+            self.move_aside()
+            return
+        if not holds_run:
+            raise RunFolderError(f"--out {out}: the folder is not empty and holds no run ({entries[0].name}, ...); "
+                                 "choose an empty or new folder, or pass --force to move its files into "
+                                 f"{out / PREVIOUS}")
+        if state == "failed":
+            self.move_aside()  # nothing of a failed run is final
+            return
+        what = {"complete": "a finished run", "interrupted": "an interrupted run", "running": "an interrupted run"}
+        hint = f" (continue it with --resume --out {out})" if state in ("interrupted", "running") else ""
+        raise RunFolderError(f"{out} already holds {what.get(state, 'a run')}{hint}; pass --force to move it into "
+                             f"{out / PREVIOUS} and start again, or choose another --out")
+
+    def move_aside(self):
+        """Move every file of the folder (but the lock) into ``.previous/`` (replacing an older one)."""
+        prev = self.out / PREVIOUS
+        if prev.exists():
+            shutil.rmtree(prev)
+        prev.mkdir()
+        for p in self._entries():
+            os.replace(p, prev / p.name)
+
+    # -- status
+    def set_status(self, state: str, **extra):
+        write_json(self.out / STATUS, {"job": self.job, "state": state, "pid": os.getpid(),
+                                       "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **extra})
+
+    def start(self, config: dict):
+        """Write config.json and mark the run as running (after validation, before any work)."""
+        write_json(self.out / "config.json", config)
+        self.set_status("running")
+
+
+def config_record(job: str, cfg, device: str, run: dict | None = None) -> dict:
+    """The layout of every job's config.json."""
+    from warp_sro.config import git_commit, to_dict, versions
+
+    return {"job": job, "config": to_dict(cfg), "device": str(device), "command_line": command_line(),
+            "run": run or {}, "versions": versions(), "git_commit": git_commit()}
+
+
+# ---------------------------------------------------------------- atomic writes
 
 
 def to_jsonable(obj):
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {k: to_jsonable(v) for k, v in dataclasses.asdict(obj).items()}
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -40,30 +265,49 @@ def to_jsonable(obj):
     return obj
 
 
+def _atomic(path: Path, write):
+    """write(tmp_path), then rename into place; the temporary file is removed on failure
+    (a full disk leaves the old file, never a half-written one)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    return path
+
+
 def write_json(path: str | Path, obj) -> Path:
-    """Write JSON atomically (a temporary file renamed into place), so an interrupted run never
-    leaves a half-written file."""
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
-    os.replace(tmp, path)
-    return path
+    text = json.dumps(to_jsonable(obj), indent=2) + "\n"
+    return _atomic(Path(path), lambda tmp: tmp.write_text(text))
 
 
-def save_npz(path: str | Path, **arrays) -> Path:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
-    return path
+def write_text(path: str | Path, text: str) -> Path:
+    return _atomic(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def save_npz(path: str | Path, compressed: bool = True, **arrays) -> Path:
+    save = np.savez_compressed if compressed else np.savez
+    return _atomic(Path(path), lambda tmp: save(tmp, **arrays))
 
 
 def save_npy(path: str | Path, array) -> Path:
+    return _atomic(Path(path), lambda tmp: np.save(tmp, array))
+
+
+def load_npz(path: str | Path, what: str, fix: str) -> dict:
+    """An npz file as a dict, with a message saying what to do when it is damaged."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp.npy")
-    np.save(tmp, array)
-    os.replace(tmp, path)
-    return path
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # BadZipFile, EOFError, ValueError (pickled or random bytes), OSError
+        raise RunFolderError(f"{what} {path} is damaged ({type(err).__name__}: {err}); {fix}") from None
 
 
 def command_line() -> str:

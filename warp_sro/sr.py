@@ -4,11 +4,13 @@ random policy, and the exact SR (I - gamma P)^-1 as a reference."""
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
+from warp_sro.config import check_float, check_int
 from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import GridWorld, RandomWalkers
 from warp_sro.kernels import grid as _kg
@@ -35,17 +37,51 @@ class SRConfig:
     updates: int = 4_000_000
     walkers: int = 64
 
-    def validate(self):
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"SR gamma must be in [0, 1) for a finite SR, got {self.gamma}")
-        if not (0.0 < self.alpha <= 1.0 and 0.0 < self.alpha_final <= 1.0):
-            raise ValueError(f"SR alpha and alpha_final must be in (0, 1], got {self.alpha}, {self.alpha_final}")
-        if self.updates < 1 or self.walkers < 1:
-            raise ValueError(f"SR updates ({self.updates}) and walkers ({self.walkers}) must be at least 1")
+    def validate(self, where: str = "sr"):
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (gamma = 1 has no finite SR)")
+        check_float(f"{where}.alpha", self.alpha, 0.0, 1.0, lo_open=True)
+        check_float(f"{where}.alpha_final", self.alpha_final, 0.0, 1.0, lo_open=True)
+        check_int(f"{where}.updates", self.updates, 1, 2**40)
+        check_int(f"{where}.walkers", self.walkers, 1, 2**20)
 
     @property
     def steps(self) -> int:
         return -(-int(self.updates) // int(self.walkers))
+
+
+def available_memory(device) -> int:
+    """Bytes free on a device: the GPU's free memory, or the host's available memory."""
+    dev = _device.get(device)
+    if dev.is_cuda:
+        return int(getattr(dev, "free_memory", 0) or dev.total_memory)
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+
+
+def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
+    """Refuse, before allocating, a map whose SR does not fit: the learnt SR needs nworld x
+    nstate^2 float32 on the device, and the exact SR (the error reference) nstate^2 float64 twice
+    on the host (the matrix and its inverse)."""
+    from warp_sro.config import ConfigError
+
+    n = world.nstate
+    need_dev = nworld * n * n * 4
+    need_host = 2 * n * n * 8
+    dev = _device.get(device)
+    have_dev = available_memory(dev)
+    have_host = available_memory("cpu")
+    fits = (min(int(np.sqrt(have_dev / (4 * nworld))), int(np.sqrt(have_host / 16))) if dev.is_cuda
+            else int(np.sqrt(have_host / (4 * nworld + 16))))
+    if n > fits:
+        raise ConfigError(field, world.name, f"{n:,} states: the SR needs {need_dev / 2**30:.1f} GiB on {dev} "
+                          f"({nworld} x {n}^2 float32) and the exact SR {need_host / 2**30:.1f} GiB on the host, but "
+                          f"{have_dev / 2**30:.1f} GiB are free on {dev}; the largest map that fits has about "
+                          f"{fits:,} free cells (fewer seeds also help)")
 
 
 def exact_sr(world: GridWorld, gamma: float) -> np.ndarray:
@@ -160,7 +196,8 @@ class SRLearner:
         nbody, rest = divmod(int(nsteps), per_body)
         if log_every > 0:
             self._repeat.chunk = max(1, min(log_every // per_body, 1024))
-        bar = Progress(nsteps, "SR (TD steps)", progress) if progress is not False else None
+        bar = (Progress(nsteps, "SR", progress, unit="TD updates", scale=self.config.walkers * self.nworld)
+               if progress is not False else None)
         base = self.steps_done
 
         def hook(done):

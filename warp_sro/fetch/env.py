@@ -10,6 +10,12 @@ episode).
 
 Every returned tensor is a torch view of a Warp array (``wp.to_torch``, no copy) and is overwritten
 by the next ``step``; clone what you keep.
+
+As gymnasium expects of a vector env: ``import warp_sro.fetch`` registers ``warp_sro/FetchReach-v4``
+(``gymnasium.make_vec(id, num_envs=N, device=...)``), ``env.spec`` is the EnvSpec make_vec set
+(the Warp task constants are ``env.fetch_spec``), ``reset(seed=)`` takes per-world seeds,
+``info["is_success"]`` is float32 as in FetchReach-v4 and ``render()`` returns one RGB frame per world
+with render_mode="rgb_array".
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import warnings
 
 import mujoco
 import numpy as np
@@ -102,6 +109,24 @@ def initial_state(mjm: mujoco.MjModel, n_substeps: int = 20) -> InitialState:
     return InitialState(qpos, qvel, t, grip_start, d)
 
 
+def _config(config: FetchConfig | None, fields: dict) -> FetchConfig:
+    """``config`` (default FetchConfig()) with keyword ``fields`` applied. Given both, they must agree:
+    gymnasium.make_vec passes the registered max_episode_steps=50 by itself, which must not
+    silently replace a config's own episode length."""
+    names = {f.name for f in dataclasses.fields(FetchConfig)}
+    unknown = sorted(set(fields) - names)
+    if unknown:
+        raise TypeError(f"FetchReachVec got unexpected keyword arguments {unknown} "
+                        f"(FetchConfig fields: {sorted(names)})")
+    if config is None:
+        return FetchConfig(**fields)
+    clash = {k: (v, getattr(config, k)) for k, v in fields.items() if getattr(config, k) != v}
+    if clash:
+        raise ValueError("keyword arguments disagree with config: " + ", ".join(
+            f"{k}={v!r} but config.{k}={c!r}" for k, (v, c) in clash.items()))
+    return config
+
+
 def _spaces(nworld: int):
     from gymnasium import spaces
     from gymnasium.vector.utils import batch_space
@@ -113,6 +138,33 @@ def _spaces(nworld: int):
     })
     act = spaces.Box(-1.0, 1.0, (4,), np.float32)
     return obs, act, batch_space(obs, nworld), batch_space(act, nworld)
+
+
+SKETCH_HALF_WIDTH = 0.3  # m: sketch windows span the goal centre +- this (target range 0.15 + margin)
+
+
+def sketch(grip, goal, centre, threshold: float, height: int = 480, width: int = 480) -> np.ndarray:
+    """A (height, width, 3) uint8 drawing of one world without OpenGL: the left half (width // 2
+    columns) the top view (x to the right, y up), the next width // 2 columns the side view (x to the
+    right, z up). In each, ``centre`` is at the middle and the scale is s = min(width // 2, height) /
+    (2 * SKETCH_HALF_WIDTH) px / m (the shorter side spans centre +- SKETCH_HALF_WIDTH m): point p
+    is at column (width // 2) / 2 + (p_x - centre_x) s, row height / 2 - (p_y or p_z - centre) s of
+    its half. White background, a grey divider; the goal a red (255, 0, 0) disc of radius
+    ``threshold`` (the success radius), the gripper a blue (0, 0, 255) disc of radius 0.01 m drawn
+    over it; what falls outside is not drawn. grip, goal, centre: (3,) positions in m."""
+    img = np.full((height, width, 3), 255, dtype=np.uint8)
+    half = width // 2
+    s = min(half, height) / (2 * SKETCH_HALF_WIDTH)
+    v, u = np.mgrid[0:height, 0:half] + 0.5  # pixel centres
+    grip, goal, centre = (np.asarray(x, dtype=np.float64) for x in (grip, goal, centre))
+    for panel, axes in ((0, (0, 1)), (1, (0, 2))):
+        view = img[:, panel * half:(panel + 1) * half]
+        for point, radius, colour in ((goal, threshold, (255, 0, 0)), (grip, 0.01, (0, 0, 255))):
+            pu = half / 2 + (point[axes[0]] - centre[axes[0]]) * s
+            pv = height / 2 - (point[axes[1]] - centre[axes[1]]) * s
+            view[(u - pu) ** 2 + (v - pv) ** 2 <= (radius * s) ** 2] = colour
+    img[:, half - 1:half + 1] = 128  # the divider between the views
+    return img
 
 
 try:  # a gymnasium VectorEnv when gymnasium is present (it comes with gymnasium-robotics)
@@ -129,25 +181,44 @@ class FetchReachVec(_Base):
     reset(seed) -> (obs, info); step(actions (nworld, 4)) -> (obs, reward (nworld,), terminated,
     truncated, info) with obs = {"observation": (nworld, 10), "achieved_goal": (nworld, 3),
     "desired_goal": (nworld, 3)} float32 torch tensors on the device (views of Warp arrays) and
-    info = {"is_success", "final_obs", "_final_obs", "elapsed"}.
+    info = {"is_success" (nworld,) float32, "_is_success", "final_obs", "_final_obs", "final_info",
+    "_final_info", "elapsed" (nworld,) int32} (see :meth:`step`).
+
+    Registered with gymnasium by ``import warp_sro.fetch``:
+    ``gymnasium.make_vec("warp_sro/FetchReach-v4", num_envs=N, device=..., render_mode=...)``
+    constructs it (``num_envs`` is ``nworld``; ``env.spec`` is then the registered EnvSpec, None when
+    constructed directly). Keyword arguments named as :class:`FetchConfig` fields (``reward_type``,
+    ``max_episode_steps``, ...) set that field; with ``config`` given they must agree with it.
+    ``render_mode``: None or "rgb_array" (see :meth:`render`); ``width``, ``height``: frame size.
     """
 
-    metadata = {"autoreset_mode": _AUTORESET}
+    metadata = {"autoreset_mode": _AUTORESET, "render_modes": ["rgb_array"], "render_fps": 25}
 
-    def __init__(self, nworld: int = 64, device=None, config: FetchConfig | None = None, seed: int = 0):
+    def __init__(self, nworld: int | None = None, device=None, config: FetchConfig | None = None, seed: int = 0,
+                 *, num_envs: int | None = None, render_mode: str | None = None, width: int = 480,
+                 height: int = 480, **config_fields):
         import mujoco_warp as mjw
 
+        if nworld is not None and num_envs is not None and int(nworld) != int(num_envs):
+            raise ValueError(f"nworld = {nworld} and num_envs = {num_envs}: give one (num_envs is gymnasium's name)")
+        nworld = int(next((n for n in (nworld, num_envs) if n is not None), 64))
         if nworld < 1:
             raise ValueError(f"nworld = {nworld}: need at least one world")
-        self.config = config = config or FetchConfig()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: choose None or 'rgb_array'")
+        self.config = config = _config(config, config_fields)
         config.validate()
         self.device = _device.get(device)
-        self.num_envs = self.nworld = int(nworld)
+        self.num_envs = self.nworld = nworld
+        self.render_mode, self.render_size = render_mode, (int(height), int(width))
+        self._renderer = None  # made on the first render(): mujoco.Renderer, or False where it cannot start
         self._mjw = mjw
         (self.single_observation_space, self.single_action_space,
          self.observation_space, self.action_space) = _spaces(nworld)
         self.mjm = mjm = load_model()
         self.initial = init = initial_state(mjm, config.n_substeps)
+        # an instance copy: render_fps follows n_substeps (FetchReach-v4: 1 / (20 * 0.002 s) = 25)
+        self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / (config.n_substeps * mjm.opt.timestep)))}
         dev = self.device
         with wp.ScopedDevice(dev):
             self.m = mjw.put_model(mjm)
@@ -170,7 +241,8 @@ class FetchReachVec(_Base):
         spec.distance_threshold = config.distance_threshold
         spec.dense = int(config.reward_type == "dense")
         spec.max_steps = config.max_episode_steps
-        self.spec = spec
+        # not ``self.spec``: gymnasium keeps the registered EnvSpec there (make_vec sets it; repr reads it)
+        self.fetch_spec = spec
         self.dt = spec.dt
 
         def z(shape, dtype=float):
@@ -181,7 +253,7 @@ class FetchReachVec(_Base):
         self._obs, self._final_obs = z((n, OBS_DIM)), z((n, OBS_DIM))
         self._achieved, self._final_achieved = z(n, wp.vec3), z(n, wp.vec3)
         self._goal, self._final_goal, self._welded = z(n, wp.vec3), z(n, wp.vec3), z(n, wp.vec3)
-        self._reward = z(n)
+        self._reward, self._is_success = z(n), z(n)
         self._success, self._truncated, self._terminated = z(n, wp.bool), z(n, wp.bool), z(n, wp.bool)
         self._all = wp.full(n, True, dtype=wp.bool, device=dev)
         self._elapsed = z(n, wp.int32)
@@ -211,6 +283,9 @@ class FetchReachVec(_Base):
                           "desired_goal": o(self._final_goal)}
         self.reward = o(self._reward)
         self.terminated, self.truncated, self.success = o(self._terminated), o(self._truncated), o(self._success)
+        # info["is_success"]: FetchReach-v4 reports a float (``_is_success``: (d < threshold) as float32)
+        # its own all-True array: self._all is the reset mask, which a write through info must not change
+        self.is_success, self._all_worlds = o(self._is_success), o(wp.full(n, True, dtype=wp.bool, device=dev))
         self.elapsed = o(self._elapsed)
         self.welded_pos = o(self._welded)
         self.action = o(self._action)
@@ -249,7 +324,7 @@ class FetchReachVec(_Base):
         """Truncate episodes after ``steps`` env steps from now on (FetchReach-v4: 50)."""
         if steps < 1:
             raise ValueError(f"episode length {steps} must be >= 1")
-        self.spec.max_steps = int(steps)
+        self.fetch_spec.max_steps = int(steps)
         self._graph = None
 
     def snapshot(self) -> dict:
@@ -258,20 +333,56 @@ class FetchReachVec(_Base):
                 "observation": self.obs["observation"].clone(), "welded": self.welded_pos.clone()}
 
     # ---- gymnasium interface --------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Reset every world; ``seed`` re-seeds the per-world goal streams."""
-        if seed is not None:
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        """Reset every world. ``seed``: None keeps the per-world goal streams; an int s re-seeds world
+        w's stream as rand_init(s, w); a sequence of nworld ints or None (gymnasium's vector API)
+        re-seeds world w as rand_init(seed[w], 0), the stream world 0 gets from the int seed[w], and
+        leaves the worlds given None on their current stream (as SyncVectorEnv leaves a sub-env that
+        it resets with seed=None). Returns (obs, info), info = {"is_success" (nworld,) float32 of the
+        reset states, "_is_success" (nworld,) bool all True, "elapsed" (nworld,) int32}."""
+        self._seed(seed)
+        with self._stream():
+            self._reset(self._all)
+            # the reset kernel writes observations and goals but not success: FetchReach-v4's
+            # _is_success on them (in float32, as the observe kernel computes it)
+            d = torch.linalg.vector_norm(self.obs["achieved_goal"] - self.obs["desired_goal"], dim=1)
+            self.success.copy_(d < self.config.distance_threshold)
+            self.is_success.copy_(self.success)
+        self._truncated.zero_()
+        return self.obs, {"is_success": self.is_success, "_is_success": self._all_worlds, "elapsed": self.elapsed}
+
+    def _seed(self, seed):
+        if seed is None:
+            return
+        if isinstance(seed, (int, np.integer)):
             from warp_sro.gridworld import init_rng
 
             self._rng = init_rng(int(seed), (self.nworld,), self.device)
-            self._graph = None
+            self._graph = None  # a new array: the captured graph holds the old one
+            return
+        seeds = list(seed)
+        if len(seeds) != self.nworld or not all(s is None or isinstance(s, (int, np.integer)) for s in seeds):
+            raise ValueError(f"seed must be None, an int or a sequence of {self.nworld} ints or None, got {seed!r}")
+        from warp_sro.kernels import grid as _kg
+
+        # one launch per seeded world, writing in place (the captured step graph keeps its array):
+        # _init_rng on a one-element view writes rand_init(seed, 0) there
         with self._stream():
-            self._reset(self._all)
-        self._truncated.zero_()
-        return self.obs, {"is_success": self.success, "elapsed": self.elapsed}
+            for w, s in enumerate(seeds):
+                if s is not None:
+                    wp.launch(_kg._init_rng, dim=1, inputs=[int(s) & 0x7FFFFFFF], outputs=[self._rng[w:w + 1]],
+                              device=self.device)
 
     def step(self, actions):
-        """Apply actions (nworld, 4) (torch tensor or array; clipped to [-1, 1]) to every world."""
+        """Apply actions (nworld, 4) (torch tensor or array; clipped to [-1, 1]) to every world.
+
+        Same-step auto reset (gymnasium's AutoresetMode.SAME_STEP): worlds whose episode ended
+        (``truncated``) return their new episode's first observation; ``info["final_obs"]`` holds the
+        observation the step reached, and ``info["is_success"]`` (nworld,) float32 is the success of
+        that observation in every world (for the worlds just reset too, where a SyncVectorEnv of
+        FetchReach-v4 masks it out: FetchReach-v4's reset info is empty). ``info["final_info"] =
+        {"is_success", "_is_success": truncated}`` and ``info["_final_info"] = truncated`` as in
+        SyncVectorEnv; ``info["_is_success"]`` is all True."""
         a = torch.as_tensor(actions, dtype=torch.float32, device=self.action.device)
         if a.shape != (self.nworld, 4):
             raise ValueError(f"actions must have shape ({self.nworld}, 4), got {tuple(a.shape)}")
@@ -288,13 +399,81 @@ class FetchReachVec(_Base):
                     self._step_body()
             else:
                 self._step_body()
+            self.is_success.copy_(self.success)  # outside the graph: a torch copy, on the step's stream
         self._steps += 1
-        info = {"is_success": self.success, "final_obs": self.final_obs, "_final_obs": self.truncated,
-                "elapsed": self.elapsed}
+        info = {"is_success": self.is_success, "_is_success": self._all_worlds,
+                "final_obs": self.final_obs, "_final_obs": self.truncated,
+                "final_info": {"is_success": self.is_success, "_is_success": self.truncated},
+                "_final_info": self.truncated, "elapsed": self.elapsed}
         return self.obs, self.reward, self.terminated, self.truncated, info
 
-    def close(self, **kwargs):
+    def close_extras(self, **kwargs):
+        """gymnasium's VectorEnv.close calls this once (and sets ``closed``)."""
         self._graph = None
+        renderer = getattr(self, "_renderer", None)  # absent where __init__ failed before it
+        if renderer not in (None, False):
+            renderer.close()
+        self._renderer = None
+
+    # ---- rendering ------------------------------------------------------------------------------
+    def render(self):
+        """gymnasium's VectorEnv.render. render_mode None: warns and returns None. "rgb_array": a
+        tuple of nworld frames, frame w an (height, width, 3) uint8 image of world w's current state
+        (after an auto reset: the new episode). Where mujoco.Renderer starts (an OpenGL context:
+        a display, or headless MUJOCO_GL=egl set before mujoco is imported), frames are MuJoCo
+        images from FetchReach-v4's default camera with its red goal sphere (site target0) at the
+        world's desired goal; elsewhere (warned once) :func:`sketch` of gripper and goal."""
+        if self.render_mode is None:
+            from gymnasium import logger
+
+            logger.warn("render() without a render_mode returns None: construct with render_mode='rgb_array'")
+            return None
+        return self.render_worlds(range(self.nworld))
+
+    def render_worlds(self, worlds) -> tuple:
+        """Frames (height, width, 3) uint8 of the given world indices, as :meth:`render` draws them."""
+        worlds = [int(w) for w in worlds]
+        wp.synchronize_device(self.device)  # the step ran on torch's stream; .numpy() reads on Warp's
+        qpos, mocap_pos, mocap_quat = self.d.qpos.numpy(), self.d.mocap_pos.numpy(), self.d.mocap_quat.numpy()
+        grip, goal = self._achieved.numpy(), self._goal.numpy()
+        renderer = self._get_renderer()
+        if renderer is False:
+            h, w = self.render_size
+            return tuple(sketch(grip[i], goal[i], self.initial.grip_start, self.config.distance_threshold, h, w)
+                         for i in worlds)
+        mjm, data, cam = self.mjm, self._render_data, self._render_camera
+        target = mjm.site("target0").id
+        frames = []
+        for i in worlds:
+            data.qpos[:], data.mocap_pos[:], data.mocap_quat[:] = qpos[i], mocap_pos[i], mocap_quat[i]
+            mujoco.mj_forward(mjm, data)
+            # FetchReach-v4's _render_callback moves site target0 onto the goal; here its world
+            # position is set after forward, leaving the model as it is
+            data.site_xpos[target] = goal[i]
+            renderer.update_scene(data, camera=cam)
+            frames.append(renderer.render())
+        return tuple(frames)
+
+    def _get_renderer(self):
+        if self._renderer is None:
+            h, w = self.render_size
+            vis = self.mjm.vis.global_
+            vis.offheight, vis.offwidth = max(vis.offheight, h), max(vis.offwidth, w)  # the offscreen buffer
+            try:
+                self._renderer = mujoco.Renderer(self.mjm, h, w)
+            except Exception as e:  # no OpenGL context (no display, MUJOCO_GL unset or unusable)
+                warnings.warn(f"mujoco.Renderer unavailable ({type(e).__name__}: {e}); render() draws "
+                              "warp_sro.fetch.env.sketch frames instead (for MuJoCo images headless, set "
+                              "MUJOCO_GL=egl before importing mujoco)", RuntimeWarning, stacklevel=3)
+                self._renderer = False
+                return False
+            self._render_data = mujoco.MjData(self.mjm)
+            cam = self._render_camera = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(self.mjm, cam)
+            # gymnasium-robotics' fetch DEFAULT_CAMERA_CONFIG
+            cam.distance, cam.azimuth, cam.elevation = 2.5, 132.0, -14.0
+            cam.lookat[:] = [1.3, 0.75, 0.55]
+        return self._renderer
 
     # ---- launches -------------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -325,7 +504,7 @@ class FetchReachVec(_Base):
 
     def _set_mocap(self):
         d = self.d
-        wp.launch(_k._fetch_set_mocap, dim=self.nworld, inputs=[self.spec, self._action, self._welded],
+        wp.launch(_k._fetch_set_mocap, dim=self.nworld, inputs=[self.fetch_spec, self._action, self._welded],
                   outputs=[d.mocap_pos, d.mocap_quat], device=self.device)
 
     def _after_physics(self):
@@ -341,7 +520,8 @@ class FetchReachVec(_Base):
         observation as the whole of it (collision, constraints and solver skipped: tested against
         MuJoCo C in tests/test_fetch_env.py)."""
         m, d, mjw = self.m, self.d, self._mjw
-        wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.spec], outputs=[d.qpos], device=self.device)
+        wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.fetch_spec], outputs=[d.qpos],
+                  device=self.device)
         mjw.kinematics(m, d)  # xpos, xquat, xipos, site_xpos
         mjw.com_pos(m, d)  # subtree_com, cdof
         mjw.com_vel(m, d)  # cvel
@@ -354,7 +534,7 @@ class FetchReachVec(_Base):
     def _observe(self, count_step: int):
         d = self.d
         wp.launch(_k._fetch_observe, dim=self.nworld,
-                  inputs=[self.spec, d.site_xpos, d.xpos, d.subtree_com, d.cvel, d.qpos, d.qvel, self._goal,
+                  inputs=[self.fetch_spec, d.site_xpos, d.xpos, d.subtree_com, d.cvel, d.qpos, d.qvel, self._goal,
                           int(count_step), self._elapsed],
                   outputs=[self._obs, self._achieved, self._final_obs, self._final_achieved, self._final_goal, self._welded,
                            self._reward, self._success, self._truncated],
@@ -362,7 +542,7 @@ class FetchReachVec(_Base):
 
     def _reset(self, mask):
         d = self.d
-        wp.launch(_k._fetch_reset, dim=self.nworld, inputs=[self.spec, self._start, mask, self._rng],
+        wp.launch(_k._fetch_reset, dim=self.nworld, inputs=[self.fetch_spec, self._start, mask, self._rng],
                   outputs=[d.qpos, d.qvel, d.qacc_warmstart, d.time, d.mocap_pos, d.mocap_quat,
                            self._elapsed, self._goal, self._obs, self._achieved, self._welded],
                   device=self.device)

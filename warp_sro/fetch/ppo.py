@@ -21,28 +21,57 @@ from warp_sro._launch import Progress
 @dataclasses.dataclass
 class PPOConfig:
     horizon: int = 25  # env steps of one option episode (the env is truncated there)
-    rollout: int = 25  # steps per world per PPO iteration
+    rollout: int | None = None  # steps per world per PPO iteration (None: horizon, one option episode per world)
     # 8 epochs at lr 1e-3 (the authors: lr 3e-4): the CPU default has only 8 PPO iterations; on a
     # kinematic stand-in of the arm (position += 0.05 a) with the same SF reward, 4 epochs at 3e-4
-    # left 1-2 of 5 options ending elsewhere, 8 at 1e-3 ended all 5 in their own cluster (measured)
-    epochs: int = 8
-    minibatches: int = 4
-    lr: float = 1e-3
-    gamma: float = 0.99
-    lam: float = 0.95
-    clip: float = 0.2
-    vf_coef: float = 0.5
-    ent_coef: float = 0.0
-    max_grad_norm: float = 0.5
-    hidden: int = 64
-    init_log_std: float = -0.5
-    reward_scale: float = 0.0  # 0: per option, the 99th percentile of |r| on the random transitions
+    # left 1-2 of 5 options ending elsewhere, 8 at 1e-3 ended all 5 in their own cluster (measured).
+    epochs: int = 8  # passes over each rollout (8 at lr 1e-3: measured better than the authors' 4 at 3e-4)
+    minibatches: int = 4  # minibatches per epoch
+    lr: float = 1e-3  # Adam learning rate (the authors: 3e-4)
+    gamma: float = 0.99  # discount of the option reward
+    lam: float = 0.95  # GAE lambda
+    clip: float = 0.2  # PPO ratio clip epsilon
+    vf_coef: float = 0.5  # weight of the value loss
+    ent_coef: float = 0.0  # weight of the entropy bonus
+    max_grad_norm: float = 0.5  # gradient-norm clip
+    hidden: int = 64  # hidden width of the policy and value networks
+    init_log_std: float = -0.5  # initial log standard deviation of the Gaussian policy
+    reward_scale: float | None = None
+    """Option reward clip(r / scale, -1, 1). None: calibrated per option, the 99th percentile of |r|
+    on the random transitions; a number > 0: that fixed scale for every option. (Earlier versions
+    wrote 0.0 for "calibrated" in config.json and options.pt; 0 is now refused, and options.pt
+    stores the scales used beside it either way.)"""
 
-    def validate(self):
-        if min(self.horizon, self.rollout, self.epochs, self.minibatches, self.hidden) < 1:
-            raise ValueError("PPO horizon, rollout, epochs, minibatches and hidden must be >= 1")
-        if not (0 < self.clip < 1 and 0 <= self.gamma <= 1 and 0 <= self.lam <= 1):
-            raise ValueError("PPO clip must be in (0, 1); gamma and lambda in [0, 1]")
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps per world in one PPO iteration: ``rollout``, or ``horizon`` where it is None."""
+        return int(self.horizon if self.rollout is None else self.rollout)
+
+    def resolved(self) -> "PPOConfig":
+        """A copy with ``rollout`` None replaced by the horizon it stands for."""
+        return dataclasses.replace(self, rollout=self.steps_per_iteration)
+
+    def validate(self, where: str = "ppo"):
+        """Every field in its allowed range (a ConfigError naming ``where.field``, the value and the range)."""
+        from warp_sro.config import check_float, check_int
+
+        check_int(f"{where}.horizon", self.horizon, 1, 10**6, hint=" (env steps of one option episode)")
+        if self.rollout is not None:
+            check_int(f"{where}.rollout", self.rollout, 1, 10**6, hint=" (or None: the horizon)")
+        check_int(f"{where}.epochs", self.epochs, 1, 10**4)
+        check_int(f"{where}.minibatches", self.minibatches, 1, 2**24)
+        check_float(f"{where}.lr", self.lr, 0.0, lo_open=True)
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0)
+        check_float(f"{where}.lam", self.lam, 0.0, 1.0)
+        check_float(f"{where}.clip", self.clip, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_float(f"{where}.vf_coef", self.vf_coef, 0.0)
+        check_float(f"{where}.ent_coef", self.ent_coef, 0.0)
+        check_float(f"{where}.max_grad_norm", self.max_grad_norm, 0.0, lo_open=True)
+        check_int(f"{where}.hidden", self.hidden, 1, 65536)
+        check_float(f"{where}.init_log_std", self.init_log_std, -20.0, 5.0)
+        if self.reward_scale is not None:
+            check_float(f"{where}.reward_scale", self.reward_scale, 0.0, lo_open=True,
+                        hint=" (or None: calibrated per option)")
 
 
 def gae(rewards, values, next_values, dones, gamma: float, lam: float):
@@ -147,7 +176,7 @@ def train_options(env, policy: OptionPolicy, reward: OptionReward, config: PPOCo
     g = torch.Generator(device=dev).manual_seed(int(seed))
     obs, _ = env.reset(seed=seed)
     obs = obs["observation"].clone()
-    T = config.rollout
+    T = config.steps_per_iteration
     hist = {"iteration": [], "reward": [], "policy_loss": [], "value_loss": [], "steps": []}
     timing = {"simulation": 0.0, "networks": 0.0, "host": 0.0}
     bar = Progress(iterations, "option policies (PPO)", enabled=progress)

@@ -50,25 +50,33 @@ INPUTS = {"position": 3, "all": None}  # how many leading observation entries ph
 class SFConfig:
     feature_dim: int = 10  # size of phi and psi (the authors: 10)
     hidden: int = 64  # hidden width of phi, psi and the decoder
-    gamma: float = 0.99
-    lr: float = 1e-3
-    batch_size: int = 256
+    gamma: float = 0.99  # discount of the successor features
+    lr: float = 1e-3  # Adam learning rate
+    batch_size: int = 256  # transitions per gradient step
     updates: int = 3000  # gradient steps
     target_update: int = 250  # copy psi into the target network every this many updates
-    recon_weight: float = 1.0
+    recon_weight: float = 1.0  # weight of the reconstruction loss (what trains phi)
     phi_kind: str = "tanh"  # "tanh": autoencoder code; "soft": softmax state aggregation
     aggregation_weight: float = 0.5  # weight of the aggregation loss (soft phi only)
     phi_inputs: str = "position"  # "position": observation[:3] (the gripper); "all": the 10-d observation
 
-    def validate(self):
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"gamma = {self.gamma} must be in [0, 1)")
-        if self.phi_kind not in ("soft", "tanh"):
-            raise ValueError(f"phi_kind {self.phi_kind!r}: choose 'soft' or 'tanh'")
-        if self.phi_inputs not in INPUTS:
-            raise ValueError(f"phi_inputs {self.phi_inputs!r}: choose one of {sorted(INPUTS)}")
-        if min(self.feature_dim, self.hidden, self.batch_size, self.target_update) < 1 or self.updates < 0:
-            raise ValueError("SF sizes, batch size and target update period must be >= 1")
+    def validate(self, where: str = "sf"):
+        """Every field in its allowed range (a ConfigError naming ``where.field``, the value and the range)."""
+        from warp_sro.config import check_choice, check_float, check_int
+
+        check_int(f"{where}.feature_dim", self.feature_dim, 1, 4096)
+        check_int(f"{where}.hidden", self.hidden, 1, 65536)
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (gamma = 1 has no finite psi)")
+        check_float(f"{where}.lr", self.lr, 0.0, lo_open=True)
+        check_int(f"{where}.batch_size", self.batch_size, 1, 2**24)
+        check_int(f"{where}.updates", self.updates, 1, 2**40, hint=" (SF gradient steps)")
+        check_int(f"{where}.target_update", self.target_update, 1, 2**40,
+                  hint=" (updates between target-network copies)")
+        check_float(f"{where}.recon_weight", self.recon_weight, 0.0, lo_open=True,
+                    hint=" (the reconstruction loss is what trains phi)")
+        check_choice(f"{where}.phi_kind", self.phi_kind, ("tanh", "soft"))
+        check_float(f"{where}.aggregation_weight", self.aggregation_weight, 0.0)
+        check_choice(f"{where}.phi_inputs", self.phi_inputs, tuple(INPUTS))
 
 
 class SuccessorFeatures(nn.Module):

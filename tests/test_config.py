@@ -1,0 +1,112 @@
+"""One source for every setting: flags generated from the job configs, config files, reruns
+from a run's config.json, and the same layout of config.json for every job."""
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warp_sro import cli, config, jobs
+
+ROOT = Path(__file__).resolve().parent.parent
+SG = ["--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet", "--no-rrd"]
+
+
+def _fields(cls, prefix=""):
+    out = set()
+    for f in dataclasses.fields(cls):
+        t = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(t):
+            out |= _fields(type(t), f"{prefix}{f.name}.")
+        else:
+            out.add(prefix + f.name)
+    return out
+
+
+@pytest.mark.parametrize("job", list(jobs.JOBS))
+def test_every_field_has_a_flag_and_every_flag_a_field(job):
+    mod = jobs.module(job)
+    fields = _fields(mod.Config) | _fields(jobs.RunOptions)
+    flags = cli.flags(job)
+    as_flag = {"--" + f.replace("_", "-") for f in fields}
+    positive = {f for f in flags if not f.startswith("--no-") or f[5:] and "--" + f[5:] not in flags}
+    assert as_flag == positive, (sorted(as_flag ^ positive))
+    for old, new in mod.ALIASES.items():  # every earlier flag name leads to a flag that exists
+        assert (new if isinstance(new, str) else new[0]) in flags, (old, new)
+
+
+def test_config_file_and_flags_override_it(tmp_path):
+    toml = tmp_path / "exp.toml"
+    toml.write_text('env = "grid-2"\npairs = 7\nmethods = ["q", "sr-nu"]\n[sr]\ngamma = 0.9\n[smdp]\nlr = 0.1\n')
+    cfg, opts = cli.parse("evaluate", ["--config", str(toml), "--pairs", "9", "--out", "x"])
+    assert (cfg.env, cfg.pairs, cfg.methods, cfg.sr.gamma, cfg.smdp.lr) == ("grid-2", 9, ("q", "sr-nu"), 0.9, 0.1)
+    assert opts.out == "x"
+    yml = tmp_path / "exp.yaml"
+    yml.write_text("env: grid-3\nsr:\n  updates: 1000\n")
+    cfg, _ = cli.parse("subgoals", ["--config", str(yml)])
+    assert cfg.env == "grid-3" and cfg.sr.updates == 1000
+
+
+def test_unknown_setting_in_a_file_names_it(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sr]\ngama = 0.9\n")
+    assert cli.main(["evaluate", "--config", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "sr.gama" in err and "gamma" in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_rerun_from_config_json_gives_the_same_bytes(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli.main(["subgoals", *SG, "--seed", "4", "--out", str(a)]) == 0
+    assert cli.main(["subgoals", "--config", str(a / "config.json"), "--out", str(b), "--quiet", "--no-rrd"]) == 0
+    ja, jb = (json.loads((p / "config.json").read_text()) for p in (a, b))
+    assert ja["config"] == jb["config"] and ja["config"]["seed"] == 4
+    assert (a / "sr.npy").read_bytes() == (b / "sr.npy").read_bytes()
+    sa, sb = (json.loads((p / "subgoals.json").read_text()) for p in (a, b))
+    sa.pop("seconds"), sb.pop("seconds")
+    assert sa == sb
+
+
+def test_config_json_has_one_layout(tmp_path):
+    assert cli.main(["subgoals", *SG, "--out", str(tmp_path / "a")]) == 0
+    rec = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert set(rec) == {"job", "config", "device", "command_line", "run", "versions", "git_commit"}
+    assert rec["command_line"].startswith("warp-sro") or rec["command_line"]
+    for name in ("warp-lang", "mujoco", "mujoco-warp", "torch", "numpy", "rerun-sdk", "python"):
+        assert name in rec["versions"]
+    assert config.from_dict(jobs.module("subgoals").Config, rec["config"]).k == 2
+
+
+def test_version_flag(capsys):
+    import warp_sro
+
+    assert cli.main(["--version"]) == 0
+    assert warp_sro.__version__ in capsys.readouterr().out
+
+
+def test_readme_command_lines_still_parse():
+    """Every `warp-sro JOB ...` line of the README parses to a config that validates."""
+    text = (ROOT / "README.md").read_text()
+    lines = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)[^`]*)`", text))
+    assert len(lines) >= 5
+    for line in lines:
+        argv = line.split()[1:]
+        job = argv[0]
+        cfg, opts = cli.parse(job, [a for a in argv[1:] if a != "--resume" or True])
+        jobs.module(job).prepare(cfg) if job != "fetch" else None
+
+
+def test_python_api_example_in_the_readme_runs():
+    """The README's "Python API" example, run as written."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Python API", 1)[1]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    scope = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    res = scope["result"]
+    assert set(res["methods"]) == {"q", "sr-nu", "corners-nu"}
+    assert res["curves"].shape == (3, 2, 8) and np.isfinite(res["curves"]).all()

@@ -1,0 +1,185 @@
+"""Run folders: one run at a time, --force moves the old run aside, failures and damage are
+reported with what to do. Each test here failed before the run-folder layer existed."""
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from warp_sro import cli, runio
+
+SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet"]
+EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4",
+      "--sr-updates", "20000", "--option-steps", "10000", "--quiet", "--no-rrd"]
+
+
+def test_a_folder_in_use_is_refused_naming_the_holder(tmp_path, capsys):
+    out = tmp_path / "x"
+    with runio.RunFolder(out, "subgoals"):
+        assert cli.main([*SG, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "in use by another run" in err and f"pid {os.getpid()}" in err
+
+
+def test_a_dead_runs_lock_does_not_block(tmp_path):
+    out = tmp_path / "x"
+    # A process takes the lock and is killed: the kernel releases an flock with its holder.
+    code = f"from warp_sro import runio; f = runio.RunFolder({str(out)!r}, 'subgoals'); f.open(); import os; os.kill(os.getpid(), 9)"
+    subprocess.run([sys.executable, "-c", code], timeout=60)
+    assert (out / runio.LOCK).exists()
+    assert cli.main([*SG, "--out", str(out)]) == 0
+
+
+def test_force_moves_every_old_file_aside(tmp_path):
+    out = tmp_path / "x"
+    assert cli.main([*SG, "--out", str(out)]) == 0
+    assert (out / "run.rrd").exists()
+    assert cli.main([*SG, "--out", str(out), "--force", "--no-rrd", "--seed", "3"]) == 0
+    assert not (out / "run.rrd").exists()  # the old run's recording is not left beside the new run
+    assert (out / runio.PREVIOUS / "run.rrd").exists()  # nor destroyed
+    assert json.loads((out / "config.json").read_text())["config"]["seed"] == 3
+
+
+def test_a_finished_or_foreign_folder_is_not_overwritten(tmp_path, capsys):
+    ev = tmp_path / "ev"
+    assert cli.main([*EV, "--out", str(ev)]) == 0
+    before = (ev / "config.json").read_bytes()
+    # reproduce into an evaluate run folder, and evaluate again: both refused, nothing changed
+    assert cli.main(["reproduce", "--grids", "grid-1", *EV[3:], "--out", str(ev)]) == 2
+    assert cli.main([*EV, "--out", str(ev)]) == 2
+    assert (ev / "config.json").read_bytes() == before
+    assert "--force" in capsys.readouterr().err
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "thesis.tex").write_text("mine")
+    assert cli.main([*SG, "--out", str(other)]) == 2
+    assert (other / "thesis.tex").read_text() == "mine"
+
+
+def test_a_failed_run_does_not_block_the_corrected_retry(tmp_path, monkeypatch):
+    out = tmp_path / "x"
+    from warp_sro.jobs import subgoals
+
+    def boom(*a, **k):
+        raise RuntimeError("simulated failure inside the run")
+
+    monkeypatch.setattr(subgoals, "write_outputs", boom)
+    with pytest.raises(RuntimeError):
+        cli.main([*SG, "--out", str(out)])
+    assert json.loads((out / "status.json").read_text())["state"] == "failed"
+    monkeypatch.undo()
+    assert cli.main([*SG, "--out", str(out)]) == 0  # no --force needed
+
+
+def test_out_under_a_file_is_a_clear_error(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert cli.main([*SG, "--out", str(f / "run")]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+
+
+@contextlib.contextmanager
+def _mounted(path, options):
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)])
+
+
+def test_read_only_out_is_a_clear_error(tmp_path, capsys):
+    with _mounted(tmp_path / "ro", "ro,size=1m") as ro:
+        assert cli.main([*SG, "--out", str(ro / "run")]) == 2
+    assert "not writable" in capsys.readouterr().err
+
+
+def test_a_full_disk_fails_clearly_and_does_not_hang(tmp_path):
+    with _mounted(tmp_path / "full", "size=200k") as full:
+        r = subprocess.run([sys.executable, "-m", "warp_sro.cli", *SG, "--out", str(full / "run")],
+                           capture_output=True, text=True, timeout=240)
+    assert r.returncode != 0
+    assert "No space left" in r.stderr or "no space left" in r.stderr, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+
+
+def test_resume_refuses_other_settings_naming_each_field(tmp_path, capsys):
+    out = tmp_path / "ev"
+    assert cli.main([*EV, "--out", str(out), "--checkpoint-every", "1"]) == 0
+    (out / "status.json").write_text(json.dumps({"job": "evaluate", "state": "interrupted"}))
+    assert cli.main(["evaluate", "--resume", str(out), "--steps", "1600", "--pairs", "9", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "steps: 800 in the run, 1600 now" in err and "pairs: 8 in the run, 9 now" in err
+
+
+def test_a_hand_edited_config_does_not_relabel_a_checkpoint(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "ev"
+    from warp_sro import evaluate
+
+    real = evaluate.Evaluator.run
+    monkeypatch.setattr(evaluate.Evaluator, "run", lambda self, on_eval=None, stop=None:
+                        real(self, on_eval, stop=lambda: self.evals_done >= 2))
+    assert cli.main([*EV, "--out", str(out)]) == 130
+    monkeypatch.undo()
+    rec = json.loads((out / "config.json").read_text())
+    rec["config"]["steps"] = 1600
+    (out / "config.json").write_text(json.dumps(rec))
+    assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 2
+    assert "other settings than config.json (steps)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("damage", [b"", b"PK\x03\x04 truncated", os.urandom(256)])
+def test_a_damaged_checkpoint_says_what_to_do(tmp_path, capsys, monkeypatch, damage):
+    out = tmp_path / "ev"
+    from warp_sro import evaluate
+
+    real = evaluate.Evaluator.run
+    monkeypatch.setattr(evaluate.Evaluator, "run", lambda self, on_eval=None, stop=None:
+                        real(self, on_eval, stop=lambda: self.evals_done >= 2))
+    assert cli.main([*EV, "--out", str(out)]) == 130
+    monkeypatch.undo()
+    (out / "checkpoint.npz").write_bytes(damage)
+    assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint" in err and "damaged" in err and "delete it" in err
+
+
+def test_resume_of_a_folder_of_another_job_says_which(tmp_path, capsys):
+    out = tmp_path / "sg"
+    assert cli.main([*SG, "--out", str(out)]) == 0
+    assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 2
+    assert "holds a subgoals run" in capsys.readouterr().err
+
+
+def test_a_binary_map_names_the_file(tmp_path, capsys):
+    bad = tmp_path / "map.txt"
+    bad.write_bytes(bytes(range(256)))
+    assert cli.main([*SG[:1], "--env", str(bad), "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert str(bad) in capsys.readouterr().err
+
+
+def test_a_map_too_large_for_memory_is_refused_before_allocating(tmp_path, capsys):
+    assert cli.main([*SG[:1], "--env", "open-300", "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "90,000 states" in err and "GiB" in err and "largest map that fits" in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_no_rrd_loses_no_number(tmp_path):
+    import csv
+
+    out = tmp_path / "ev"
+    assert cli.main([*EV, "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert list(rows[0]) == ["phase", "step", "name", "value"]
+    curves = list(csv.DictReader((out / "curves.csv").open()))
+    per_eval = {(r["step"], r["name"].rsplit("/", 1)[1]): float(r["value"]) for r in rows}
+    for m in ("q", "sr", "sr-ae"):
+        mean = np.mean([float(c["return"]) for c in curves if c["method"] == m and c["eval"] == "3"])
+        assert per_eval[("800", m)] == pytest.approx(mean, abs=1e-5)

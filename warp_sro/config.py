@@ -1,0 +1,223 @@
+"""Settings as data: checks that name the field, configs to and from dicts and files, and the
+provenance every run folder records (versions, git commit).
+
+Each setting is defined once, as a field of its stage's config dataclass (``SRConfig``,
+``KMeansConfig``, ``OptionConfig``, ``SMDPConfig``, ``IncrementalConfig``, the SF/PPO configs);
+a job's config composes them (``warp_sro.jobs``). The command line is generated from the job
+config by tyro; ``config.json`` is ``to_dict`` of it and ``from_dict`` reads it back exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import subprocess
+import types
+import typing
+from pathlib import Path
+
+SEED_MAX = 2**31 - 1  # Warp's per-thread RNG takes a 32-bit signed seed: larger seeds are refused, not cut
+INT32_MAX = 2**31 - 1
+
+
+class ConfigError(ValueError):
+    """A setting outside its allowed range: names the field, the value and what is allowed."""
+
+    def __init__(self, field: str, value, allowed: str):
+        self.field, self.value, self.allowed = field, value, allowed
+        super().__init__(f"{field} = {value!r}: {allowed}")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_int(field: str, value, lo: int | None = None, hi: int | None = None, none_ok: bool = False,
+              hint: str = ""):
+    """An integer in [lo, hi] (None allowed where ``none_ok``: "use the paper's value")."""
+    if value is None and none_ok:
+        return
+    lo_s = "" if lo is None else f" >= {lo}"
+    hi_s = "" if hi is None else (f" and <= {hi}" if lo is not None else f" <= {hi}")
+    allowed = f"must be an integer{lo_s}{hi_s}" + (" (or None for the paper's value)" if none_ok else "")
+    if isinstance(value, bool) or not isinstance(value, int) and not (hasattr(value, "__index__")):
+        raise ConfigError(field, value, allowed + hint)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(field, value, allowed + hint)
+
+
+def check_float(field: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+                hi_open: bool = False, none_ok: bool = False, hint: str = ""):
+    """A finite number in the interval (open or closed at each end)."""
+    if value is None and none_ok:
+        return
+    left = "(" if lo_open else "["
+    right = ")" if hi_open else "]"
+    rng = f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+    allowed = f"must be a finite number in {rng}" + (" (or None for the paper's value)" if none_ok else "")
+    if not _is_number(value) or not math.isfinite(value):
+        raise ConfigError(field, value, allowed + hint)
+    if lo is not None and (value < lo or (lo_open and value == lo)):
+        raise ConfigError(field, value, allowed + hint)
+    if hi is not None and (value > hi or (hi_open and value == hi)):
+        raise ConfigError(field, value, allowed + hint)
+
+
+def check_choice(field: str, value, choices):
+    if value not in choices:
+        raise ConfigError(field, value, f"choose one of {', '.join(map(str, choices))}")
+
+
+def check_seed(field: str, value):
+    check_int(field, value, 0, SEED_MAX, hint=" (Warp's RNG takes 31-bit seeds)")
+
+
+# ---------------------------------------------------------------- dicts and files
+
+
+def to_dict(cfg) -> dict:
+    """A config dataclass as plain JSON types (tuples become lists)."""
+    from warp_sro.runio import to_jsonable
+
+    return to_jsonable(cfg)
+
+
+def _unwrap(tp):
+    """Strip Annotated[...] and return (base type, allows None)."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _unwrap(typing.get_args(tp)[0])
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        base, _ = _unwrap(args[0]) if len(args) == 1 else (tp, False)
+        return base, type(None) in typing.get_args(tp)
+    return tp, False
+
+
+def from_dict(cls, data: dict, where: str = ""):
+    """The config ``cls`` from a dict, strictly: an unknown key is an error naming it (with the
+    known ones), nested dataclasses are built recursively, lists become tuples where the field
+    is a tuple. Missing keys take the field's default."""
+    if not isinstance(data, dict):
+        raise ConfigError(where or cls.__name__, data, f"expected a table of {cls.__name__} settings")
+    hints = typing.get_type_hints(cls, include_extras=True)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = [k for k in data if k not in fields]
+    if unknown:
+        name = f"{where}.{unknown[0]}" if where else unknown[0]
+        raise ConfigError(name, data[unknown[0]], f"unknown setting; {cls.__name__} has: {', '.join(fields)}")
+    kwargs = {}
+    for key, value in data.items():
+        base, _ = _unwrap(hints[key])
+        name = f"{where}.{key}" if where else key
+        if dataclasses.is_dataclass(base) and isinstance(base, type):
+            kwargs[key] = from_dict(base, value, name) if value is not None else None
+        elif typing.get_origin(base) is tuple and isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def load_file(path: str | Path) -> dict:
+    """A config file as a dict: TOML (.toml), YAML (.yaml/.yml) or JSON (.json). A run's own
+    config.json holds the config under "config"; that part is returned."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"--config {path}: no such file")
+    text = path.read_text()
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        elif suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        elif suffix == ".json":
+            data = json.loads(text)
+        else:
+            raise ValueError(f"--config {path}: write a .toml, .yaml/.yml or .json file")
+    except (ValueError, ImportError) as err:  # tomllib/json/yaml decode errors are ValueErrors or YAMLError
+        raise ValueError(f"--config {path}: cannot read it: {err}") from None
+    except Exception as err:  # yaml.YAMLError
+        raise ValueError(f"--config {path}: cannot read it: {err}") from None
+    if isinstance(data, dict) and "config" in data and "job" in data:
+        data = data["config"]
+    return data
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    """{"sr": {"gamma": 0.9}} -> {"sr.gamma": 0.9}."""
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def differences(a, b) -> list[tuple[str, object, object]]:
+    """Fields where two configs (dataclasses or dicts) differ: [(field, a value, b value)]."""
+    fa = flatten(to_dict(a) if not isinstance(a, dict) else a)
+    fb = flatten(to_dict(b) if not isinstance(b, dict) else b)
+    return [(k, fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)]
+
+
+def with_overrides(cfg, overrides: dict):
+    """A copy of ``cfg`` with dotted-name overrides ({"sr.gamma": 0.9}); unknown names are errors."""
+    d = to_dict(cfg)
+    for name, value in overrides.items():
+        node = d
+        parts = name.split(".")
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                raise ConfigError(name, value, f"unknown setting of {type(cfg).__name__}")
+            node = node[p]
+        if parts[-1] not in node:
+            raise ConfigError(name, value, f"unknown setting of {type(cfg).__name__}")
+        node[parts[-1]] = list(value) if isinstance(value, tuple) else value
+    return from_dict(type(cfg), d)
+
+
+# ---------------------------------------------------------------- provenance
+
+
+VERSIONED = ("warp-sro", "warp-lang", "mujoco", "mujoco-warp", "torch", "numpy", "rerun-sdk", "ray", "tyro")
+
+
+def versions() -> dict:
+    """Installed versions of the packages a run depends on (None where absent) and Python's;
+    read from package metadata, so nothing heavy is imported."""
+    from importlib import metadata
+
+    out = {}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    out["python"] = platform.python_version()
+    return out
+
+
+def git_commit() -> str | None:
+    """The checkout's commit when the package runs from a git checkout (with "+dirty" if it has
+    uncommitted changes), else None."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (head + ("+dirty" if dirty else "")) or None

@@ -1,0 +1,338 @@
+"""``warp-sro evaluate``: the paper's evaluation on one grid, into a run folder.
+
+Files: config.json, status.json, discovery.npz (the option sets, so a resumed run does not
+rediscover them), checkpoint.npz (while unfinished), curves.csv, metrics.csv, summary.json,
+curves.png, visitation.png, run.rrd (+ run.2.rrd, ... after resumes: one recording, in segments).
+
+Exactness: a checkpoint holds every learner array and the step counter, written at safe points
+(every ``checkpoint_every`` evaluations, and when SIGINT/SIGTERM stops the run); training does not
+depend on where it was split, so a resumed run ends byte-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from warp_sro import device as _device
+from warp_sro import figures, gridworld, runio
+from warp_sro import recording as rec
+from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, exploration_visits, summarise,
+                               visitation_metrics)
+from warp_sro.jobs import RunOptions, progress_flag, say
+from warp_sro.pipeline import Discovery, discover, eigen_subgoals
+
+Config = EvaluateConfig
+OUT = "runs/evaluate"
+RESUMABLE = True
+# Earlier flag names -> today's.
+PROTOCOL_ALIASES = {
+    "--lr": "--smdp.lr", "--gamma": "--smdp.gamma", "--eps-start": "--smdp.eps-start", "--eps-end": "--smdp.eps-end",
+    "--train-horizon": "--smdp.train-horizon",
+    "--sr-gamma": "--sr.gamma", "--sr-alpha": "--sr.alpha", "--sr-alpha-final": "--sr.alpha-final",
+    "--sr-updates": "--sr.updates", "--sr-walkers": "--sr.walkers",
+    "--option-lr": "--options.lr", "--option-gamma": "--options.gamma", "--option-steps": "--options.steps",
+    "--option-walkers": "--options.walkers", "--kmeans-restarts": "--kmeans.restarts",
+}
+ALIASES = PROTOCOL_ALIASES
+CHECKPOINT = "checkpoint.npz"
+DISCOVERY = "discovery.npz"
+
+
+@dataclasses.dataclass
+class Prepared:
+    cfg: EvaluateConfig  # resolved: no None left
+    world: gridworld.GridWorld
+    device: str
+
+
+def prepare(cfg: EvaluateConfig) -> Prepared:
+    cfg.validate()
+    world = gridworld.load(cfg.env)
+    cfg.validate(world)
+    dev = _device.get(cfg.device)
+    resolved = cfg.resolved(world)
+    resolved.validate(world)
+    return Prepared(resolved, world, str(dev))
+
+
+def option_sets(found: Discovery) -> dict[str, OptionSet]:
+    """The SR-options (with their cluster sizes, for AE) and the Eigen-options of every seed."""
+    return {"sr": OptionSet.from_options(found.options, found.subgoals.sizes),
+            "eigen": OptionSet.from_options(found.eigen_options)}
+
+
+def _discovery_arrays(found: Discovery) -> dict:
+    return {"sr_policy": found.options.policy, "sr_beta": found.options.beta, "sizes": found.subgoals.sizes,
+            "subgoals": found.subgoals.states, "eigen_policy": found.eigen_options.policy,
+            "eigen_beta": found.eigen_options.beta, "eigen_subgoals": eigen_subgoals(found.eigen_options),
+            "sr_error": found.sr_error, "seconds": np.array([found.seconds.get(k, 0.0) for k in
+                                                             ("sr", "kmeans", "options")])}
+
+
+def _sets_from_arrays(d: dict) -> dict[str, OptionSet]:
+    sizes = d["sizes"].astype(np.float64)
+    return {"sr": OptionSet(d["sr_policy"], d["sr_beta"], (sizes / sizes.mean(axis=1, keepdims=True)).astype(np.float32)),
+            "eigen": OptionSet(d["eigen_policy"], d["eigen_beta"], np.ones(d["eigen_policy"].shape[:2], np.float32))}
+
+
+def discover_sets(p: Prepared, progress=None) -> dict:
+    """Option discovery for every seed (SR-options and Eigen-options) as the arrays the
+    evaluation needs."""
+    c = p.cfg
+    found = discover(p.world, c.k, c.sr, c.kmeans, c.options, nworld=c.seeds, seed=c.seed, device=p.device,
+                     eigen_options=True, progress=progress)
+    return _discovery_arrays(found)
+
+
+class Run:
+    """One evaluate run in a folder: discovery (cached), the evaluator, checkpoints, outputs."""
+
+    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, label: str = "evaluate"):
+        self.p, self.folder, self.opts, self.label = p, folder, opts, label
+        self.out = folder.out
+        self.seconds = {}
+
+    # -- checkpoint
+    def _fingerprint(self) -> str:
+        return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
+
+    def save_checkpoint(self, ev: Evaluator, recording_id: str):
+        d = ev.state_dict()
+        d["config"] = np.array(self._fingerprint())
+        d["recording_id"] = np.array(recording_id)
+        runio.save_npz(self.out / CHECKPOINT, compressed=False, **d)
+
+    def load_checkpoint(self, ev: Evaluator) -> str:
+        fix = (f"delete it to restart the training from the beginning (warp-sro evaluate --resume --out "
+               f"{self.out}), or start again with --force")
+        d = runio.load_npz(self.out / CHECKPOINT, "the checkpoint", fix)
+        if "config" not in d or str(d["config"]) != self._fingerprint():
+            from warp_sro.config import differences
+
+            try:
+                then = json.loads(str(d.get("config", "{}")))
+                diff = ", ".join(k for k, _, _ in differences(then, runio.to_jsonable(self.p.cfg)))
+            except ValueError:
+                diff = "unknown"
+            raise runio.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} was written with other settings than "
+                                       f"config.json ({diff}); restore config.json, or {fix}")
+        try:
+            ev.load_state_dict(d)
+        except (KeyError, ValueError) as err:
+            raise runio.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} does not fit this run ({err}); {fix}") \
+                from None
+        return str(d["recording_id"])
+
+    # -- the run
+    def discovery(self) -> dict:
+        path = self.out / DISCOVERY
+        if path.exists():
+            return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
+        say(self.opts, f"{self.p.cfg.env}: option discovery for {self.p.cfg.seeds} seeds")
+        try:
+            d = discover_sets(self.p, progress_flag(self.opts))
+        except runio.Interrupted as err:
+            raise runio.Interrupted(f"{err.message} during option discovery: nothing to keep yet; --resume --out "
+                                    f"{self.folder.out} starts it again") from None
+        runio.save_npz(path, **d)
+        return d
+
+    def execute(self) -> dict:
+        c, world = self.p.cfg, self.p.world
+        t = time.perf_counter()
+        found = self.discovery()
+        self.seconds["discovery"] = time.perf_counter() - t
+        ev = Evaluator(world, c, _sets_from_arrays(found), self.p.device)
+        recording_id = str(uuid.uuid4())
+        resumed = (self.out / CHECKPOINT).exists()
+        if resumed:
+            recording_id = self.load_checkpoint(ev)
+            say(self.opts, f"resuming {self.out} after evaluation {ev.evals_done}/{c.evals}")
+        log = self._log(recording_id, resumed, ev)
+        bounds = ev.boundaries()
+        steps0 = ev.learners.steps_done
+        from warp_sro._launch import Progress
+
+        bar = Progress(c.evals, f"{c.env} {self.label}", progress_flag(self.opts), unit="evals")
+        bar.update(ev.evals_done)
+
+        def on_eval(i):
+            bar.update(i + 1)
+            log.time(int(bounds[i]), "train_step")
+            for j, m in enumerate(c.methods):
+                log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
+            if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
+                log.flush()
+                self.save_checkpoint(ev, recording_id)
+                self.write_curves(ev)
+
+        try:
+            finished = ev.run(on_eval, stop=runio.stop_requested)
+        finally:
+            bar.close()
+        if not finished:
+            self.save_checkpoint(ev, recording_id)
+            self.write_curves(ev)
+            log.close()
+            raise runio.Interrupted(
+                f"stopped after evaluation {ev.evals_done}/{c.evals} at training step {ev.learners.steps_done:,}; "
+                f"the checkpoint is saved; continue with: warp-sro {self.folder.job} --resume --out "
+                f"{self.folder.out if self.folder.job == 'evaluate' else self.out.parent}")
+        self.seconds["training"] = ev.train_seconds
+        trained = ev.learners.steps_done - steps0
+        rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
+        self.write_curves(ev)
+        summary = self.finish(ev, found, log, rate)
+        (self.out / CHECKPOINT).unlink(missing_ok=True)
+        return summary
+
+    def _log(self, recording_id: str, resumed: bool, ev: Evaluator) -> rec.RunLog:
+        recording = None
+        if self.opts.rrd:
+            path = self.out / "run.rrd"
+            if resumed and path.exists():
+                n = 2
+                while (self.out / f"run.{n}.rrd").exists():
+                    n += 1
+                path = self.out / f"run.{n}.rrd"
+            recording = rec.Recording(path, "warp_sro_evaluate", recording_id=recording_id, views=[
+                ("series", rec.EVAL_RETURN, "return (mean over pairs and seeds)"),
+                ("2d", rec.VISITATION, "exploration visits"),
+            ])
+        log = rec.RunLog(self.out / "metrics.csv", recording)
+        if resumed:
+            done = int(ev.boundaries()[ev.evals_done - 1]) if ev.evals_done else 0
+            log.truncate_after("train_step", done)
+        return log
+
+    def curves_csv(self, ev: Evaluator) -> str:
+        c = self.p.cfg
+        bounds = ev.boundaries()
+        buf = io.StringIO()
+        w = csv.writer(buf)  # "\r\n" rows, as earlier versions wrote
+        w.writerow(["method", "seed", "eval", "step", "return"])
+        for j, m in enumerate(c.methods):
+            for s in range(c.seeds):
+                for i in range(ev.evals_done):
+                    w.writerow([m, s, i, int(bounds[i]), f"{ev.curves[j, s, i]:.6f}"])
+        return buf.getvalue()
+
+    def write_curves(self, ev: Evaluator):
+        runio.write_text(self.out / "curves.csv", self.curves_csv(ev))
+
+    def finish(self, ev: Evaluator, found: dict, log: rec.RunLog, rate: float) -> dict:
+        c, world = self.p.cfg, self.p.world
+        t = time.perf_counter()
+        e_vis = [1.0, c.e, 500.0]
+        sr_set = _sets_from_arrays(found)["sr"]
+        visits = exploration_visits(world, sr_set, e_vis, steps=2000, walkers=256, horizon=100, seed=c.seed,
+                                    device=self.p.device)
+        self.seconds["visitation"] = time.perf_counter() - t
+        subgoals = found["subgoals"][0]
+        vis = visitation_metrics(world, visits, subgoals)
+        vis["ratios"] = e_vis
+        summary = summary_of(c, ev, found, vis, rate, self.seconds, self.p.device)
+        runio.write_json(self.out / "summary.json", summary)
+        draw(self.out, world, c, ev.curves, ev.boundaries(), visits, subgoals, e_vis)
+        for i, r in enumerate(e_vis):
+            log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
+        np.save(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
+        log.close()
+        return summary
+
+
+def summary_of(c: EvaluateConfig, ev: Evaluator, found: dict, vis: dict, rate: float, seconds: dict,
+               device: str) -> dict:
+    """The summary: a pure function of the results."""
+    world = ev.world
+    methods = summarise(ev.curves, c.methods)
+    share = ev.option_share()
+    for j, m in enumerate(c.methods):
+        methods[m]["option_share_of_decisions"] = float(share[j])
+    return {
+        "env": c.env, "methods": methods, "visitation": vis,
+        "learners": len(ev.spec), "learner_steps_per_s": rate,
+        "seconds": seconds, "device": device, "eval_horizon": c.eval_horizon, "steps": c.steps,
+        "sr_error": np.asarray(found["sr_error"]).tolist(),
+        "subgoals": [world.cells[g].tolist() for g in found["subgoals"]],
+        "eigen_subgoals": [world.cells[g].tolist() for g in found["eigen_subgoals"]],
+    }
+
+
+def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
+    figures.visitation(world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
+                       out / "visitation.png")
+    labels = [METHODS[m].label for m in c.methods]
+    mean = curves.mean(axis=1)
+    se = curves.std(axis=1, ddof=1) / np.sqrt(c.seeds) if c.seeds > 1 else np.zeros_like(mean)
+    figures.curve(bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
+                  "training steps", "return (greedy, mean over pairs)",
+                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
+                  bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
+
+
+def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+    summary = Run(p, folder, opts).execute()
+    print_summary(summary, p.cfg, folder.out, opts)
+    return summary
+
+
+def print_summary(summary: dict, c: EvaluateConfig, out, opts: RunOptions):
+    if opts.quiet:
+        return
+    print(f"{c.env}: {len(c.methods)} methods x {c.seeds} seeds x {c.pairs} pairs = {summary['learners']} learners, "
+          f"{c.steps:,} steps, {c.evals} evaluations (horizon {c.eval_horizon}), device {summary['device']}")
+    print(f"{'method':<14} {'AUC':>14} {'first':>14} {'last':>14}")
+    for m, r in summary["methods"].items():
+        print(f"{r['label']:<14} {r['auc']['mean']:>8.3f}+-{r['auc']['se']:<5.3f} {r['first']['mean']:>8.3f}+-"
+              f"{r['first']['se']:<5.3f} {r['last']['mean']:>8.3f}+-{r['last']['se']:<5.3f}")
+    s = summary["seconds"]
+    print(f"time: discovery {s['discovery']:.1f} s, training+evaluation {s['training']:.1f} s "
+          f"({summary['learner_steps_per_s']:.3g} learner-steps/s), visitation {s['visitation']:.1f} s")
+    print(f"wrote {out}/")
+
+
+class Evaluation:
+    """The evaluate job from Python (notebooks): ``Evaluation(cfg).run()`` returns the summary.
+
+    out None: in memory, no file is written (``curves`` and ``summary`` are attributes);
+    otherwise ``out`` is a run folder, created (parents too), locked and filled as by
+    ``warp-sro evaluate --out``. ``sets`` and ``methods`` add option sets and methods of your own
+    (see ``warp_sro.evaluate.run_evaluation``)."""
+
+    def __init__(self, cfg: EvaluateConfig, out=None, device=None, record: bool = True, progress: bool | None = None):
+        self.cfg = dataclasses.replace(cfg, device=str(device)) if device is not None else cfg
+        self.out = None if out is None else Path(out)
+        self.record, self.progress = record, progress
+        self.curves = self.summary = None
+
+    def run(self, force: bool = False) -> dict:
+        from warp_sro import jobs
+
+        if self.out is not None:
+            opts = RunOptions(out=str(self.out), force=force, rrd=self.record, quiet=self.progress is False)
+            self.summary = jobs.launch("evaluate", self.cfg, opts)
+            self.curves = figures.read_curves(self.out / "curves.csv")
+            return self.summary
+        p = prepare(self.cfg)
+        found = discover_sets(p, self.progress)
+        ev = Evaluator(p.world, p.cfg, _sets_from_arrays(found), p.device)
+        ev.run()
+        sr_set = _sets_from_arrays(found)["sr"]
+        e_vis = [1.0, p.cfg.e, 500.0]
+        visits = exploration_visits(p.world, sr_set, e_vis, steps=2000, walkers=256, horizon=100, seed=p.cfg.seed,
+                                    device=p.device)
+        vis = visitation_metrics(p.world, visits, found["subgoals"][0])
+        vis["ratios"] = e_vis
+        rate = len(ev.spec) * ev.learners.steps_done / max(ev.train_seconds, 1e-9)
+        self.curves = ev.curves
+        self.summary = summary_of(p.cfg, ev, found, vis, rate, {"training": ev.train_seconds}, p.device)
+        return self.summary

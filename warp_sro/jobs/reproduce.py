@@ -1,0 +1,142 @@
+"""``warp-sro reproduce``: the whole Figure 4 (four grids, six methods, seeds x pairs) and one
+report page comparing the result with the paper's claim, whatever it shows.
+
+The folder holds config.json, status.json, report.md, verdicts.json, figure4c.png and one
+evaluate run folder per grid (with its own config.json, checkpoint and outputs). ``--resume``
+keeps finished grids, resumes an interrupted one and refuses settings that differ from the run's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from warp_sro import runio
+from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig
+from warp_sro.jobs import RunOptions, say
+from warp_sro.jobs import evaluate as ev_job
+from warp_sro.paper import PAPER
+from warp_sro.reproduce import CLAIM, verdicts
+
+OUT = "runs/reproduce"
+RESUMABLE = True
+ALIASES = ev_job.PROTOCOL_ALIASES
+
+
+@dataclasses.dataclass
+class Config(ProtocolConfig):
+    """The evaluation protocol on several grids (the paper's k, e and steps per grid)."""
+
+    grids: tuple[str, ...] = tuple(PAPER)  # grids to run (comma- or space-separated)
+    steps_scale: float = 1.0  # scale the paper's training steps (e.g. 0.1 for a quick run)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if isinstance(self.grids, str):
+            self.grids = (self.grids,)
+        self.grids = tuple(g.strip() for part in self.grids for g in str(part).split(",") if g.strip())
+
+    def grid_config(self, grid: str) -> EvaluateConfig:
+        """The evaluate config of one grid: this protocol with the grid's steps scaled."""
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(ProtocolConfig)}
+        base = PAPER[grid].steps if grid in PAPER else 50_000
+        return EvaluateConfig(**shared, env=grid, steps=max(int(round(base * self.steps_scale)), self.evals))
+
+
+@dataclasses.dataclass
+class Prepared:
+    cfg: Config
+    grids: dict  # grid -> ev_job.Prepared
+    device: str
+
+
+def prepare(cfg: Config) -> Prepared:
+    from warp_sro.config import ConfigError, check_float
+
+    cfg.validate_protocol()
+    if not cfg.grids:
+        raise ConfigError("grids", "", "name at least one grid")
+    dup = sorted({g for g in cfg.grids if cfg.grids.count(g) > 1})
+    if dup:
+        raise ConfigError("grids", ",".join(cfg.grids), f"{', '.join(dup)} named twice; name each grid once")
+    check_float("steps_scale", cfg.steps_scale, 0.0, 1000.0, lo_open=True)
+    grids = {g: ev_job.prepare(cfg.grid_config(g)) for g in cfg.grids}
+    return Prepared(cfg, grids, next(iter(grids.values())).device)
+
+
+def run_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, resume: bool) -> dict:
+    """One grid as an evaluate run folder inside the reproduce folder."""
+    status = runio.read_status(gdir) or {}
+    if resume and status.get("state") == "complete" and (gdir / "summary.json").exists():
+        say(opts, f"{gp.cfg.env}: finished earlier, kept")
+        return json.loads((gdir / "summary.json").read_text())
+    mode = "resume" if resume and (gdir / "config.json").exists() else "new"
+    with runio.RunFolder(gdir, "reproduce", mode) as folder:
+        if mode == "new":
+            folder.start(runio.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
+        else:
+            saved = json.loads((gdir / "config.json").read_text())["config"]
+            from warp_sro.config import differences
+
+            diff = differences(saved, runio.to_jsonable(gp.cfg))
+            if diff:
+                raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
+                                 f"start again with --force")
+            folder.set_status("running")
+        summary = ev_job.Run(gp, folder, opts, label="reproduce").execute()
+    ev_job.print_summary(summary, gp.cfg, gdir, opts)
+    return summary
+
+
+def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+    out = folder.out
+    results = {}
+    t0 = time.perf_counter()
+    for g, gp in p.grids.items():
+        results[g] = run_grid(gp, out / g, opts, resume=opts.resume)
+        runio.check_stop(f"after {g}")
+    total = time.perf_counter() - t0
+    v = verdicts(results)
+    runio.write_text(out / "report.md", report(results, v, total))
+    runio.write_json(out / "verdicts.json", v)
+    from warp_sro import figures
+
+    figures.curve_panels({g: {METHODS[m].label: xy for m, xy in figures.read_curves(out / g / "curves.csv").items()}
+                          for g in results}, out / "figure4c.png")
+    say(opts, f"wrote {out / 'report.md'}")
+    return {"grids": results, "verdicts": v, "seconds": total}
+
+
+def report(results: dict, v: dict, total_seconds: float) -> str:
+    """report.md: the claim, the verdict per grid, the tables and the figures."""
+    lines = ["# Successor Options, Figure 4: reproduced", "", f"The paper's claim: {CLAIM}", ""]
+    held_auc = [g for g in v if v[g]["sr_ae_best_auc"]]
+    held_first = [g for g in v if v[g]["sr_ae_best_first"]]
+    lines += [f"**Result.** SR-AE has the best area under the curve in {len(held_auc)} of {len(v)} grids"
+              f"{' (' + ', '.join(held_auc) + ')' if held_auc else ''}, and the best first evaluation in "
+              f"{len(held_first)} of {len(v)}{' (' + ', '.join(held_first) + ')' if held_first else ''}.", ""]
+    for g, s in results.items():
+        lines += [f"## {g}", "",
+                  f"{s['learners']} learners ({len(s['methods'])} methods), {s['steps']:,} training steps each, "
+                  f"evaluation horizon {s['eval_horizon']}; device {s['device']}; "
+                  f"training + evaluation {s['seconds']['training']:.1f} s "
+                  f"({s['learner_steps_per_s']:.3g} learner-steps/s), option discovery {s['seconds']['discovery']:.1f} s.",
+                  "",
+                  "| method | AUC (mean return over evaluations) | first evaluation | last evaluation |",
+                  "|---|---|---|---|"]
+        for k, r in sorted(s["methods"].items(), key=lambda kv: -kv[1]["auc"]["mean"]):
+            lines.append(f"| {r['label']} | {r['auc']['mean']:.3f} ± {r['auc']['se']:.3f} | "
+                         f"{r['first']['mean']:.3f} ± {r['first']['se']:.3f} | "
+                         f"{r['last']['mean']:.3f} ± {r['last']['se']:.3f} |")
+        lines += ["", f"Best AUC: {METHODS[v[g]['best_auc']].label}; best first evaluation: "
+                      f"{METHODS[v[g]['best_first']].label}. (± is one standard error over seeds.)"]
+        for key, what in (("auc", "AUC"), ("first", "first evaluation")):
+            mg = v[g].get(f"sr_ae_margin_{key}")
+            if mg:
+                lines.append(f"SR-AE minus {METHODS[mg['vs']].label} ({what}, paired over seeds): {mg['mean']:+.3f} ± "
+                             f"{mg['se']:.3f}, {'a clear difference' if mg['clear'] else 'within 2 standard errors'}.")
+        lines += ["", f"![curves]({g}/curves.png)", "", f"![visitation]({g}/visitation.png)", ""]
+    lines += [f"Total wall time: {total_seconds:.1f} s.", ""]
+    return "\n".join(lines)

@@ -1,0 +1,155 @@
+"""``warp-sro subgoals``: SR -> k-means++ sub-goals -> options (and Eigen-options beside), into a
+run folder: subgoals.json, sr.npy, options.npz, sr_state.png (Figure 2), subgoals.png
+(Figure 4a), metrics.csv and run.rrd."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from warp_sro import device as _device
+from warp_sro import figures, gridworld, runio
+from warp_sro import recording as rec
+from warp_sro.config import ConfigError, check_seed
+from warp_sro.jobs import RunOptions, progress_flag, say
+from warp_sro.kmeans import KMeansConfig, check_k
+from warp_sro.options import OptionConfig, termination_report
+from warp_sro.paper import protocol
+from warp_sro.pipeline import Discovery, central_state, discover, eigen_subgoals
+from warp_sro.sr import SRConfig, check_memory
+
+OUT = "runs/subgoals"
+RESUMABLE = False
+ALIASES = {
+    "--sr-gamma": "--sr.gamma", "--sr-alpha": "--sr.alpha", "--sr-alpha-final": "--sr.alpha-final",
+    "--sr-updates": "--sr.updates", "--sr-walkers": "--sr.walkers",
+    "--option-lr": "--options.lr", "--option-gamma": "--options.gamma", "--option-steps": "--options.steps",
+    "--option-walkers": "--options.walkers", "--kmeans-restarts": "--kmeans.restarts",
+}
+
+
+@dataclasses.dataclass
+class Config:
+    """Sub-goal discovery on one map."""
+
+    env: str = "grid-3"  # grid-1..grid-4, open-N / open-RxC, or a map file
+    k: int | None = None  # sub-goals (options); None: the paper's for the grid
+    sr_state: str | None = None  # ROW,COL of the state whose SR is drawn (None: the central cell)
+    eigen: bool = True  # learn Eigen-options beside (--no-eigen skips them)
+    seed: int = 0  # random seed
+    device: str = "cpu"  # cpu, cuda or cuda:N
+    sr: SRConfig = dataclasses.field(default_factory=SRConfig)
+    kmeans: KMeansConfig = dataclasses.field(default_factory=KMeansConfig)
+    options: OptionConfig = dataclasses.field(default_factory=OptionConfig)
+
+
+@dataclasses.dataclass
+class Prepared:
+    cfg: Config
+    world: gridworld.GridWorld
+    sr_state: int
+    device: str
+
+
+def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
+    try:
+        r, c = (int(v) for v in str(text).split(","))
+    except ValueError:
+        raise ConfigError(field, text, "write ROW,COL, e.g. 5,7 (row 0 is the top line)") from None
+    rows, cols = world.shape
+    if not (0 <= r < rows and 0 <= c < cols) or world.state_index[r, c] < 0:
+        raise ConfigError(field, text, f"must be a free cell of {world.name} ({rows} x {cols})")
+    return int(world.state_index[r, c])
+
+
+def prepare(cfg: Config) -> Prepared:
+    world = gridworld.load(cfg.env)
+    c = dataclasses.replace(cfg, k=cfg.k if cfg.k is not None else protocol(cfg.env).k)
+    try:
+        check_k(c.k, world.nstate)
+    except ValueError as err:
+        raise ConfigError("k", c.k, str(err).split(": ", 1)[-1]) from None
+    check_seed("seed", c.seed)
+    c.sr.validate()
+    c.kmeans.validate()
+    c.options.validate()
+    dev = _device.get(c.device)
+    check_memory(world, 1, dev)
+    sr_state = parse_cell(world, c.sr_state, "sr_state") if c.sr_state else central_state(world)
+    c.sr_state = ",".join(map(str, world.cells[sr_state].tolist()))
+    return Prepared(c, world, sr_state, str(dev))
+
+
+def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+    c, world, out = p.cfg, p.world, folder.out
+    recording = None
+    if opts.rrd:
+        recording = rec.Recording(out / "run.rrd", "warp_sro_subgoals", views=[
+            ("2d", rec.MAP, "sub-goals and clusters"), ("2d", rec.SR_HEATMAP, "SR of one state"),
+            ("series", rec.SR_ERROR, "SR error"), ("series", rec.OPTION_RETURN, "option values"),
+        ])
+        recording.image(rec.MAP, rec.label_rgb(world, np.full(world.nstate, -1)), static=True)
+    log = rec.RunLog(out / "metrics.csv", recording)
+    t0 = time.perf_counter()
+    try:
+        found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device, c.eigen, log, p.sr_state,
+                         progress=progress_flag(opts))
+    except runio.Interrupted as err:
+        log.close()
+        raise runio.Interrupted(f"{err.message}: a subgoals run has no checkpoint; rerun it with --force") from None
+    total = time.perf_counter() - t0
+    summary = summary_of(world, found)
+    terminates = summary.pop("options_terminate_from_every_state")
+    summary["seconds"] = {**found.seconds, "total": total}
+    summary["options_terminate_from_every_state"] = terminates
+    write_outputs(out, world, found, p.sr_state, summary, log)
+    log.close()
+    say(opts, f"{world.name}: {world.nstate} states, k = {c.k}, device {p.device}")
+    say(opts, f"SR relative error {found.sr_error[0]:.4f} after {c.sr.updates:,} TD updates")
+    say(opts, "sub-goals [row, col]:", summary["subgoals"])
+    say(opts, "cluster sizes:", summary["cluster_sizes"])
+    say(opts, f"options terminate from every state: {summary['options_terminate_from_every_state']}")
+    say(opts, f"time: SR {found.seconds['sr']:.1f} s, k-means {found.seconds['kmeans']:.1f} s, "
+              f"options {found.seconds['options']:.1f} s, total {total:.1f} s")
+    say(opts, f"wrote {out}/")
+    return summary
+
+
+def summary_of(world, found: Discovery, w: int = 0) -> dict:
+    """subgoals.json: a pure function of what discovery found (world ``w``)."""
+    sg = found.subgoals
+    summary = {
+        "env": world.name,
+        "subgoals": world.cells[sg.states[w]].tolist(),
+        "subgoal_states": sg.states[w].tolist(),
+        "labels": sg.labels[w].tolist(),
+        "cluster_sizes": sg.sizes[w].tolist(),
+        "inertia": float(sg.inertia[w]),
+        "sr_error": float(found.sr_error[w]),
+    }
+    if found.eigen_options is not None:
+        summary["eigen_subgoals"] = world.cells[eigen_subgoals(found.eigen_options)[w]].tolist()
+    summary["options_terminate_from_every_state"] = bool(termination_report(world, found.options, w)["terminates"].all())
+    return summary
+
+
+def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, log: rec.RunLog, w: int = 0):
+    sg = found.subgoals
+    cells = world.cells[sg.states[w]]
+    runio.write_json(out / "subgoals.json", summary)
+    runio.save_npy(out / "sr.npy", found.sr[w])
+    arrays = dict(q=found.options.q[w], policy=found.options.policy[w], beta=found.options.beta[w],
+                  potential=found.options.potential[w], subgoal_states=sg.states[w], cells=world.cells)
+    panels = [("SR-options (clusters, sub-goals)", sg.labels[w], sg.states[w])]
+    if found.eigen_options is not None:
+        e = found.eigen_options
+        arrays.update(eigen_q=e.q[w], eigen_policy=e.policy[w], eigen_beta=e.beta[w], eigen_potential=e.potential[w])
+        panels.append(("Eigen-options (sub-goals)", None, eigen_subgoals(e)[w]))
+    runio.save_npz(out / "options.npz", **arrays)
+    figures.sr_of_state(world, found.sr[w, sr_state], sr_state, out / "sr_state.png")
+    figures.subgoal_panels(world, panels, out / "subgoals.png", suptitle=f"{world.name}: k = {len(cells)}")
+    log.image(rec.CLUSTERS, rec.label_rgb(world, sg.labels[w]), static=True)
+    log.points2d(rec.SUBGOALS, rec.cell_xy(cells), colors=rec.colour(np.arange(len(cells))), radii=0.45,
+                 labels=[f"g{i}" for i in range(len(cells))], static=True)
