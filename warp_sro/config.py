@@ -121,7 +121,7 @@ def from_dict(cls, data: dict, where: str = ""):
     return cls(**kwargs)
 
 
-def load_file(path: str | Path) -> dict:
+def load_file(path: str | Path, run_config: bool = True) -> dict:
     """A config file as a dict: TOML (.toml), YAML (.yaml/.yml) or JSON (.json). A run's own
     config.json holds the config under "config"; that part is returned."""
     path = Path(path)
@@ -146,7 +146,7 @@ def load_file(path: str | Path) -> dict:
         raise ValueError(f"--config {path}: cannot read it: {err}") from None
     except Exception as err:  # yaml.YAMLError
         raise ValueError(f"--config {path}: cannot read it: {err}") from None
-    if isinstance(data, dict) and "config" in data and "job" in data:
+    if run_config and isinstance(data, dict) and "config" in data and "job" in data and "versions" in data:
         data = data["config"]
     return data
 

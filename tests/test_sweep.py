@@ -1,0 +1,116 @@
+"""Sweeps on Ray Tune: trials as run folders, results.csv, a simulated two-node cluster, resume
+after the driver is killed, a failing trial, and specs refused before anything runs."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from warp_sro.jobs import sweep
+
+BASE = {"env": "grid-1", "pairs": 8, "seeds": 2, "steps": 800, "evals": 4, "methods": ["q", "sr-nu"],
+        "sr": {"updates": 20000}, "options": {"steps": 10000}}
+
+
+def _spec(**extra):
+    return {"job": "evaluate", "config": dict(BASE), **extra}
+
+
+def _rows(out):
+    return list(csv.DictReader((Path(out) / "results.csv").open()))
+
+
+def test_a_four_trial_sweep_on_a_local_ray(tmp_path):
+    spec = _spec(grid={"e": [5, 15], "k": [2, 4]})
+    rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
+    assert [r["trial"] for r in rows] == ["e=5,k=2", "e=5,k=4", "e=15,k=2", "e=15,k=4"]
+    assert all(r["status"] == "complete" for r in rows)
+    table = _rows(tmp_path / "sw")
+    for r in table:
+        trial = tmp_path / "sw" / r["folder"]
+        cfg = json.loads((trial / "config.json").read_text())["config"]
+        assert (cfg["e"], cfg["k"]) == (float(r["override.e"]), int(r["override.k"]))
+        summary = json.loads((trial / "summary.json").read_text())
+        assert float(r["sr-nu.auc"]) == summary["methods"]["sr-nu"]["auc"]["mean"]
+        assert float(r["sr-nu.auc_se"]) == summary["methods"]["sr-nu"]["auc"]["se"]
+    s = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert s["job"] == "evaluate" and len(s["trials"]) == 4
+
+
+def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
+    import ray
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    cluster.add_node(num_cpus=1)
+    try:
+        spec = _spec(grid={"e": [5, 15], "k": [2, 4]})
+        rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), address=cluster.address,
+                                              quiet=True, rrd=False))
+        assert all(r["status"] == "complete" for r in rows)
+        nodes = {r["node"] for r in _rows(tmp_path / "sw")}
+        assert len(nodes) == 2, nodes  # the trials ran on both nodes
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+
+
+def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
+    spec = {"job": "incremental", "config": {"env": "grid-1", "seeds": 1, "incremental": {"iterations": 2, "k": 2}},
+            "grid": {"incremental.reach_threshold": [1.0, 1e9]}}
+    rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
+    status = {r["trial"]: r for r in _rows(tmp_path / "sw")}
+    ok, bad = status["incremental.reach_threshold=1.0"], status["incremental.reach_threshold=1000000000.0"]
+    assert ok["status"] == "complete" and float(ok["incremental.states_reached"]) > 0
+    assert bad["status"] == "failed" and "reach" in bad["error"]
+    assert (tmp_path / "sw" / bad["folder"] / "status.json").exists()  # its folder and log are kept
+    assert list((tmp_path / "sw" / "ray").rglob("error.txt"))
+
+
+@pytest.mark.parametrize("spec,needle", [
+    (_spec(grid={"sr.gama": [0.9]}), "sr.gama"),
+    (_spec(grid={"pairs": [10, 0]}), "trial pairs=0: pairs = 0"),
+    (_spec(grid={"e": []}), "grid.e"),
+    ({"job": "nope"}, "job = 'nope'"),
+    (_spec(axes={"e": [1]}), "axes"),
+])
+def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, spec, needle):
+    with pytest.raises(ValueError) as err:
+        sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), quiet=True))
+    assert needle in str(err.value)
+    assert not (tmp_path / "sw").exists()
+
+
+def test_killing_the_driver_and_rerunning_resumes(tmp_path):
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text('job = "evaluate"\n[config]\nenv = "grid-1"\npairs = 64\nseeds = 2\nsteps = 60000\n'
+                         'evals = 20\ncheckpoint_every = 1\nmethods = ["q", "sr-nu", "sr-ae"]\n[config.sr]\n'
+                         'updates = 20000\n[config.options]\nsteps = 10000\n[grid]\ne = [5, 15, 50]\n')
+    out = tmp_path / "sw"
+    cmd = [sys.executable, "-m", "warp_sro.cli", "sweep", str(spec_file), "--out", str(out), "--cpus", "1",
+           "--quiet", "--no-rrd"]
+    driver = subprocess.Popen(cmd, cwd=tmp_path, start_new_session=True)
+    t0 = time.time()
+    done = []
+    while time.time() - t0 < 240:
+        states = [(json.loads(p.read_text()).get("state"), p.parent.name) for p in out.glob("trials/*/status.json")]
+        done = [n for s, n in states if s == "complete"]
+        if done and len(states) >= 2:
+            break
+        time.sleep(0.2)
+    os.killpg(driver.pid, signal.SIGKILL)  # the driver and everything it started
+    driver.wait()
+    assert done and len(done) < 3, "the kill must land between trials"
+    kept = {n: (out / "trials" / n / "summary.json").stat().st_mtime_ns for n in done}
+    again = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    rows = _rows(out)
+    assert all(r["status"] == "complete" for r in rows) and len(rows) == 3
+    for n, mtime in kept.items():  # nothing that had finished was recomputed
+        assert (out / "trials" / n / "summary.json").stat().st_mtime_ns == mtime
