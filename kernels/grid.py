@@ -7,15 +7,15 @@ from .constants import NUM_ACTIONS
 wp.set_module_options({"enable_backward": False})
 
 
-
 @wp.kernel
 def _init_rng(
     seed: int,
+    offset: int,  # index of the first element in the whole batch (a shard of learners starts at its offset)
     # out:
     rng_out: wp.array(dtype=wp.uint32),
 ):
     i = wp.tid()
-    rng_out[i] = wp.rand_init(seed, i)
+    rng_out[i] = wp.rand_init(seed, offset + i)
 
 
 @wp.kernel

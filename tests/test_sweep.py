@@ -114,3 +114,49 @@ def test_killing_the_driver_and_rerunning_resumes(tmp_path):
     assert all(r["status"] == "complete" for r in rows) and len(rows) == 3
     for n, mtime in kept.items():  # nothing that had finished was recomputed
         assert (out / "trials" / n / "summary.json").stat().st_mtime_ns == mtime
+
+
+EV = ["evaluate", "--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", "--evals", "8",
+      "--checkpoint-every", "2", "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
+
+
+def _same_summary(a, b):
+    sa, sb = (json.loads(Path(p).read_text()) for p in (a, b))
+    for s in (sa, sb):
+        for key in ("seconds", "learner_steps_per_s", "workers"):
+            s.pop(key, None)
+    return sa == sb
+
+
+def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
+    from warp_sro import cli
+
+    one, two, three = tmp_path / "one", tmp_path / "two", tmp_path / "three"
+    assert cli.main([*EV, "--out", str(one)]) == 0
+    assert cli.main([*EV, "--out", str(two), "--workers", "2"]) == 0
+    assert cli.main([*EV, "--out", str(three), "--workers", "3", "--no-rrd"]) == 0
+    for other in (two, three):
+        assert (other / "curves.csv").read_bytes() == (one / "curves.csv").read_bytes()
+        assert _same_summary(other / "summary.json", one / "summary.json")
+    assert json.loads((two / "summary.json").read_text())["workers"] == 2
+
+
+def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
+    from warp_sro import cli
+
+    one, part = tmp_path / "one", tmp_path / "part"
+    ev = [*EV, "--steps", "20000", "--checkpoint-every", "1"]
+    assert cli.main([*ev, "--out", str(one), "--no-rrd"]) == 0
+    cmd = [sys.executable, "-m", "warp_sro.cli", *ev, "--out", str(part), "--no-rrd", "--workers", "2"]
+    run = subprocess.Popen(cmd, cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not list(part.glob("checkpoint.shard-*")) and time.time() - t0 < 120:
+        time.sleep(0.05)
+    run.send_signal(signal.SIGINT)
+    err = run.communicate(timeout=120)[1]
+    assert run.returncode == 130, err[-2000:]
+    assert "--resume --workers 2" in err and len(list(part.glob("checkpoint.shard-*-of-2.npz"))) == 2
+    assert cli.main(["evaluate", "--resume", str(part), "--workers", "3", "--quiet"]) == 2  # other shards: refused
+    assert cli.main(["evaluate", "--resume", str(part), "--workers", "2", "--quiet", "--no-rrd"]) == 0
+    assert (part / "curves.csv").read_bytes() == (one / "curves.csv").read_bytes()
+    assert _same_summary(part / "summary.json", one / "summary.json")

@@ -257,25 +257,37 @@ class Evaluator:
 
     cfg: a resolved EvaluateConfig; sets: named OptionSets (one per seed); table: the methods.
     ``run(on_eval, stop)`` may stop at a safe point and be continued after ``load_state_dict``.
+
+    shard (a, b): only learners a..b-1 of the (method, seed, pair) order, with the random streams
+    they have in the whole batch, so that shards run anywhere and merged (``merge_returns``) give
+    the bytes of one process. ``returns`` (evals, b - a) holds every learner's greedy return;
+    ``curves`` is filled only when the shard is the whole batch.
     """
 
     def __init__(self, world: gridworld.GridWorld, cfg: EvaluateConfig, sets: dict[str, OptionSet], device,
-                 table: dict | None = None):
+                 table: dict | None = None, shard: tuple[int, int] | None = None):
         self.world, self.cfg, self.table = world, cfg, table or METHODS
         self.starts, self.goals = sample_pairs(world, cfg.pairs, cfg.seeds, cfg.seed)
         used = {self.table[m].option_set for m in cfg.methods} - {None}
         sets = {n: s for n, s in sets.items() if n in used}
         policy, beta, ratio, index = stack_option_sets(sets, cfg.seeds, world.nstate)
-        self.spec = build_spec(list(cfg.methods), self.table, sets, index, self.starts, self.goals, cfg.e)
+        spec = build_spec(list(cfg.methods), self.table, sets, index, self.starts, self.goals, cfg.e)
+        self.total = len(spec)
+        a, b = shard if shard is not None else (0, self.total)
+        if not 0 <= a < b <= self.total:
+            raise ValueError(f"shard {a}..{b} is outside the {self.total} learners")
+        self.shard = (a, b)
+        self.spec = LearnerSpec(*(getattr(spec, f.name)[a:b] for f in dataclasses.fields(LearnerSpec)))
         self.learners = SMDPLearners(world, self.spec, policy, beta, ratio, cfg.smdp, cfg.steps, cfg.seed, device)
+        if a:  # the streams these learners have in the whole batch: rand_init(seed, a + i)
+            self.learners.arrays["rng"].assign(gridworld.init_rng(cfg.seed, (b - a,), self.learners.device, a))
+        self.returns = np.full((cfg.evals, b - a), np.nan, dtype=np.float32)
         self.curves = np.full((len(cfg.methods), cfg.seeds, cfg.evals), np.nan)
         self.evals_done = 0
         self.train_seconds = 0.0
 
     def boundaries(self) -> np.ndarray:
-        """Primitive step after which evaluation i runs: evenly spaced."""
-        c = self.cfg
-        return np.round(np.arange(1, c.evals + 1) * c.steps / c.evals).astype(np.int64)
+        return boundaries(self.cfg)
 
     @property
     def finished(self) -> bool:
@@ -294,7 +306,9 @@ class Evaluator:
                 if self.learners.steps_done < bounds[i]:
                     return False
                 ret, _ = self.learners.evaluate(c.eval_horizon)
-                self.curves[:, :, i] = ret.reshape(len(c.methods), c.seeds, c.pairs).mean(axis=2)
+                self.returns[i] = ret
+                if self.shard == (0, self.total):
+                    self.curves[:, :, i] = curve_point(ret, c)
                 self.evals_done = i + 1
                 if on_eval is not None:
                     on_eval(i)
@@ -307,22 +321,48 @@ class Evaluator:
     def state_dict(self) -> dict:
         d = self.learners.state_dict()
         d["curves"] = self.curves
+        d["returns"] = self.returns
         d["evals_done"] = np.array(self.evals_done)
+        d["shard"] = np.array(self.shard)
         return d
 
     def load_state_dict(self, d: dict):
-        if d["curves"].shape != self.curves.shape:
-            raise ValueError(f"the checkpoint's curves are {d['curves'].shape}, this protocol's {self.curves.shape}")
+        if d["curves"].shape != self.curves.shape or tuple(d["shard"]) != self.shard:
+            raise ValueError(f"the checkpoint holds curves {d['curves'].shape} of learners {tuple(d['shard'])}, "
+                             f"this run {self.curves.shape} of learners {self.shard}")
         self.learners.load_state_dict(d)
         self.curves = np.array(d["curves"])
+        self.returns = np.array(d["returns"])
         self.evals_done = int(d["evals_done"])
+
+    def decision_counts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per learner: decisions made and options picked."""
+        return (self.learners.arrays["decisions"].numpy().copy(), self.learners.arrays["option_picks"].numpy().copy())
 
     def option_share(self) -> np.ndarray:
         """Per method: the share of decisions that picked an option."""
-        n = len(self.cfg.methods)
-        dec = self.learners.arrays["decisions"].numpy().reshape(n, -1).sum(axis=1)
-        picks = self.learners.arrays["option_picks"].numpy().reshape(n, -1).sum(axis=1)
-        return picks / np.maximum(dec, 1)
+        return option_share(*self.decision_counts(), len(self.cfg.methods))
+
+
+def boundaries(cfg: EvaluateConfig) -> np.ndarray:
+    """Primitive step after which evaluation i runs: evenly spaced along training."""
+    return np.round(np.arange(1, cfg.evals + 1) * cfg.steps / cfg.evals).astype(np.int64)
+
+
+def curve_point(returns: np.ndarray, cfg: EvaluateConfig) -> np.ndarray:
+    """(methods, seeds): the mean greedy return over pairs, from every learner's return (L,)."""
+    return returns.reshape(len(cfg.methods), cfg.seeds, cfg.pairs).mean(axis=2)
+
+
+def option_share(decisions: np.ndarray, picks: np.ndarray, nmethod: int) -> np.ndarray:
+    """Per method: options picked / decisions made, over all its learners."""
+    return picks.reshape(nmethod, -1).sum(axis=1) / np.maximum(decisions.reshape(nmethod, -1).sum(axis=1), 1)
+
+
+def shards(total: int, n: int) -> list[tuple[int, int]]:
+    """n contiguous learner ranges of (almost) equal size."""
+    edges = np.linspace(0, total, min(n, total) + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def run_evaluation(world: gridworld.GridWorld, cfg: EvaluateConfig, sets: dict[str, OptionSet], device=None,

@@ -260,9 +260,11 @@ class RandomWalkers:
         )
 
 
-def init_rng(seed: int, shape, device) -> wp.array:
-    """Per-thread RNG states: rng[idx] = rand_init(seed, flat index)."""
+def init_rng(seed: int, shape, device, offset: int = 0) -> wp.array:
+    """Per-thread RNG states: rng[idx] = rand_init(seed, offset + flat index) (the offset places a
+    shard of a batch in the whole batch's streams)."""
     rng = wp.empty(shape, dtype=wp.uint32, device=device)
     flat = rng.reshape(-1)
-    wp.launch(_k._init_rng, dim=flat.shape[0], inputs=[int(seed) & 0x7FFFFFFF], outputs=[flat], device=device)
+    wp.launch(_k._init_rng, dim=flat.shape[0], inputs=[int(seed) & 0x7FFFFFFF, int(offset)], outputs=[flat],
+              device=device)
     return rng

@@ -370,7 +370,7 @@ class FetchReachVec(_Base):
         with self._stream():
             for w, s in enumerate(seeds):
                 if s is not None:
-                    wp.launch(_kg._init_rng, dim=1, inputs=[int(s) & 0x7FFFFFFF], outputs=[self._rng[w:w + 1]],
+                    wp.launch(_kg._init_rng, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
                               device=self.device)
 
     def step(self, actions):

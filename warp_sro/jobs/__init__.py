@@ -35,6 +35,8 @@ class RunOptions:
     resume: bool = False  # continue the interrupted run in --out, with its config.json
     rrd: bool = True  # write the rerun recording run.rrd (--no-rrd: metrics.csv still has every number)
     quiet: bool = False  # no progress bars
+    workers: int = 1  # evaluate, reproduce: split the learners over N Ray workers (CPU cores or GPUs)
+    address: str | None = None  # Ray cluster for --workers (None: a local Ray on this machine; "auto"; "ray://...")
 
 
 def module(job: str):
@@ -84,6 +86,12 @@ def launch(job: str, cfg, opts: RunOptions | None = None, saved=None):
             raise ValueError(f"--resume {out}: these settings differ from the run's config.json ({lines}); "
                              f"resume without them, or start a new run with --out")
         cfg = saved
+    from warp_sro.config import check_int
+
+    check_int("workers", opts.workers, 1, 4096)
+    if opts.workers > 1 and not getattr(mod, "SHARDED", False):
+        raise ValueError(f"--workers {opts.workers}: warp-sro {job} runs in one process; --workers is for "
+                         "evaluate and reproduce (use warp-sro sweep for many runs)")
     prepared = mod.prepare(cfg)  # validation and resolution: nothing is written before it passes
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
     with runio.interrupts(), runio.RunFolder(out, job, mode) as folder:

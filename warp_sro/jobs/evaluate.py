@@ -24,14 +24,15 @@ import numpy as np
 from warp_sro import device as _device
 from warp_sro import figures, gridworld, runio
 from warp_sro import recording as rec
-from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, exploration_visits, summarise,
-                               visitation_metrics)
+from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, boundaries, curve_point,
+                               exploration_visits, option_share, shards, summarise, visitation_metrics)
 from warp_sro.jobs import RunOptions, progress_flag, say
 from warp_sro.pipeline import Discovery, discover, eigen_subgoals
 
 Config = EvaluateConfig
 OUT = "runs/evaluate"
 RESUMABLE = True
+SHARDED = True  # --workers N: the learners split over N Ray workers
 # Earlier flag names -> today's.
 PROTOCOL_ALIASES = {
     "--lr": "--smdp.lr", "--gamma": "--smdp.gamma", "--eps-start": "--smdp.eps-start", "--eps-end": "--smdp.eps-end",
@@ -44,6 +45,16 @@ PROTOCOL_ALIASES = {
 ALIASES = PROTOCOL_ALIASES
 CHECKPOINT = "checkpoint.npz"
 DISCOVERY = "discovery.npz"
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What a finished evaluation hands to the outputs: curves (methods, seeds, evals), the share
+    of decisions that were options per method, and the number of learners."""
+
+    curves: np.ndarray
+    share: np.ndarray
+    learners: int
 
 
 @dataclasses.dataclass
@@ -146,6 +157,8 @@ class Run:
         return d
 
     def execute(self) -> dict:
+        if self.opts.workers > 1:
+            return self.execute_sharded()
         c, world = self.p.cfg, self.p.world
         t = time.perf_counter()
         found = self.discovery()
@@ -156,7 +169,7 @@ class Run:
         if resumed:
             recording_id = self.load_checkpoint(ev)
             say(self.opts, f"resuming {self.out} after evaluation {ev.evals_done}/{c.evals}")
-        log = self._log(recording_id, resumed, ev)
+        log = self._log(recording_id, ev.evals_done if resumed else 0)
         bounds = ev.boundaries()
         steps0 = ev.learners.steps_done
         from warp_sro._launch import Progress
@@ -172,7 +185,7 @@ class Run:
             if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
                 log.flush()
                 self.save_checkpoint(ev, recording_id)
-                self.write_curves(ev)
+                self.write_curves(ev.curves, ev.evals_done)
 
         try:
             finished = ev.run(on_eval, stop=runio.stop_requested)
@@ -180,7 +193,7 @@ class Run:
             bar.close()
         if not finished:
             self.save_checkpoint(ev, recording_id)
-            self.write_curves(ev)
+            self.write_curves(ev.curves, ev.evals_done)
             log.close()
             raise runio.Interrupted(
                 f"stopped after evaluation {ev.evals_done}/{c.evals} at training step {ev.learners.steps_done:,}; "
@@ -189,12 +202,84 @@ class Run:
         self.seconds["training"] = ev.train_seconds
         trained = ev.learners.steps_done - steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
-        self.write_curves(ev)
-        summary = self.finish(ev, found, log, rate)
+        self.write_curves(ev.curves, ev.evals_done)
+        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), found, log, rate)
         (self.out / CHECKPOINT).unlink(missing_ok=True)
         return summary
 
-    def _log(self, recording_id: str, resumed: bool, ev: Evaluator) -> rec.RunLog:
+    # -- many workers
+    def execute_sharded(self) -> dict:
+        """The learners split into ``workers`` contiguous shards, each trained and evaluated by a Ray
+        task (one CPU core, or a GPU or a share of one); option discovery runs once, here, and
+        reaches the tasks through Ray's object store. Each shard checkpoints into this folder
+        (``checkpoint.shard-I-of-N.npz``) and stops at a safe point when the run is interrupted;
+        merged in learner order, the returns give the bytes of a one-process run."""
+        import ray
+
+        c, world, n = self.p.cfg, self.p.world, self.opts.workers
+        t = time.perf_counter()
+        found = self.discovery()
+        self.seconds["discovery"] = time.perf_counter() - t
+        total = len(c.methods) * c.seeds * c.pairs
+        parts = shards(total, n)
+        stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
+        if stale or (self.out / CHECKPOINT).exists():
+            raise runio.RunFolderError(f"{self.out} holds checkpoints of another number of workers "
+                                       f"({', '.join(stale) or CHECKPOINT}); resume with the --workers it ran with")
+        recording_id = str(uuid.uuid4())
+        stop_file = self.out / ".stop"
+        stop_file.unlink(missing_ok=True)
+        started = _ray_init(self.opts.address, len(parts))
+        try:
+            gpu = self.p.device.startswith("cuda")
+            ngpu = int(ray.cluster_resources().get("GPU", 0)) if gpu else 0
+            per_task = {"num_cpus": 1, "num_gpus": (1 if ngpu >= len(parts) else 1 / len(parts)) if gpu else 0}
+            task = ray.remote(**per_task)(_run_shard)
+            found_ref = ray.put(found)
+            cfg_d = runio.to_jsonable(c)
+            t0 = time.perf_counter()
+            refs = [task.remote(cfg_d, found_ref, part, str(self.out / f"checkpoint.shard-{i}-of-{len(parts)}.npz"),
+                                str(stop_file), "cuda:0" if gpu else "cpu")
+                    for i, part in enumerate(parts)]
+            pending = list(refs)
+            while pending:
+                _, pending = ray.wait(pending, timeout=0.2)
+                if runio.stop_requested() and not stop_file.exists():
+                    stop_file.touch()  # the shards poll it at their safe points
+            results = ray.get(refs)
+            wall = time.perf_counter() - t0
+        finally:
+            stop_file.unlink(missing_ok=True)
+            if started:
+                ray.shutdown()
+        done = min(r["evals_done"] for r in results)
+        if any(not r["finished"] for r in results):
+            raise runio.Interrupted(f"stopped with every shard checkpointed (evaluation {done}/{c.evals} or later); "
+                                    f"continue with: warp-sro {self.folder.job} --resume --workers {len(parts)} --out "
+                                    f"{self.folder.out if self.folder.job == 'evaluate' else self.out.parent}")
+        merged = merge_returns([r["returns"] for r in results], c)
+        dec = np.concatenate([r["decisions"] for r in results])
+        picks = np.concatenate([r["picks"] for r in results])
+        self.seconds["training"] = wall
+        rate = total * c.steps / max(wall, 1e-9)
+        log = self._log(recording_id, 0)
+        bounds = boundaries(c)
+        for i in range(c.evals):
+            log.time(int(bounds[i]), "train_step")
+            for j, m in enumerate(c.methods):
+                log.scalar(f"{rec.EVAL_RETURN}/{m}", float(merged[j, :, i].mean()))
+        self.write_curves(merged, c.evals)
+        summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total), found, log, rate)
+        summary["workers"] = len(parts)
+        runio.write_json(self.out / "summary.json", summary)
+        for f in self.out.glob("checkpoint.shard-*.npz"):
+            f.unlink()
+        return summary
+
+    def _log(self, recording_id: str, evals_done: int) -> rec.RunLog:
+        """The run's log: metrics.csv and the recording (a resumed run's recording is a new
+        segment of the same recording; rows after the checkpoint are dropped from metrics.csv)."""
+        resumed = evals_done > 0 or (self.out / CHECKPOINT).exists()
         recording = None
         if self.opts.rrd:
             path = self.out / "run.rrd"
@@ -209,26 +294,25 @@ class Run:
             ])
         log = rec.RunLog(self.out / "metrics.csv", recording)
         if resumed:
-            done = int(ev.boundaries()[ev.evals_done - 1]) if ev.evals_done else 0
-            log.truncate_after("train_step", done)
+            log.truncate_after("train_step", int(boundaries(self.p.cfg)[evals_done - 1]) if evals_done else 0)
         return log
 
-    def curves_csv(self, ev: Evaluator) -> str:
+    def curves_csv(self, curves: np.ndarray, evals_done: int) -> str:
         c = self.p.cfg
-        bounds = ev.boundaries()
+        bounds = boundaries(c)
         buf = io.StringIO()
         w = csv.writer(buf)  # "\r\n" rows, as earlier versions wrote
         w.writerow(["method", "seed", "eval", "step", "return"])
         for j, m in enumerate(c.methods):
             for s in range(c.seeds):
-                for i in range(ev.evals_done):
-                    w.writerow([m, s, i, int(bounds[i]), f"{ev.curves[j, s, i]:.6f}"])
+                for i in range(evals_done):
+                    w.writerow([m, s, i, int(bounds[i]), f"{curves[j, s, i]:.6f}"])
         return buf.getvalue()
 
-    def write_curves(self, ev: Evaluator):
-        runio.write_text(self.out / "curves.csv", self.curves_csv(ev))
+    def write_curves(self, curves: np.ndarray, evals_done: int):
+        runio.write_text(self.out / "curves.csv", self.curves_csv(curves, evals_done))
 
-    def finish(self, ev: Evaluator, found: dict, log: rec.RunLog, rate: float) -> dict:
+    def finish(self, outcome: Outcome, found: dict, log: rec.RunLog, rate: float) -> dict:
         c, world = self.p.cfg, self.p.world
         t = time.perf_counter()
         e_vis = [1.0, c.e, 500.0]
@@ -239,9 +323,9 @@ class Run:
         subgoals = found["subgoals"][0]
         vis = visitation_metrics(world, visits, subgoals)
         vis["ratios"] = e_vis
-        summary = summary_of(c, ev, found, vis, rate, self.seconds, self.p.device)
+        summary = summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device)
         runio.write_json(self.out / "summary.json", summary)
-        draw(self.out, world, c, ev.curves, ev.boundaries(), visits, subgoals, e_vis)
+        draw(self.out, world, c, outcome.curves, boundaries(c), visits, subgoals, e_vis)
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
         np.save(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
@@ -249,17 +333,66 @@ class Run:
         return summary
 
 
-def summary_of(c: EvaluateConfig, ev: Evaluator, found: dict, vis: dict, rate: float, seconds: dict,
+def _ray_init(address: str | None, workers: int) -> bool:
+    """Start (or join) Ray for the shards; True when this call started it."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    if address:
+        ray.init(address=address, **kw)
+    else:
+        import os
+
+        ray.init(num_cpus=max(workers, os.cpu_count() or 1), **kw)
+    return True
+
+
+def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str, stop_file: str, device: str) -> dict:
+    """One shard in a Ray worker: train and evaluate learners shard[0]..shard[1]-1, resuming from and
+    writing its checkpoint; stops at a safe point once ``stop_file`` exists."""
+    from warp_sro.config import from_dict
+
+    cfg = from_dict(EvaluateConfig, cfg_d)
+    cfg.device = device
+    world = gridworld.load(cfg.env)
+    ev = Evaluator(world, cfg, _sets_from_arrays(found), device, shard=shard)
+    path, stop = Path(checkpoint), Path(stop_file)
+    if path.exists():
+        ev.load_state_dict(runio.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
+
+    def on_eval(i):
+        if cfg.checkpoint_every and (i + 1) % cfg.checkpoint_every == 0 and i + 1 < cfg.evals:
+            runio.save_npz(path, compressed=False, **ev.state_dict())
+
+    finished = ev.run(on_eval, stop=stop.exists)
+    if not finished:
+        runio.save_npz(path, compressed=False, **ev.state_dict())
+    dec, picks = ev.decision_counts()
+    return {"returns": ev.returns, "decisions": dec, "picks": picks, "finished": finished,
+            "evals_done": ev.evals_done, "seconds": ev.train_seconds}
+
+
+def merge_returns(returns: list[np.ndarray], cfg: EvaluateConfig) -> np.ndarray:
+    """Shards' returns (evals, learners of the shard), in learner order -> curves (methods, seeds,
+    evals), computed exactly as one process computes them."""
+    full = np.concatenate(returns, axis=1)
+    curves = np.full((len(cfg.methods), cfg.seeds, cfg.evals), np.nan)
+    for i in range(cfg.evals):
+        curves[:, :, i] = curve_point(full[i], cfg)
+    return curves
+
+
+def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: dict, vis: dict, rate: float, seconds: dict,
                device: str) -> dict:
     """The summary: a pure function of the results."""
-    world = ev.world
-    methods = summarise(ev.curves, c.methods)
-    share = ev.option_share()
+    methods = summarise(outcome.curves, c.methods)
     for j, m in enumerate(c.methods):
-        methods[m]["option_share_of_decisions"] = float(share[j])
+        methods[m]["option_share_of_decisions"] = float(outcome.share[j])
     return {
         "env": c.env, "methods": methods, "visitation": vis,
-        "learners": len(ev.spec), "learner_steps_per_s": rate,
+        "learners": outcome.learners, "learner_steps_per_s": rate,
         "seconds": seconds, "device": device, "eval_horizon": c.eval_horizon, "steps": c.steps,
         "sr_error": np.asarray(found["sr_error"]).tolist(),
         "subgoals": [world.cells[g].tolist() for g in found["subgoals"]],
@@ -334,5 +467,6 @@ class Evaluation:
         vis["ratios"] = e_vis
         rate = len(ev.spec) * ev.learners.steps_done / max(ev.train_seconds, 1e-9)
         self.curves = ev.curves
-        self.summary = summary_of(p.cfg, ev, found, vis, rate, {"training": ev.train_seconds}, p.device)
+        self.summary = summary_of(p.cfg, p.world, Outcome(ev.curves, ev.option_share(), len(ev.spec)), found, vis,
+                                  rate, {"training": ev.train_seconds}, p.device)
         return self.summary
