@@ -93,11 +93,21 @@ def test_readme_command_lines_still_parse():
     text = (ROOT / "README.md").read_text()
     lines = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)[^`]*)`", text))
     assert len(lines) >= 5
-    for line in lines:
+    import warp as wp
+
+    for line in sorted(lines):
         argv = line.split()[1:]
         job = argv[0]
-        cfg, opts = cli.parse(job, [a for a in argv[1:] if a != "--resume" or True])
-        jobs.module(job).prepare(cfg) if job != "fetch" else None
+        if "--config" in argv:  # names a file of the reader's
+            continue
+        cfg, opts = cli.parse(job, argv[1:])
+        if "--e" in argv and argv[argv.index("--e") + 1] == "-1":  # the README's example of a refusal
+            with pytest.raises(config.ConfigError, match="e = -1.0: must be a finite number"):
+                jobs.module(job).prepare(cfg)
+            continue
+        if str(cfg.device).startswith("cuda") and wp.get_cuda_device_count() == 0:
+            cfg = dataclasses.replace(cfg, device="cpu")
+        jobs.module(job).prepare(cfg)
 
 
 def test_python_api_example_in_the_readme_runs():

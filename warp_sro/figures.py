@@ -270,3 +270,108 @@ def fetch_trajectories(goals, option, traj, path, max_worlds: int = 200):
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return Path(path)
+
+
+# ---- comparisons of runs (warp-sro compare) -------------------------------------------------------
+
+
+def _legend_below(fig, handles, labels):
+    """One legend for the whole figure, under the panels, in as many columns as its width holds;
+    returns the height it takes (figure fraction)."""
+    longest = max(len(str(lab)) for lab in labels)
+    ncol = max(1, min(len(labels), int(fig.get_size_inches()[0] / (0.4 + 0.065 * longest))))
+    nrow = -(-len(labels) // ncol)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    return (0.15 + 0.2 * nrow) / fig.get_size_inches()[1]
+
+
+def _suptitle(fig, text: str):
+    import textwrap
+
+    if text:
+        fig.suptitle(textwrap.fill(text, int(fig.get_size_inches()[0] * 13)), fontsize=10)
+
+
+def curve_grid(rows: dict, path, xlabel: str = "training steps", ylabel: str = "return", suptitle: str = ""):
+    """Curves in a grid of panels: a row per entry of ``rows``, a panel per entry of each row, a line
+    per label (mean over the stacked seeds, +-1 s.e. band, as ``curve_panels``). A label keeps its
+    colour in every panel; one legend under the panels; panels of a row share the y axis.
+
+    rows: {row title: {panel title: {label: (steps (n,), per-seed values (seeds, n))}}}, or a list of
+    (row title, panels) pairs (row titles may repeat)."""
+    rows = list(rows.items()) if isinstance(rows, dict) else list(rows)
+    nrow = len(rows)
+    ncol = max(len(p) for _, p in rows)
+    order = list(dict.fromkeys(lab for _, panels in rows for lines in panels.values() for lab in lines))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(max(3.7 * ncol + 0.6, 6.0), 3.0 * nrow + 1.0), squeeze=False,
+                             sharey="row")
+    handles = {}
+    for r, (row, panels) in enumerate(rows):
+        for c in range(ncol):
+            ax = axes[r, c]
+            if c >= len(panels):
+                ax.set_visible(False)
+                continue
+            title, lines = list(panels.items())[c]
+            for label, (x, y) in lines.items():
+                y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+                mean = y.mean(axis=0)
+                se = y.std(axis=0, ddof=1) / np.sqrt(len(y)) if len(y) > 1 else np.zeros_like(mean)
+                j = order.index(label)
+                col = PALETTE[j % len(PALETTE)] / 255
+                (h,) = ax.plot(x, mean, color=col, lw=1.6, ls=("-", "--", "-.", ":")[j % 4])  # equal lines stay seen
+                ax.fill_between(x, mean - se, mean + se, color=col, alpha=0.2, lw=0)
+                handles.setdefault(label, h)
+            ax.set_title(title, fontsize=10)
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize=8)
+            if r == nrow - 1 or c >= len(rows[r + 1][1]):
+                ax.set_xlabel(xlabel, fontsize=9)
+            if c == 0:
+                ax.set_ylabel(f"{row}\n{ylabel}" if row else ylabel, fontsize=9)
+            ax.yaxis.set_tick_params(labelleft=True)
+    bottom = _legend_below(fig, [handles[lab] for lab in order], order)
+    _suptitle(fig, suptitle)
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def metric_points(panels: dict, path, suptitle: str = ""):
+    """Numbers with error bars: a panel per metric, the groups along x, a marker per item (method),
+    offset side by side; a NaN error bar (one value only) draws the marker alone.
+
+    panels: {metric title: {item: (group labels [g], means [g], errors [g])}}."""
+    n = len(panels)
+    order = list(dict.fromkeys(item for lines in panels.values() for item in lines))
+    groups = list(dict.fromkeys(g for lines in panels.values() for gl, _, _ in lines.values() for g in gl))
+    ncol = 2 if n == 4 else min(n, 3)
+    nrow = -(-n // ncol)
+    width = max(3.6, 0.9 * len(groups) + 1.2)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(width * ncol + 0.4, 3.2 * nrow + 0.9), squeeze=False)
+    handles = {}
+    for i, ax in enumerate(axes.flat):
+        if i >= n:
+            ax.set_visible(False)
+            continue
+        title, lines = list(panels.items())[i]
+        for item, (gl, mean, err) in lines.items():
+            j = order.index(item)
+            off = (j - (len(order) - 1) / 2) * min(0.6 / max(len(order), 1), 0.15)
+            xs = np.array([groups.index(g) for g in gl]) + off
+            col = PALETTE[j % len(PALETTE)] / 255
+            err = np.nan_to_num(np.asarray(err, dtype=np.float64), nan=0.0)
+            h = ax.errorbar(xs, mean, yerr=err, fmt="o", color=col, capsize=3, ms=5)
+            handles.setdefault(item, h)
+        ax.set_xticks(range(len(groups)), groups, fontsize=8, rotation=20 if len(groups) > 3 else 0)
+        ax.set_xlim(-0.6, len(groups) - 0.4)
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+        ax.tick_params(axis="y", labelsize=8)
+    bottom = _legend_below(fig, [handles[k] for k in order], order) if len(order) > 1 or order[0] else 0.0
+    _suptitle(fig, suptitle)
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -19,6 +19,7 @@ import numpy as np
 from warp_sro import device as _device
 from warp_sro import figures, gridworld, runio
 from warp_sro import recording as rec
+from warp_sro.recording import CANDIDATES, ENV_STEPS, OPTION_FRACTION, OPTIONS_REACH, SUBGOAL_SPREAD
 from warp_sro.config import ConfigError, check_int, check_seed
 from warp_sro.incremental import (Comparison, IncrementalConfig, Iteration, _stats, compare, default_option_config,
                                   method_summary, parse_start, subgoal_spread)
@@ -29,12 +30,7 @@ from warp_sro.options import OptionConfig
 OUT = "runs/incremental"
 RESUMABLE = False
 
-# Entities of the per-iteration scalars besides the states reached (rec.STATES_REACHED).
-CANDIDATES = "curves/incremental/candidates"  # candidate states per iteration (mean over seeds)
-OPTION_FRACTION = "curves/incremental/option_step_fraction"  # share of exploration steps inside options
-ENV_STEPS = "curves/incremental/env_steps"  # environment steps per seed so far
-OPTIONS_REACH = "curves/incremental/options_reach_subgoal"  # share of new options reaching their sub-goal
-SUBGOAL_SPREAD = "curves/subgoal_spread"  # final sub-goal spread per method: .../plain, .../incremental
+
 
 
 @dataclasses.dataclass

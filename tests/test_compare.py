@@ -1,0 +1,235 @@
+"""warp-sro compare (tables and a figure across runs and sweeps) and warp-sro plot (figures redrawn
+from a run's files). Fixtures: tiny evaluate runs (about 1 s each) and folders built by hand."""
+
+import csv
+import json
+import math
+import shutil
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from warp_sro import cli
+from warp_sro.jobs import compare as cmp
+
+TINY = ["--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4", "--sr-updates", "20000",
+        "--option-steps", "10000", "--quiet", "--no-rrd"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Three evaluate runs: e=5 seed 0, e=5 seed 1 (a replicate), e=10 seed 0."""
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for name, extra in (("a", ["--e", "5", "--seed", "0"]), ("b", ["--e", "5", "--seed", "1"]),
+                        ("c", ["--e", "10", "--seed", "0"])):
+        assert cli.main(["evaluate", *TINY, *extra, "--out", str(root / name)]) == 0
+        out[name] = root / name
+    return out
+
+
+def _per_seed_auc(run, method):
+    """AUC per seed by hand, from curves.csv: the mean return over the evaluations."""
+    rows = [r for r in csv.DictReader((run / "curves.csv").open()) if r["method"] == method]
+    seeds = sorted({int(r["seed"]) for r in rows})
+    return [np.mean([float(r["return"]) for r in rows if int(r["seed"]) == s]) for s in seeds]
+
+
+def _row(c, method, **group):
+    found = [r for r in c.rows if r.item == method and dict(zip(c.fields, r.group)) == group]
+    assert len(found) == 1, (method, group, [(r.item, r.group) for r in c.rows])
+    return found[0]
+
+
+def test_groups_by_the_field_that_differs_and_pools_seeds(runs, tmp_path):
+    c = cmp.compare([runs["a"], runs["b"], runs["c"]], out=tmp_path / "cmp")
+    assert c.fields == ["e"]  # seed differs too, but it tells replicates apart
+    for m in ("sr-ae", "q"):
+        r = _row(c, m, e=5.0)
+        assert r.runs == 2
+        x = _per_seed_auc(runs["a"], m) + _per_seed_auc(runs["b"], m)  # 2 runs x 2 seeds, pooled
+        mean = sum(x) / 4
+        se = math.sqrt(sum((v - mean) ** 2 for v in x) / 3) / math.sqrt(4)
+        got_mean, got_se, n = r.stats["auc"]
+        assert n == 4
+        np.testing.assert_allclose([got_mean, got_se], [mean, se], rtol=1e-5, atol=1e-7)
+        # first/last: the pooled per-seed values of summary.json
+        first = [v for k in "ab" for v in json.loads((runs[k] / "summary.json").read_text())["methods"][m]["first"]
+                 ["per_seed"]]
+        np.testing.assert_allclose(r.stats["first"][:2], [np.mean(first), np.std(first, ddof=1) / 2], rtol=1e-9)
+        assert _row(c, m, e=10.0).runs == 1
+    # The files: a markdown table, a csv with the same numbers, a figure.
+    md = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "Grouped by e" in md and "| e " in md and "SR-AE" in md and "2 / 4" in md and "![compare](compare.png)" in md
+    rows = list(csv.DictReader((tmp_path / "cmp" / "compare.csv").open()))
+    assert list(rows[0])[:7] == ["env", "e", "method", "label", "runs", "n", "auc_mean"]
+    got = [r for r in rows if r["method"] == "sr-ae" and float(r["e"]) == 5.0]
+    assert len(got) == 1 and int(got[0]["n"]) == 4
+    np.testing.assert_allclose(float(got[0]["auc_se"]), _row(c, "sr-ae", e=5.0).stats["auc"][1], rtol=1e-12)
+    img = mpimg.imread(tmp_path / "cmp" / "compare.png")
+    assert img.shape[0] > 300 and img.shape[1] > 600
+
+
+def test_by_a_field_pools_what_else_differs_and_names_unknown_fields(runs, tmp_path, capsys):
+    c = cmp.compare([runs["a"], runs["b"], runs["c"]], by=["seed"], out=tmp_path / "s")
+    assert c.fields == ["seed"]
+    assert _row(c, "sr", seed=0).runs == 2 and _row(c, "sr", seed=1).runs == 1
+    assert any("also differ in e" in n for n in c.notes)  # a and c pooled, though their e differ
+    # The command line: repeated --by, dashes as in the flags; the table is printed.
+    assert cli.main(["compare", str(runs["a"]), str(runs["c"]), "--by", "e", "--by", "sr.alpha-final",
+                     "--out", str(tmp_path / "cli")]) == 0
+    printed = capsys.readouterr().out
+    assert "sr.alpha_final" in printed and "SR-AE" in printed
+    assert next(csv.reader((tmp_path / "cli" / "compare.csv").open()))[:3] == ["env", "e", "sr.alpha_final"]
+    with pytest.raises(cmp.CompareError, match=r"--by sr\.gama: no run has that setting; did you mean sr\.gamma"):
+        cmp.compare([runs["a"]], by=["sr.gama"], out=tmp_path / "x")
+
+
+def test_reads_a_sweep_folder(runs, tmp_path):
+    sweep = tmp_path / "sweep"
+    (sweep / "trials").mkdir(parents=True)
+    shutil.copytree(runs["a"], sweep / "trials" / "e_5")
+    shutil.copytree(runs["c"], sweep / "trials" / "e_10")
+    trials = [{"name": "e_5", "overrides": {"e": 5.0}, "status": "complete", "error": None, "folder": "trials/e_5"},
+              {"name": "e_10", "overrides": {"e": 10.0}, "status": "complete", "error": None,
+               "folder": str(sweep / "trials" / "e_10")},
+              {"name": "e_20", "overrides": {"e": 20.0}, "status": "failed", "error": "ValueError: boom",
+               "folder": "trials/e_20"}]
+    (sweep / "sweep.json").write_text(json.dumps({"job": "evaluate", "spec": {"axes": {"e": [5, 10, 20]}},
+                                                  "trials": trials}))
+    c = cmp.compare([sweep], out=tmp_path / "cmp")
+    assert c.fields == ["e"] and len(c.units) == 2
+    assert [u.name for u in c.units] == ["sweep/e_5", "sweep/e_10"]
+    assert any("e_20 left out (failed: ValueError: boom)" in n for n in c.notes)
+    np.testing.assert_allclose(_row(c, "sr", e=10.0).stats["auc"][0],
+                               np.mean(_per_seed_auc(runs["c"], "sr")), rtol=1e-5)
+    # A sweep and a run together: the run pools with the sweep's trial of the same e.
+    c2 = cmp.compare([sweep, runs["b"]], out=tmp_path / "cmp2")
+    assert _row(c2, "sr", e=5.0).runs == 2
+    assert "sweep/e_20" not in (tmp_path / "cmp" / "compare.md").read_text().split("## Notes")[0]
+
+
+def test_refuses_what_is_not_a_run_naming_the_path(runs, tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert cli.main(["compare", str(empty), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{empty} is not a run folder or a sweep folder" in err and "no config.json" in err
+    with pytest.raises(cmp.CompareError, match="no such file or folder"):
+        cmp.compare([tmp_path / "missing"], out=tmp_path / "o")
+    # A folder of runs: the refusal lists them.
+    parent = tmp_path / "parent"
+    shutil.copytree(runs["a"], parent / "a")
+    with pytest.raises(cmp.CompareError, match=r"it holds these: a \(name them"):
+        cmp.compare([parent], out=tmp_path / "o")
+    # Runs of different jobs.
+    sg = tmp_path / "sg"
+    sg.mkdir()
+    (sg / "config.json").write_text(json.dumps({"job": "subgoals", "config": {"env": "grid-1"}}))
+    (sg / "subgoals.json").write_text(json.dumps({"sr_error": 0.1}))
+    with pytest.raises(cmp.CompareError, match=r"runs of different jobs: .*a is an evaluate run, .*sg is a subgoals"):
+        cmp.compare([runs["a"], sg], out=tmp_path / "o")
+    # An unfinished run: no summary.json.
+    part = tmp_path / "part"
+    shutil.copytree(runs["a"], part)
+    (part / "summary.json").unlink()
+    (part / "status.json").write_text(json.dumps({"job": "evaluate", "state": "interrupted"}))
+    with pytest.raises(cmp.CompareError, match=r"part: no summary.json \(the run is interrupted; continue it with "
+                                               r"warp-sro evaluate --resume"):
+        cmp.compare([part], out=tmp_path / "o")
+    # A config.json that is not a run's.
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    (odd / "config.json").write_text("{}")
+    with pytest.raises(cmp.CompareError, match="not a warp-sro run's config.json"):
+        cmp.compare([odd], out=tmp_path / "o")
+
+
+def _fake_run(folder, job, config, summary, name="summary.json"):
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"job": job, "config": config}))
+    (folder / "status.json").write_text(json.dumps({"job": job, "state": "complete"}))
+    (folder / name).write_text(json.dumps(summary))
+    return folder
+
+
+def test_headline_numbers_of_other_jobs_and_every_leaf(tmp_path):
+    sgs = [_fake_run(tmp_path / f"sg{i}", "subgoals", {"env": "grid-1", "seed": i, "sr": {"updates": u}},
+                     {"sr_error": e, "inertia": 10.0 + i, "options_terminate_from_every_state": True}, "subgoals.json")
+           for i, (u, e) in enumerate([(1000, 0.5), (1000, 0.3), (1000, 0.4), (2000, 0.1)])]
+    c = cmp.compare(sgs, out=tmp_path / "sg")
+    assert c.fields == ["sr.updates"]
+    r = _row(c, "", **{"sr.updates": 1000})
+    assert r.runs == 3
+    np.testing.assert_allclose(r.stats["sr_error"][:2], [0.4, 0.1 / math.sqrt(3)])  # sd 0.1 over 3 runs
+    assert math.isnan(_row(c, "", **{"sr.updates": 2000}).stats["sr_error"][1])  # one run: no s.e.
+    assert "0.400 ± 0.058" in c.text and "| runs |" in c.text.replace("  ", " ")
+    assert (tmp_path / "sg" / "compare.png").stat().st_size > 0
+    fetch = [_fake_run(tmp_path / f"f{i}", "fetch", {"k": 2, "seed": i}, {
+        "confusion_diagonal_fraction": f, "confusion_ee_diagonal_fraction": 0.5, "options_mostly_in_own_cluster_psi": o,
+        "options_whose_reward_peaks_nearest_own_centre": 1, "options": [{}, {}]}) for i, (f, o) in
+        enumerate([(0.6, 1), (0.8, 2)])]
+    c = cmp.compare(fetch, out=tmp_path / "f")
+    r = _row(c, "")
+    np.testing.assert_allclose(r.stats["rollouts_own_cluster_psi"][:2], [0.7, 0.1])
+    np.testing.assert_allclose(r.stats["options_own_cluster_psi"][:2], [0.75, 0.25])
+    # --all (and a job without a rule): every numeric leaf, a per-seed entry pooled per seed.
+    c = cmp.compare(fetch, out=tmp_path / "all", every=True)
+    assert {r.item for r in c.rows} >= {"confusion_diagonal_fraction", "options_mostly_in_own_cluster_psi"}
+    assert not (tmp_path / "all" / "compare.png").exists()
+
+
+def test_formats():
+    assert cmp.fmt(0.81234, 0.03412, 5) == "0.812 ± 0.034"
+    assert cmp.fmt(29.52, 2.13, 4) == "29.5 ± 2.1"
+    assert cmp.fmt(1.25, 0.0, 4) == "1.25 ± 0"
+    assert cmp.fmt(0.5, float("nan"), 1) == "0.500"
+    assert cmp.mean_se([1.0, 2.0, 3.0, 4.0])[:2] == (2.5, pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2))
+
+
+def _pixels(folder, names):
+    return {n: mpimg.imread(folder / n) for n in names}
+
+
+def test_plot_redraws_the_figures_of_an_evaluate_run(runs, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(runs["a"], run)
+    names = ["curves.png", "visitation.png"]
+    before = _pixels(run, names)
+    for n in names:
+        (run / n).unlink()
+    assert cli.main(["plot", str(run)]) == 0
+    assert "redrew curves.png, visitation.png" in capsys.readouterr().out
+    after = _pixels(run, names)
+    for n in names:
+        assert np.array_equal(before[n], after[n]), n  # the same function on the same data
+    # Without .visits.npy: curves.png only, and a note.
+    (run / ".visits.npy").unlink()
+    (run / "curves.png").unlink()
+    files, notes = cmp.plot(run)
+    assert [f.name for f in files] == ["curves.png"] and "no .visits.npy" in notes[0]
+    assert np.array_equal(mpimg.imread(run / "curves.png"), before["curves.png"])
+    assert not [p for p in run.iterdir() if p.name.startswith(".plot")]  # the scratch folder is gone
+    assert cli.main(["plot", str(tmp_path)]) == 2
+
+
+@pytest.mark.parametrize("job", ["subgoals", "incremental", "reproduce"])
+def test_plot_redraws_the_figures_of_other_jobs(job, tmp_path):
+    run = tmp_path / job
+    args = {"subgoals": ["--env", "grid-1", "--sr-updates", "20000", "--option-steps", "10000"],
+            "incremental": ["--env", "grid-1", "--seeds", "2", "--incremental.iterations", "3",
+                            "--incremental.episodes", "3", "--options.steps", "2000"],
+            "reproduce": ["--grids", "grid-1", "--pairs", "8", "--seeds", "2", "--evals", "4", "--steps-scale", "0.005",
+                          "--sr-updates", "20000", "--option-steps", "10000"]}[job]
+    assert cli.main([job, *args, "--quiet", "--no-rrd", "--out", str(run)]) == 0
+    names = {"subgoals": ["sr_state.png", "subgoals.png"], "incremental": ["l1_norms.png", "final_subgoals.png"],
+             "reproduce": ["figure4c.png", "grid-1/curves.png", "grid-1/visitation.png"]}[job]
+    before = _pixels(run, names)
+    for n in names:
+        (run / n).unlink()
+    files, notes = cmp.plot(run)
+    assert not notes and {str(f.relative_to(run)) for f in files} >= set(names)
+    after = _pixels(run, names)
+    for n in names:
+        assert np.array_equal(before[n], after[n]), n
