@@ -2,8 +2,9 @@
 (Sutton, Precup & Singh 1999), batched over independent learners.
 
 A learner l is one (method, seed, start/goal pair). Its choices are the 5 primitive actions
-(c < 5) and the options of its option set (c = 5 + o, o < nopt[l]). Option o is available at s
-(its initiation set) where beta_o(s) = 0.
+(c < 5) and the options of its option set (c = 5 + o, o < nopt[l]). Option o executes at s where
+beta_o(s) = 0 and may be chosen there (its initiation set) by the rule ``option_choice``; greedy
+ties follow ``tie_rule_train`` / ``tie_rule_eval`` (``smdp_kernels`` defines them).
 """
 
 import functools
@@ -11,14 +12,12 @@ import types
 
 import warp as wp
 
+from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU, SCHEME_UNIFORM
+
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})
 
-NUM_ACTIONS = wp.constant(5)
-SCHEME_UNIFORM = wp.constant(0)
-SCHEME_NU = wp.constant(1)
-SCHEME_AE = wp.constant(2)
 
 
 @wp.struct
@@ -35,6 +34,7 @@ class Tasks:
 class OptionSets:
     policy: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) greedy option policy
     beta: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) 1 where the option terminates
+    choosable: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) 1 where it may be chosen (read by no-immediate)
     size_ratio: wp.array2d(dtype=float)  # (nset, K) cluster size / mean cluster size (AE)
 
 
@@ -67,21 +67,62 @@ class Params:
     max_option_steps: int  # an option is cut after this many steps
 
 
+# Greedy tie rules and option-choice rules: the kernels are specialised on them (see smdp_kernels).
+TIE_RULES = ("lowest", "random", "lowest-move")
+OPTION_CHOICES = ("initiation", "no-immediate")
+
+# Offset of the evaluation's own RNG stream: rand_init(rng state of the learner, EVAL_STREAM).
+EVAL_STREAM = wp.constant(0x6576616C)
+
+
 @functools.cache
-def smdp_kernels(K: int):
+def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "lowest",
+                 option_choice: str = "initiation"):
     """The SMDP kernels specialised for option sets of K options: the loops over the 5 + K choices
-    are unrolled at compile time (on a GPU their loads then overlap instead of queueing)."""
+    are unrolled at compile time (on a GPU their loads then overlap instead of queueing).
+
+    The greedy tie rules of training and evaluation (``TIE_RULES``) and the option-choice rule
+    (``OPTION_CHOICES``) are compile-time choices too (``wp.static``); the defaults (lowest, lowest,
+    initiation) compute what the kernels did before these rules existed, bit for bit.
+
+    Tie rules, among the available choices c with Q(s, c) = max_c' Q(s, c'):
+      lowest       the lowest choice index (the no-op, action 0, when all Q are 0);
+      random       uniform among the tied maxima: one draw ``randi(0, n)`` of the stream when
+                   n > 1 choices tie (none otherwise), the n tied in index order;
+      lowest-move  the lowest index other than the no-op when another choice ties with it
+                   (else as lowest).
+    Option choice, where option o may be chosen at s (and counts in max_c Q(s, c)):
+      initiation    beta_o(s) = 0;
+      no-immediate  beta_o(s) = 0, and its first step s' = next_state[s, pi_o(s)] leaves s
+                    (s' != s: not the no-op, nor a move into a wall) to a state where it goes
+                    on (beta_o(s') = 0): an option that would run a single step and stop, or
+                    stand still, is not offered.
+    An option executes (and takes intra-option updates) wherever beta_o(s) = 0 either way."""
+    if tie_rule_train not in TIE_RULES or tie_rule_eval not in TIE_RULES:
+        raise ValueError(f"tie rules are {', '.join(TIE_RULES)}, got {tie_rule_train!r}, {tie_rule_eval!r}")
+    if option_choice not in OPTION_CHOICES:
+        raise ValueError(f"option choices are {', '.join(OPTION_CHOICES)}, got {option_choice!r}")
     NCHOICE = NUM_ACTIONS + K
+    NO_IMMEDIATE = option_choice == "no-immediate"
 
     @wp.func
-    def available(sets: OptionSets, set_id: int, o: int, s: int):
+    def running(sets: OptionSets, set_id: int, o: int, s: int):
+        # Option o goes on at s (an executing option stops where beta_o = 1).
         return sets.beta[set_id, o, s] == 0
 
 
     @wp.func
-    def greedy_choice(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
-        # argmax_c Q(s, c) over actions and available options; ties to the lowest index.
-        best_c = int(0)
+    def available(sets: OptionSets, set_id: int, o: int, s: int):
+        # Option o may be chosen at s: initiation, beta_o(s) = 0; no-immediate, the host's mask of
+        # beta_o(s) = 0, s' = next_state[s, pi_o(s)] != s and beta_o(s') = 0 (one load either way).
+        if wp.static(NO_IMMEDIATE):
+            return sets.choosable[set_id, o, s] == 1
+        return sets.beta[set_id, o, s] == 0
+
+
+    @wp.func
+    def max_value(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
+        # max_c Q(s, c) over actions and available options.
         best = q[l, s, 0]
         for c in range(1, wp.static(NCHOICE)):
             ok = True
@@ -91,8 +132,58 @@ def smdp_kernels(K: int):
                 v = q[l, s, c]
                 if v > best:
                     best = v
-                    best_c = c
-        return best_c, best
+        return best
+
+
+    def greedy_rule(rule: str):
+        RANDOM = rule == "random"
+        LOWEST_MOVE = rule == "lowest-move"
+
+        @wp.func
+        def greedy_choice(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int,
+                          r: wp.uint32):
+            # argmax_c Q(s, c) over actions and available options, ties by the rule; returns
+            # (choice, max, RNG state after the draws of the rule).
+            best_c = int(0)
+            best = q[l, s, 0]
+            ntie = int(1)
+            for c in range(1, wp.static(NCHOICE)):
+                ok = True
+                if c >= NUM_ACTIONS:
+                    ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+                if ok:
+                    v = q[l, s, c]
+                    if v > best:
+                        best = v
+                        best_c = c
+                        if wp.static(RANDOM):
+                            ntie = 1
+                    elif wp.static(LOWEST_MOVE):
+                        if v == best and best_c == 0:
+                            best_c = c
+                    elif wp.static(RANDOM):
+                        if v == best:
+                            ntie += 1
+            if wp.static(RANDOM):
+                if ntie > 1:
+                    # the k-th of the tied maxima in index order, k uniform in [0, ntie)
+                    k = wp.randi(r, 0, ntie)
+                    seen = int(0)
+                    for c in range(wp.static(NCHOICE)):
+                        ok = True
+                        if c >= NUM_ACTIONS:
+                            ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+                        if ok and q[l, s, c] == best:
+                            if seen == k:
+                                best_c = c
+                            seen += 1
+            return best_c, best, r
+
+        return greedy_choice
+
+    greedy_train = greedy_rule(tie_rule_train)
+    greedy_eval = greedy_rule(tie_rule_eval)
+    EVAL_RANDOM = tie_rule_eval == "random"
 
 
     @wp.func
@@ -161,7 +252,7 @@ def smdp_kernels(K: int):
                             weight = tasks.ratio[l] * sets.size_ratio[set_id, last]
                     c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
                 else:
-                    c, _v = greedy_choice(ln.q, l, s, nopt, sets, set_id)
+                    c, _v, r = greedy_train(ln.q, l, s, nopt, sets, set_id, r)
                 ln.decisions[l] = ln.decisions[l] + 1
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
@@ -181,16 +272,16 @@ def smdp_kernels(K: int):
             done = s_next == goal
             reward = wp.where(done, params.goal_reward, 0.0)
             ln.visits[l, s_next] = ln.visits[l, s_next] + 1
-            _c, v_next = greedy_choice(ln.q, l, s_next, nopt, sets, set_id)
+            v_next = max_value(ln.q, l, s_next, nopt, sets, set_id)
             v_next = wp.where(done, 0.0, v_next)
             # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))
             ln.q[l, s, a] = ln.q[l, s, a] + lr * (reward + gamma * v_next - ln.q[l, s, a])
-            # Intra-option updates: every available option k whose policy takes a at s,
+            # Intra-option updates: every option k executing at s (beta_k(s) = 0) whose policy takes a,
             # Q(s, k) += lr * (r + gamma * U(s', k) - Q(s, k)),
             # U(s', k) = (1 - beta_k(s')) Q(s', k) + beta_k(s') max_c Q(s', c).
             # The executing option's own first step is left to its SMDP update below.
             for k in range(wp.static(K)):
-                if k < nopt and available(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
+                if k < nopt and running(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
                     u = v_next
                     if not done and sets.beta[set_id, k, s_next] == 0:
                         u = ln.q[l, s_next, NUM_ACTIONS + k]
@@ -231,17 +322,23 @@ def smdp_kernels(K: int):
         sets: OptionSets,
         params: Params,
         q: wp.array3d(dtype=float),  # (L, nstate, 5 + K)
+        rng: wp.array(dtype=wp.uint32),  # (L,) the learners' training RNG states (read only)
         horizon: int,  # primitive steps at most
         # out:
         return_out: wp.array(dtype=float),  # (L,) discounted return of the greedy policy
         steps_out: wp.array(dtype=wp.int32),  # (L,) primitive steps taken (horizon if the goal is not reached)
     ):
-        # Greedy policy from the start; options run to termination; return = R gamma^(t - 1) at the goal.
+        # Greedy policy from the start; options run to termination or to the cap; return = R gamma^(t - 1)
+        # at the goal. The random tie rule draws from its own stream, rand_init(rng[l], EVAL_STREAM):
+        # the training stream is not advanced.
         l = wp.tid()
         nopt = tasks.nopt[l]
         set_id = tasks.optset[l]
         goal = tasks.goal[l]
         s = tasks.start[l]
+        r = wp.uint32(0)
+        if wp.static(EVAL_RANDOM):
+            r = wp.rand_init(wp.int32(rng[l]), EVAL_STREAM)
         o = int(-1)
         g = float(0.0)
         discount = float(1.0)
@@ -249,7 +346,7 @@ def smdp_kernels(K: int):
         tau = int(0)
         for t in range(horizon):
             if o < 0:
-                c, _v = greedy_choice(q, l, s, nopt, sets, set_id)
+                c, _v, r = greedy_eval(q, l, s, nopt, sets, set_id, r)
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
                     tau = 0

@@ -14,11 +14,15 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
+from warp_sro.config import INT32_MAX, check_choice, check_float, check_int
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kernels import smdp as _k
 
-SCHEMES = {"uniform": 0, "nu": 1, "ae": 2}
+from warp_sro.kernels import constants as _kc
+
+# Exploration schemes by name (the values are the kernels' constants).
+SCHEMES = {"uniform": int(_kc.SCHEME_UNIFORM), "nu": int(_kc.SCHEME_NU), "ae": int(_kc.SCHEME_AE)}
 
 
 @dataclasses.dataclass
@@ -28,7 +32,22 @@ class SMDPConfig:
     lr: Q-learning rate (0.05). gamma: discount (0.99). eps_start, eps_end: epsilon, linear over
     ``eps_steps`` primitive steps (None: the whole training run), 1 -> 0.2. goal_reward: +10.
     train_horizon: a training episode restarts from the start after this many primitive steps.
-    max_option_steps: an option is cut after this many steps (None: the number of states).
+    max_option_steps: an option is cut after this many steps (None: the number of states), in
+    training and in evaluation.
+
+    Choices the paper leaves open (defaults: the authors' code, i.e. this learner's behaviour
+    before they were settings; ``warp_sro.kernels.smdp.smdp_kernels`` defines them exactly):
+    tie_rule_train, tie_rule_eval: how the greedy choice breaks ties among the maximal Q(s, c):
+    ``lowest`` (lowest choice index: the no-op when all Q are 0), ``random`` (uniform among the
+    tied, one draw when more than one ties; training draws from the learner's RNG stream,
+    evaluation from its own stream rand_init(learner's RNG state, EVAL_STREAM), which leaves the
+    training stream untouched, so resumed runs are unchanged), ``lowest-move`` (the lowest tied
+    choice other than the no-op, where one exists).
+    option_choice: where an option may be chosen (and counts in max_c Q(s, c)): ``initiation``
+    (beta_o(s) = 0), or ``no-immediate`` (also its first step moves, s' != s, to a state with
+    beta_o(s') = 0: no option that would stop after a single step or stand still).
+    The evaluation episode's cap is ``EvaluateConfig.eval_horizon`` (primitive steps, options
+    included: an option still executing at the cap is cut there).
     """
 
     lr: float = 0.05
@@ -39,14 +58,22 @@ class SMDPConfig:
     goal_reward: float = 10.0
     train_horizon: int = 1000
     max_option_steps: int | None = None
+    tie_rule_train: str = "lowest"  # greedy ties in training: lowest (index; no-op first), random (learner's RNG) or lowest-move (lowest non-no-op)
+    tie_rule_eval: str = "lowest"  # greedy ties in evaluation: lowest, random (own stream from the learner's RNG state) or lowest-move
+    option_choice: str = "initiation"  # where an option may be chosen: initiation (beta(s) = 0) or no-immediate (also not if its first step stays put or ends it)
 
-    def validate(self):
-        if not 0.0 < self.lr <= 1.0:
-            raise ValueError(f"SMDP lr must be in (0, 1], got {self.lr}")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"SMDP gamma must be in [0, 1), got {self.gamma}")
-        if self.train_horizon < 1:
-            raise ValueError(f"train_horizon must be >= 1, got {self.train_horizon}")
+    def validate(self, where: str = "smdp"):
+        check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)
+        check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True)
+        check_float(f"{where}.eps_start", self.eps_start, 0.0, 1.0)
+        check_float(f"{where}.eps_end", self.eps_end, 0.0, 1.0)
+        check_int(f"{where}.eps_steps", self.eps_steps, 1, INT32_MAX, none_ok=True)
+        check_float(f"{where}.goal_reward", self.goal_reward, 0.0, lo_open=True)
+        check_int(f"{where}.train_horizon", self.train_horizon, 1, INT32_MAX)
+        check_int(f"{where}.max_option_steps", self.max_option_steps, 1, INT32_MAX, none_ok=True)
+        check_choice(f"{where}.tie_rule_train", self.tie_rule_train, _k.TIE_RULES)
+        check_choice(f"{where}.tie_rule_eval", self.tie_rule_eval, _k.TIE_RULES)
+        check_choice(f"{where}.option_choice", self.option_choice, _k.OPTION_CHOICES)
 
 
 @dataclasses.dataclass
@@ -62,6 +89,17 @@ class LearnerSpec:
 
     def __len__(self):
         return len(self.start)
+
+
+def choosable(next_state: np.ndarray, policy: np.ndarray, beta: np.ndarray, option_choice: str) -> np.ndarray:
+    """Where each option may be chosen, (nset, K, nstate) int32 (see ``SMDPConfig.option_choice``):
+    initiation, beta(s) = 0; no-immediate, also s' = next_state[s, policy(s)] != s and beta(s') = 0."""
+    ok = beta == 0
+    if option_choice == "no-immediate":
+        s = np.arange(policy.shape[-1])
+        s1 = np.asarray(next_state)[s, policy]  # (nset, K, nstate) the first step's state
+        ok &= (s1 != s) & (np.take_along_axis(beta, s1, axis=-1) == 0)
+    return ok.astype(np.int32)
 
 
 STATE_FIELDS = ("q", "state", "option", "opt_start", "opt_return", "opt_discount", "opt_steps", "episode_steps",
@@ -89,7 +127,7 @@ class SMDPLearners:
         if (spec.start == spec.goal).any():
             raise ValueError("every learner needs start != goal")
         self.K = K
-        self.kernels = _k.smdp_kernels(K)
+        self.kernels = _k.smdp_kernels(K, config.tie_rule_train, config.tie_rule_eval, config.option_choice)
         self.table = world.device_table(dev)
         t = _k.Tasks()
         t.start = wp.array(spec.start, dtype=wp.int32, device=dev)
@@ -101,7 +139,12 @@ class SMDPLearners:
         self.tasks = t
         o = _k.OptionSets()
         o.policy = wp.array(policy, dtype=wp.int32, device=dev)
-        o.beta = wp.array(np.asarray(option_beta, dtype=np.int32), dtype=wp.int32, device=dev)
+        beta = np.asarray(option_beta, dtype=np.int32)
+        if beta.shape != policy.shape:
+            raise ValueError(f"option terminations must be {policy.shape} like the policies, got {beta.shape}")
+        o.beta = wp.array(beta, dtype=wp.int32, device=dev)
+        o.choosable = wp.array(choosable(world.next_state, policy, beta, config.option_choice), dtype=wp.int32,
+                               device=dev)
         o.size_ratio = wp.array(np.asarray(size_ratio, dtype=np.float32).reshape(policy.shape[:2]), dtype=float,
                                 device=dev)
         self.sets = o
@@ -129,6 +172,7 @@ class SMDPLearners:
             "option_picks": wp.zeros(L, dtype=wp.int32, device=dev),
         }
         self.step = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.steps_done = 0  # host mirror of ``step``
         self._returns = wp.zeros(L, dtype=float, device=dev)
         self._steps = wp.zeros(L, dtype=wp.int32, device=dev)
         self._bind()
@@ -143,8 +187,12 @@ class SMDPLearners:
     def q(self) -> wp.array:
         return self.arrays["q"]
 
-    def train(self, nstep: int, per_launch: int = 256):
-        """Advance every learner ``nstep`` primitive steps."""
+    def train(self, nstep: int, per_launch: int = 256, stop=None) -> int:
+        """Advance every learner ``nstep`` primitive steps; returns the steps taken.
+
+        ``stop()`` (optional) is polled between launches: when it returns True, training stops
+        there, with the learners' state and the step counter in agreement (a safe point). The
+        result does not depend on how the steps are split into launches."""
         done = 0
         while done < nstep:
             m = min(per_launch, nstep - done)
@@ -153,11 +201,17 @@ class SMDPLearners:
                       outputs=[self.learners], device=self.device)
             wp.launch(_ks._advance_counter, dim=1, inputs=[int(m)], outputs=[self.step], device=self.device)
             done += m
+            self.steps_done += m
+            if stop is not None and done < nstep and stop():
+                break
+        return done
 
     def evaluate(self, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-        """Greedy return (L,) from each start within ``horizon`` primitive steps, and steps taken."""
+        """Greedy return (L,) from each start within ``horizon`` primitive steps (options included),
+        and steps taken. Reads the learners' state only (the random tie rule draws from a stream
+        derived from the RNG state, which is not advanced): evaluating twice gives the same."""
         wp.launch(self.kernels.evaluate, dim=len(self.spec),
-                  inputs=[self.table, self.tasks, self.sets, self.params, self.q, int(horizon)],
+                  inputs=[self.table, self.tasks, self.sets, self.params, self.q, self.arrays["rng"], int(horizon)],
                   outputs=[self._returns, self._steps], device=self.device)
         return self._returns.numpy().copy(), self._steps.numpy().copy()
 
@@ -173,3 +227,4 @@ class SMDPLearners:
                 raise ValueError(f"checkpoint field {name} has shape {d[name].shape}, expected {a.shape}")
             a.assign(wp.array(np.ascontiguousarray(d[name]), dtype=a.dtype, device=self.device))
         self.step.assign(wp.array(d["step"], dtype=wp.int32, device=self.device))
+        self.steps_done = int(np.asarray(d["step"]).reshape(-1)[0])
