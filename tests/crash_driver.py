@@ -60,7 +60,7 @@ elif POINT == "train":
 
     smdp.SMDPLearners.train = train
 elif POINT == "eval":
-    wrap(smdp.SMDPLearners, "evaluate")
+    wrap(smdp.SMDPLearners, "evaluate_result")
 elif POINT == "save":
     original_replace = os.replace
 

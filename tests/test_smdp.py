@@ -326,13 +326,13 @@ def test_evaluator_uses_eval_horizon(monkeypatch):
 
     w = gridworld.load("grid-1")
     seen = []
-    original = smdp.SMDPLearners.evaluate
+    original = smdp.SMDPLearners.evaluate_launch
 
     def evaluate(self, horizon):
         seen.append(horizon)
         return original(self, horizon)
 
-    monkeypatch.setattr(smdp.SMDPLearners, "evaluate", evaluate)
+    monkeypatch.setattr(smdp.SMDPLearners, "evaluate_launch", evaluate)
     for horizon, want in [(7, 7), (None, 2 * int(w.distances().max()))]:
         seen.clear()
         cfg = EvaluateConfig(env="grid-1", methods=("q",), pairs=4, seeds=1, steps=20, evals=2,

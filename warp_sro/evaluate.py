@@ -296,27 +296,28 @@ class Evaluator:
     def run(self, on_eval: Callable[[int], None] | None = None, stop: Callable[[], bool] | None = None) -> bool:
         """Train and evaluate until done (True) or until ``stop()`` (False, at a safe point: the
         learners, the step counter and ``evals_done`` agree). ``on_eval(i)`` after evaluation i."""
-        c = self.cfg
-        bounds = self.boundaries()
-        t0 = time.perf_counter()
-        try:
-            for i in range(self.evals_done, c.evals):
-                need = int(bounds[i]) - self.learners.steps_done
-                self.learners.train(need, stop=stop)
-                if self.learners.steps_done < bounds[i]:
-                    return False
-                ret, _ = self.learners.evaluate(c.eval_horizon)
-                self.returns[i] = ret
-                if self.shard == (0, self.total):
-                    self.curves[:, :, i] = curve_point(ret, c)
-                self.evals_done = i + 1
-                if on_eval is not None:
-                    on_eval(i)
-                if stop is not None and i + 1 < c.evals and stop():
-                    return False
-        finally:
-            self.train_seconds += time.perf_counter() - t0
+        return run_together([self], [on_eval] if on_eval else None, stop)
+
+    def advance(self, stop=None) -> bool:
+        """Train up to the next evaluation and launch it (asynchronously on a GPU); False when
+        ``stop()`` interrupted the training (at a safe point)."""
+        i = self.evals_done
+        bound = int(self.boundaries()[i])
+        self.learners.train(bound - self.learners.steps_done, stop=stop)
+        if self.learners.steps_done < bound:
+            return False
+        self.learners.evaluate_launch(self.cfg.eval_horizon)
         return True
+
+    def collect(self) -> int:
+        """Read the evaluation launched by ``advance``; returns its index."""
+        i = self.evals_done
+        ret, _ = self.learners.evaluate_result()
+        self.returns[i] = ret
+        if self.shard == (0, self.total):
+            self.curves[:, :, i] = curve_point(ret, self.cfg)
+        self.evals_done = i + 1
+        return i
 
     def state_dict(self) -> dict:
         d = self.learners.state_dict()
@@ -342,6 +343,50 @@ class Evaluator:
     def option_share(self) -> np.ndarray:
         """Per method: the share of decisions that picked an option."""
         return option_share(*self.decision_counts(), len(self.cfg.methods))
+
+
+def run_together(evaluators: list, on_eval: list | None = None, stop: Callable[[], bool] | None = None) -> bool:
+    """Advance several evaluators evaluation by evaluation, in turn, until all are done (True) or
+    ``stop()`` (False, each at a safe point). On a GPU each evaluator launches on its own CUDA
+    stream and results are read only after all have launched, so the grids' kernels overlap (the
+    grids of ``reproduce`` share one GPU); on the CPU this is a plain round-robin. Learners are
+    independent, so the results equal those of running the evaluators one after another.
+    ``on_eval[k](i)`` runs after evaluation i of evaluator k."""
+    import contextlib
+
+    import warp as wp
+
+    cuda = [ev.learners.device.is_cuda for ev in evaluators]
+    streams = [wp.Stream(ev.learners.device) if c else None for ev, c in zip(evaluators, cuda)]
+    if any(cuda):
+        wp.synchronize()  # the learners' arrays were made on the default streams
+
+    def scope(k):
+        return wp.ScopedStream(streams[k]) if streams[k] is not None else contextlib.nullcontext()
+
+    t0 = time.perf_counter()
+    try:
+        while True:
+            active = [k for k, ev in enumerate(evaluators) if not ev.finished]
+            if not active:
+                return True
+            launched = []
+            for k in active:
+                with scope(k):
+                    if evaluators[k].advance(stop):
+                        launched.append(k)
+            for k in launched:
+                with scope(k):
+                    i = evaluators[k].collect()
+                    if on_eval and on_eval[k] is not None:
+                        on_eval[k](i)
+            if len(launched) < len(active) or (stop is not None and stop()
+                                                and any(not ev.finished for ev in evaluators)):
+                return False
+    finally:
+        dt = time.perf_counter() - t0
+        for ev in evaluators:
+            ev.train_seconds += dt
 
 
 def boundaries(cfg: EvaluateConfig) -> np.ndarray:

@@ -280,6 +280,19 @@ def _atomic(path: Path, write):
     return path
 
 
+_writer = None
+
+
+def in_background(fn, *args, **kwargs):
+    """Run a file write on the one background writer thread (in order); returns its Future."""
+    global _writer
+    if _writer is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warp_sro_writer")
+    return _writer.submit(fn, *args, **kwargs)
+
+
 def write_json(path: str | Path, obj) -> Path:
     text = json.dumps(to_jsonable(obj), indent=2) + "\n"
     return _atomic(Path(path), lambda tmp: tmp.write_text(text))

@@ -210,9 +210,16 @@ class SMDPLearners:
         """Greedy return (L,) from each start within ``horizon`` primitive steps (options included),
         and steps taken. Reads the learners' state only (the random tie rule draws from a stream
         derived from the RNG state, which is not advanced): evaluating twice gives the same."""
+        self.evaluate_launch(horizon)
+        return self.evaluate_result()
+
+    def evaluate_launch(self, horizon: int):
+        """Launch the greedy evaluation without waiting for it (``evaluate_result`` reads it)."""
         wp.launch(self.kernels.evaluate, dim=len(self.spec),
                   inputs=[self.table, self.tasks, self.sets, self.params, self.q, self.arrays["rng"], int(horizon)],
                   outputs=[self._returns, self._steps], device=self.device)
+
+    def evaluate_result(self) -> tuple[np.ndarray, np.ndarray]:
         return self._returns.numpy().copy(), self._steps.numpy().copy()
 
     # -- checkpoints: every array of the learners' state, and the step counter

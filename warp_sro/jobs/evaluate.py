@@ -115,11 +115,21 @@ class Run:
     def _fingerprint(self) -> str:
         return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
 
-    def save_checkpoint(self, ev: Evaluator, recording_id: str):
+    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False):
+        """Copy the learners' state now (a consistent point) and write it in the background (off
+        the training's critical path; atomically, so a kill mid-write keeps the previous one)."""
         d = ev.state_dict()
         d["config"] = np.array(self._fingerprint())
         d["recording_id"] = np.array(recording_id)
-        runio.save_npz(self.out / CHECKPOINT, compressed=False, **d)
+        self.wait_writes()
+        self._write = runio.in_background(runio.save_npz, self.out / CHECKPOINT, compressed=False, **d)
+        if wait:
+            self.wait_writes()
+
+    def wait_writes(self):
+        w, self._write = getattr(self, "_write", None), None
+        if w is not None:
+            w.result()  # re-raises a failed write (e.g. a full disk)
 
     def load_checkpoint(self, ev: Evaluator) -> str:
         fix = (f"delete it to restart the training from the beginning (warp-sro evaluate --resume --out "
@@ -159,51 +169,58 @@ class Run:
     def execute(self) -> dict:
         if self.opts.workers > 1:
             return self.execute_sharded()
-        c, world = self.p.cfg, self.p.world
+        self.begin()
+        finished = self.ev.run(self.on_eval, stop=runio.stop_requested)
+        return self.end(finished)
+
+    def begin(self):
+        """Discovery (or its cache), the evaluator, the checkpoint, the log and the progress bar."""
+        c = self.p.cfg
         t = time.perf_counter()
-        found = self.discovery()
+        self.found = self.discovery()
         self.seconds["discovery"] = time.perf_counter() - t
-        ev = Evaluator(world, c, _sets_from_arrays(found), self.p.device)
-        recording_id = str(uuid.uuid4())
+        self.ev = ev = Evaluator(self.p.world, c, _sets_from_arrays(self.found), self.p.device)
+        self.recording_id = str(uuid.uuid4())
         resumed = (self.out / CHECKPOINT).exists()
         if resumed:
-            recording_id = self.load_checkpoint(ev)
+            self.recording_id = self.load_checkpoint(ev)
             say(self.opts, f"resuming {self.out} after evaluation {ev.evals_done}/{c.evals}")
-        log = self._log(recording_id, ev.evals_done if resumed else 0)
-        bounds = ev.boundaries()
-        steps0 = ev.learners.steps_done
+        self.log = self._log(self.recording_id, ev.evals_done if resumed else 0)
+        self.steps0 = ev.learners.steps_done
         from warp_sro._launch import Progress
 
-        bar = Progress(c.evals, f"{c.env} {self.label}", progress_flag(self.opts), unit="evals")
-        bar.update(ev.evals_done)
+        self.bar = Progress(c.evals, f"{c.env} {self.label}", progress_flag(self.opts), unit="evals")
+        self.bar.update(ev.evals_done)
 
-        def on_eval(i):
-            bar.update(i + 1)
-            log.time(int(bounds[i]), "train_step")
-            for j, m in enumerate(c.methods):
-                log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
-            if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
-                log.flush()
-                self.save_checkpoint(ev, recording_id)
-                self.write_curves(ev.curves, ev.evals_done)
-
-        try:
-            finished = ev.run(on_eval, stop=runio.stop_requested)
-        finally:
-            bar.close()
-        if not finished:
-            self.save_checkpoint(ev, recording_id)
+    def on_eval(self, i: int):
+        c, ev, log = self.p.cfg, self.ev, self.log
+        self.bar.update(i + 1)
+        log.time(int(boundaries(c)[i]), "train_step")
+        for j, m in enumerate(c.methods):
+            log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
+        if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
+            log.flush()
+            self.save_checkpoint(ev, self.recording_id)
             self.write_curves(ev.curves, ev.evals_done)
-            log.close()
+
+    def end(self, finished: bool) -> dict:
+        """After the loop: on a stop, the checkpoint (and Interrupted); else the outputs."""
+        c, ev = self.p.cfg, self.ev
+        self.bar.close()
+        if not finished:
+            self.save_checkpoint(ev, self.recording_id, wait=True)
+            self.write_curves(ev.curves, ev.evals_done)
+            self.log.close()
             raise runio.Interrupted(
                 f"stopped after evaluation {ev.evals_done}/{c.evals} at training step {ev.learners.steps_done:,}; "
                 f"the checkpoint is saved; continue with: warp-sro {self.folder.job} --resume --out "
                 f"{self.folder.out if self.folder.job == 'evaluate' else self.out.parent}")
         self.seconds["training"] = ev.train_seconds
-        trained = ev.learners.steps_done - steps0
+        trained = ev.learners.steps_done - self.steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
         self.write_curves(ev.curves, ev.evals_done)
-        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), found, log, rate)
+        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), self.found, self.log, rate)
+        self.wait_writes()
         (self.out / CHECKPOINT).unlink(missing_ok=True)
         return summary
 

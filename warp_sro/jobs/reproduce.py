@@ -66,37 +66,70 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, grids, next(iter(grids.values())).device)
 
 
-def run_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, resume: bool) -> dict:
-    """One grid as an evaluate run folder inside the reproduce folder."""
+def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack) -> ev_job.Run | dict:
+    """One grid's evaluate run folder inside the reproduce folder: its finished summary (kept on
+    --resume), or an open Run."""
+    from warp_sro.config import differences
+
     status = runio.read_status(gdir) or {}
-    if resume and status.get("state") == "complete" and (gdir / "summary.json").exists():
+    if opts.resume and status.get("state") == "complete" and (gdir / "summary.json").exists():
         say(opts, f"{gp.cfg.env}: finished earlier, kept")
         return json.loads((gdir / "summary.json").read_text())
-    mode = "resume" if resume and (gdir / "config.json").exists() else "new"
-    with runio.RunFolder(gdir, "reproduce", mode) as folder:
-        if mode == "new":
-            folder.start(runio.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
-        else:
-            saved = json.loads((gdir / "config.json").read_text())["config"]
-            from warp_sro.config import differences
-
-            diff = differences(saved, runio.to_jsonable(gp.cfg))
-            if diff:
-                raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
-                                 f"start again with --force")
-            folder.set_status("running")
-        summary = ev_job.Run(gp, folder, opts, label="reproduce").execute()
-    ev_job.print_summary(summary, gp.cfg, gdir, opts)
-    return summary
+    mode = "resume" if opts.resume and (gdir / "config.json").exists() else "new"
+    folder = stack.enter_context(runio.RunFolder(gdir, "reproduce", mode))
+    if mode == "new":
+        folder.start(runio.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
+    else:
+        saved = json.loads((gdir / "config.json").read_text())["config"]
+        diff = differences(saved, runio.to_jsonable(gp.cfg))
+        if diff:
+            raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
+                             f"start again with --force")
+        folder.set_status("running")
+    return ev_job.Run(gp, folder, opts, label="reproduce")
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+    """The grids train together: on one GPU each grid's kernels run on their own CUDA stream, so
+    they overlap (on the CPU they take turns); with --workers N each grid's learners are split
+    over N Ray workers instead, one grid after another."""
+    import contextlib
+
+    from warp_sro.evaluate import run_together
+
     out = folder.out
     results = {}
     t0 = time.perf_counter()
-    for g, gp in p.grids.items():
-        results[g] = run_grid(gp, out / g, opts, resume=opts.resume)
-        runio.check_stop(f"after {g}")
+    with contextlib.ExitStack() as stack:
+        runs = {}
+        for g, gp in p.grids.items():
+            r = open_grid(gp, out / g, opts, stack)
+            if isinstance(r, dict):
+                results[g] = r
+            else:
+                runs[g] = r
+        if opts.workers > 1:
+            for g, r in runs.items():
+                results[g] = r.execute()
+                runio.check_stop(f"after {g}")
+        elif runs:
+            for r in runs.values():
+                r.begin()
+            finished = run_together([r.ev for r in runs.values()], [r.on_eval for r in runs.values()],
+                                    stop=runio.stop_requested)
+            stopped = []
+            for g, r in runs.items():
+                try:
+                    results[g] = r.end(finished)
+                except runio.Interrupted as err:
+                    stopped.append(f"{g}: {err.message.split(';')[0]}")
+            if stopped:
+                raise runio.Interrupted("; ".join(stopped) + f"; the checkpoints are saved; continue with: warp-sro "
+                                        f"reproduce --resume --out {out}")
+    for g in p.grids:
+        if g in runs:
+            ev_job.print_summary(results[g], p.grids[g].cfg, out / g, opts)
+    results = {g: results[g] for g in p.grids}
     total = time.perf_counter() - t0
     v = verdicts(results)
     runio.write_text(out / "report.md", report(results, v, total))
