@@ -179,11 +179,11 @@ def memcpy_gbs(dev, nbytes=1 << 28):
 
 def bench_protocol(dev, scale: str, out: Path):
     """The paper's evaluation protocol end to end (option discovery, training, 100 evaluations,
-    figures) on the four grids: 'full' = 6 methods x 5 seeds x 500 pairs at the paper's steps;
-    'reduced' = 6 methods x 2 seeds x 100 pairs at a tenth of the steps; 'warmup' = a tiny run."""
-    import tempfile
-
-    from warp_sro.evaluate import EvaluateConfig, Evaluation
+    the visitation maps; in memory: no files, figures or checkpoints) on the four grids, one after
+    another: 'full' = 6 methods x 5 seeds x 500 pairs at the paper's steps; 'reduced' = 6 methods
+    x 2 seeds x 100 pairs at a tenth of the steps; 'warmup' = a tiny run."""
+    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.jobs.evaluate import Evaluation
     from warp_sro.paper import PAPER
 
     rows = []
@@ -194,11 +194,9 @@ def bench_protocol(dev, scale: str, out: Path):
             cfg = EvaluateConfig(env=g, pairs=4, seeds=1, steps=200, evals=2, checkpoint_every=0)
         else:
             cfg = EvaluateConfig(env=g, pairs=100, seeds=2, steps=proto.steps // 10, checkpoint_every=0)
-        with tempfile.TemporaryDirectory(dir=out) as d:
-            t = time.perf_counter()
-            ev = Evaluation(cfg, d, dev, record=False, progress=False)
-            summary = ev.run()
-            wall = time.perf_counter() - t
+        t = time.perf_counter()
+        summary = Evaluation(cfg, None, dev, progress=False).run()
+        wall = time.perf_counter() - t
         rows.append({"grid": g, "scale": scale, "learners": summary["learners"], "steps": summary["steps"],
                      "wall_s": wall, "learner_steps_per_s": summary["learner_steps_per_s"],
                      "seconds": summary["seconds"]})

@@ -110,9 +110,11 @@ def from_dict(cls, data: dict, where: str = ""):
         raise ConfigError(name, data[unknown[0]], f"unknown setting; {cls.__name__} has: {', '.join(fields)}")
     kwargs = {}
     for key, value in data.items():
-        base, _ = _unwrap(hints[key])
+        base, optional = _unwrap(hints[key])
         name = f"{where}.{key}" if where else key
-        if dataclasses.is_dataclass(base) and isinstance(base, type):
+        if optional and value == "None":  # TOML has no null: "None" stands for it, as on the command line
+            kwargs[key] = None
+        elif dataclasses.is_dataclass(base) and isinstance(base, type):
             kwargs[key] = from_dict(base, value, name) if value is not None else None
         elif typing.get_origin(base) is tuple and isinstance(value, list):
             kwargs[key] = tuple(value)

@@ -28,7 +28,7 @@ assert len(ACTIONS) == NUM_ACTIONS
 # (drow, dcol) of each action; row 0 is the top line, so "up" is drow = -1.
 ACTION_DELTAS = ((0, 0), (0, -1), (0, 1), (-1, 0), (1, 0))
 
-BUILTIN_MAPS = ("grid-1", "grid-2", "grid-3", "grid-4")
+BUILTIN_MAPS = ("grid-1", "grid-2", "grid-3", "grid-4", "corridor")  # corridor: two rooms joined by a 32-cell corridor (ours, for the incremental study)
 
 WALL, FREE = "#", "."
 

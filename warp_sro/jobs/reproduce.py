@@ -31,6 +31,9 @@ class Config(ProtocolConfig):
 
     grids: tuple[str, ...] = tuple(PAPER)  # grids to run (comma- or space-separated)
     steps_scale: float = 1.0  # scale the paper's training steps (e.g. 0.1 for a quick run)
+    k_scale: float = 1.0  # scale the paper's option count per grid (0.5: half, 2: double; rounded, at least 1)
+    e: float | None = None  # NU/AE ratio e on every grid (None: the paper's per grid)
+    eval_horizon: int | None = None  # primitive steps of a greedy evaluation (None: 2 x each grid's diameter)
 
     def __post_init__(self):
         super().__post_init__()
@@ -41,8 +44,11 @@ class Config(ProtocolConfig):
     def grid_config(self, grid: str) -> EvaluateConfig:
         """The evaluate config of one grid: this protocol with the grid's steps scaled."""
         shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(ProtocolConfig)}
-        base = PAPER[grid].steps if grid in PAPER else 50_000
-        return EvaluateConfig(**shared, env=grid, steps=max(int(round(base * self.steps_scale)), self.evals))
+        from warp_sro.paper import protocol
+
+        proto = protocol(grid)
+        return EvaluateConfig(**shared, env=grid, steps=max(int(round(proto.steps * self.steps_scale)), self.evals),
+                              k=max(1, int(round(proto.k * self.k_scale))), e=self.e, eval_horizon=self.eval_horizon)
 
 
 @dataclasses.dataclass
@@ -62,6 +68,7 @@ def prepare(cfg: Config) -> Prepared:
     if dup:
         raise ConfigError("grids", ",".join(cfg.grids), f"{', '.join(dup)} named twice; name each grid once")
     check_float("steps_scale", cfg.steps_scale, 0.0, 1000.0, lo_open=True)
+    check_float("k_scale", cfg.k_scale, 0.0, 100.0, lo_open=True)
     grids = {g: ev_job.prepare(cfg.grid_config(g)) for g in cfg.grids}
     return Prepared(cfg, grids, next(iter(grids.values())).device)
 

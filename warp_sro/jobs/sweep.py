@@ -13,6 +13,9 @@ A spec (TOML or YAML) names a job, its base config, and axes:
     [[zip]]                      # axes varied together (equal lengths), crossed with the grid
     "sr.gamma" = [0.9, 0.99]
     "sr.updates" = [1000000, 4000000]
+    [[variants]]                 # alternatives (one axis at a time): each table is one variant,
+    [[variants]]                 # crossed with the rest; an empty table is the base config
+    "sr.gamma" = 0.9
     [resources]                  # per trial (default: 1 CPU; 1 CPU + 0.25 GPU for GPU trials)
     cpu = 1
 
@@ -45,7 +48,7 @@ import tyro
 from warp_sro import runio
 from warp_sro.config import ConfigError, from_dict, load_file, to_dict, with_overrides
 
-SPEC_KEYS = {"job", "name", "config", "grid", "zip", "resources"}
+SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources"}
 
 
 @dataclasses.dataclass
@@ -92,6 +95,11 @@ def expand(spec: dict) -> list[dict]:
         n = next(iter(lengths.values()))
         rows = [{k: block[k][i] for k in block} for i in range(n)]
         points = [{**p, **r} for p in points for r in rows]
+    variants = spec.get("variants")
+    if variants is not None:
+        if not isinstance(variants, list) or not variants or not all(isinstance(v, dict) for v in variants):
+            raise ConfigError("variants", variants, "a list of tables of overrides ([[variants]] in TOML)")
+        points = [{**p, **v} for p in points for v in variants]
     return points
 
 
