@@ -8,7 +8,7 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.kernel
-def _init_rng(
+def init_rng_streams(
     seed: int,
     offset: int,  # index of the first element in the whole batch (a shard of learners starts at its offset)
     # out:
@@ -56,7 +56,7 @@ def _random_walk_step(
 
 
 @wp.kernel
-def _random_walk_record(
+def random_walk_record(
     # in:
     next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
     nstep: int,

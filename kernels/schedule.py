@@ -14,7 +14,7 @@ def linear_schedule(t: int, start: float, end: float, nstep: int):
 
 
 @wp.kernel
-def _advance_counter(
+def advance_counter(
     n: int,
     # in/out:
     step: wp.array(dtype=wp.int32),  # (1,)

@@ -118,8 +118,7 @@ def test_resume_refuses_other_settings_naming_each_field(tmp_path, capsys):
     assert "steps: 800 in the run, 1600 now" in err and "pairs: 8 in the run, 9 now" in err
 
 
-def test_a_hand_edited_config_does_not_relabel_a_checkpoint(tmp_path, capsys, monkeypatch):
-    out = tmp_path / "ev"
+def _interrupted_after_two_evaluations(out, monkeypatch):
     from warp_sro import evaluate
 
     real = evaluate.Evaluator.run
@@ -127,6 +126,11 @@ def test_a_hand_edited_config_does_not_relabel_a_checkpoint(tmp_path, capsys, mo
                         real(self, on_eval, stop=lambda: self.evals_done >= 2))
     assert cli.main([*EV, "--out", str(out)]) == 130
     monkeypatch.undo()
+
+
+def test_a_hand_edited_config_does_not_relabel_a_checkpoint(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "ev"
+    _interrupted_after_two_evaluations(out, monkeypatch)
     rec = json.loads((out / "config.json").read_text())
     rec["config"]["steps"] = 1600
     (out / "config.json").write_text(json.dumps(rec))
@@ -137,13 +141,7 @@ def test_a_hand_edited_config_does_not_relabel_a_checkpoint(tmp_path, capsys, mo
 @pytest.mark.parametrize("damage", [b"", b"PK\x03\x04 truncated", os.urandom(256)])
 def test_a_damaged_checkpoint_says_what_to_do(tmp_path, capsys, monkeypatch, damage):
     out = tmp_path / "ev"
-    from warp_sro import evaluate
-
-    real = evaluate.Evaluator.run
-    monkeypatch.setattr(evaluate.Evaluator, "run", lambda self, on_eval=None, stop=None:
-                        real(self, on_eval, stop=lambda: self.evals_done >= 2))
-    assert cli.main([*EV, "--out", str(out)]) == 130
-    monkeypatch.undo()
+    _interrupted_after_two_evaluations(out, monkeypatch)
     (out / "checkpoint.npz").write_bytes(damage)
     assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err

@@ -48,7 +48,7 @@ def test_td_walk_one_walker_per_thread(device, rng):
 
 def test_counter_kernel(device):
     step = wp.array([5], dtype=wp.int32, device=device)
-    wp.launch(ks._advance_counter, dim=1, inputs=[7], outputs=[step], device=device)
+    wp.launch(ks.advance_counter, dim=1, inputs=[7], outputs=[step], device=device)
     assert step.numpy()[0] == 12
 
 
@@ -105,7 +105,7 @@ def test_random_walk_record_kernel(device, rng):
     state = wp.array(s0, dtype=wp.int32, device=device)
     rngs = wp.array(r0.astype(np.uint32), dtype=wp.uint32, device=device)
     path = poison(wp.empty((2, 5 * 3), dtype=wp.int32, device=device))
-    wp.launch(kgrid._random_walk_record, dim=(2, 3), inputs=[world.device_table(device), 4],
+    wp.launch(kgrid.random_walk_record, dim=(2, 3), inputs=[world.device_table(device), 4],
               outputs=[state, rngs, path], device=device)
     st = ref.Stream(r0.reshape(-1))
     s = s0.reshape(-1).copy()

@@ -23,6 +23,7 @@ EXTRA = {
     "sweep": ("warp_sro.jobs.sweep", "many runs of one job over axes of its config, on Ray"),
     "compare": ("warp_sro.jobs.compare", "a table and a figure comparing runs or sweeps"),
     "plot": ("warp_sro.jobs.compare", "redraw a run's figures from its files"),
+    "study": ("warp_sro.jobs.study", "verdicts on the paper's claims over the variants of a study's sweeps"),
 }
 
 

@@ -265,6 +265,6 @@ def init_rng(seed: int, shape, device, offset: int = 0) -> wp.array:
     shard of a batch in the whole batch's streams)."""
     rng = wp.empty(shape, dtype=wp.uint32, device=device)
     flat = rng.reshape(-1)
-    wp.launch(_k._init_rng, dim=flat.shape[0], inputs=[int(seed) & 0x7FFFFFFF, int(offset)], outputs=[flat],
+    wp.launch(_k.init_rng_streams, dim=flat.shape[0], inputs=[int(seed) & 0x7FFFFFFF, int(offset)], outputs=[flat],
               device=device)
     return rng

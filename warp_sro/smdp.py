@@ -199,7 +199,7 @@ class SMDPLearners:
             wp.launch(self.kernels.train, dim=len(self.spec),
                       inputs=[self.table, self.tasks, self.sets, self.params, self.step, int(m)],
                       outputs=[self.learners], device=self.device)
-            wp.launch(_ks._advance_counter, dim=1, inputs=[int(m)], outputs=[self.step], device=self.device)
+            wp.launch(_ks.advance_counter, dim=1, inputs=[int(m)], outputs=[self.step], device=self.device)
             done += m
             self.steps_done += m
             if stop is not None and done < nstep and stop():

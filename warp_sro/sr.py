@@ -167,7 +167,7 @@ class SRLearner:
             outputs=[self.sr, self._state[1 - src], self._rng[1 - src]],
             device=self.device,
         )
-        wp.launch(_ks._advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
+        wp.launch(_ks.advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
 
     def _replay(self, nstep: int):
         c = self.config
@@ -177,12 +177,12 @@ class SRLearner:
             ones = wp.ones((self.nworld, nstep * nwalker), dtype=wp.int32, device=self.device)
             self._paths[nstep] = (path, path[:, : nstep * nwalker], path[:, nwalker:], ones)
         path, s, s_next, ones = self._paths[nstep]
-        wp.launch(_kg._random_walk_record, dim=(self.nworld, nwalker), inputs=[self.table, int(nstep)],
+        wp.launch(_kg.random_walk_record, dim=(self.nworld, nwalker), inputs=[self.table, int(nstep)],
                   outputs=[self._state[0], self._rng[0], path], device=self.device)
         mid = self._host_step + nstep / 2.0
         alpha = c.alpha + (c.alpha_final - c.alpha) * min(mid / max(c.steps, 1), 1.0)
         sr_td_transitions(self.sr, s, s_next, ones, c.gamma, alpha)
-        wp.launch(_ks._advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
+        wp.launch(_ks.advance_counter, dim=1, inputs=[int(nstep)], outputs=[self.step], device=self.device)
         self._host_step += nstep
 
     def _body(self):

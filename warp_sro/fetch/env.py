@@ -366,11 +366,11 @@ class FetchReachVec(_Base):
         from warp_sro.kernels import grid as _kg
 
         # one launch per seeded world, writing in place (the captured step graph keeps its array):
-        # _init_rng on a one-element view writes rand_init(seed, 0) there
+        # init_rng_streams on a one-element view writes rand_init(seed, 0) there
         with self._stream():
             for w, s in enumerate(seeds):
                 if s is not None:
-                    wp.launch(_kg._init_rng, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
+                    wp.launch(_kg.init_rng_streams, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
                               device=self.device)
 
     def step(self, actions):

@@ -55,7 +55,7 @@ SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources"}
 class SweepOptions:
     """How to run a sweep."""
 
-    spec: tyro.conf.Positional[str]  # the sweep spec (TOML or YAML)
+    spec: tyro.conf.Positional[str]  # the sweep spec (TOML or YAML), or a study shipped with the package (tie_cap, axes, ...)
     out: str | None = None  # sweep folder (default: runs/sweep-<spec name>)
     address: str | None = None  # Ray cluster: None starts a local Ray; "auto" or "ray://host:port" joins one
     device: str | None = None  # set every trial's device (cpu, cuda, cuda:N); resources follow it
@@ -220,6 +220,11 @@ def main(name: str, argv: list[str]) -> int:
 
 def sweep(opts: SweepOptions) -> list[dict]:
     """Run (or continue) a sweep; returns the rows of results.csv."""
+    if isinstance(opts.spec, str) and not Path(opts.spec).exists():
+        from warp_sro import studies
+
+        if opts.spec in studies.NAMES:  # a study shipped with the package: `warp-sro sweep tie_cap`
+            opts = dataclasses.replace(opts, spec=studies.path(opts.spec))
     spec = load_file(opts.spec, run_config=False) if not isinstance(opts.spec, dict) else opts.spec
     job, base, trials, prepared = plan(spec, opts.device)
     name = spec.get("name") or Path(str(opts.spec)).stem
@@ -285,7 +290,7 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
         tuner = tune.Tuner(
             trainable,
             param_space={"trial": tune.grid_search([t.name for t in todo])},
-            tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent,
+            tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=True,
                                         trial_dirname_creator=lambda tr: tr.config["trial"][:120]),
             run_config=tune.RunConfig(name="tune", storage_path=str(out / "ray"), verbose=0, log_to_file=True,
                                       failure_config=tune.FailureConfig(max_failures=0)))

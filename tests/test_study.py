@@ -1,0 +1,302 @@
+"""warp-sro study: the verdict rule on hand-made summaries (holds / fails / tie, the every-grid
+rule, the sentence across variants), the command end to end on small fake sweep folders written
+by hand (no real runs), and the refusal of paths that are not sweeps."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warp_sro import cli, study
+
+METHODS = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")
+
+
+def _ms(x) -> dict:
+    x = np.asarray(x, dtype=np.float64)
+    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0,
+            "per_seed": x.tolist()}
+
+
+def methods_from(auc: dict, first: dict | None = None) -> dict:
+    """An evaluate summary's "methods" from per-seed AUCs (and first evaluations; default: the AUCs)."""
+    first = first or auc
+    return {m: {"label": study.LABELS[m], "auc": _ms(auc[m]), "first": _ms(first[m]), "last": _ms(auc[m])}
+            for m in auc}
+
+
+def fake_methods(means: dict, rng, seeds=5, noise=0.01, first_means: dict | None = None) -> dict:
+    """Per-seed values: the method's mean + a seed effect shared by every method (what pairing
+    removes) + a little noise of its own."""
+    seed_effect = rng.normal(0, 0.1, seeds)
+    auc = {m: mu + seed_effect + rng.normal(0, noise, seeds) for m, mu in means.items()}
+    first = {m: mu + seed_effect + rng.normal(0, noise, seeds) for m, mu in (first_means or means).items()}
+    return methods_from(auc, first)
+
+
+def _write(path: Path, obj):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=1))
+
+
+def fake_sweep(root: Path, job: str, trials: list[tuple[str, dict, object]], name: str, seconds=100.0) -> Path:
+    """A sweep folder as warp-sro sweep writes it: sweep.json and a run folder per trial.
+
+    trials: [(name, overrides, content)]; content: reproduce: {grid: methods} (or None: the
+    trial failed); incremental/fetch: the summary (None: failed)."""
+    root.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for tname, overrides, content in trials:
+        folder = root / "trials" / tname
+        status = "complete" if content is not None else "failed"
+        rows.append({"name": tname, "overrides": overrides, "folder": f"trials/{tname}", "status": status,
+                     "error": "" if content is not None else "RuntimeError: out of memory"})
+        cfg = {"seed": overrides.get("seed", 0), **({"k": 4} if job == "fetch" else {})}
+        if job == "incremental":
+            cfg = {"env": overrides.get("env", "grid-4"),
+                   "incremental": {"horizon": overrides.get("incremental.horizon", 100),
+                                   "episodes": overrides.get("incremental.episodes", 3)}}
+        if job == "reproduce":
+            cfg = {"grids": list(content or ["grid-1"])}
+        _write(folder / "config.json", {"job": job, "config": cfg, "device": "cuda:0"})
+        _write(folder / "status.json", {"job": job, "state": status})
+        if content is None:
+            continue
+        if job == "reproduce":
+            for g, methods in content.items():
+                _write(folder / g / "summary.json", {"env": g, "methods": methods, "device": "cuda:0",
+                                                     "seconds": {"discovery": 1.5, "training": 40.0,
+                                                                 "visitation": 0.5}})
+                _write(folder / g / "config.json", {"job": "evaluate", "config": {"env": g}})
+            (folder / "report.md").write_text("# ...\n\nTotal wall time: 123.4 s.\n")
+        else:
+            _write(folder / "summary.json", content)
+    _write(root / "sweep.json", {"job": job, "spec": {"job": job, "name": name}, "device": "cuda",
+                                 "trials": rows, "seconds": seconds})
+    return root
+
+
+def incremental_summary(rng, reached_gain: float, spread_gain: float, seeds=5, env="grid-4", horizon=100) -> dict:
+    base = rng.normal(60, 8, seeds)
+    spread = rng.normal(10, 1, seeds)
+    inc = {"states_reached": {"per_seed": (base + reached_gain + rng.normal(0, 1, seeds)).tolist()},
+           "subgoal_spread": {"per_seed": (spread + spread_gain + rng.normal(0, 0.3, seeds)).tolist()}}
+    plain = {"states_reached": {"per_seed": base.tolist()}, "subgoal_spread": {"per_seed": spread.tolist()}}
+    for d in (inc, plain):
+        for v in d.values():
+            v["mean"] = float(np.mean(v["per_seed"]))
+    return {"env": env, "seeds": seeds, "horizon": horizon,
+            "equal_budget": {"incremental": inc, "plain": plain}, "seconds": {"total": 12.5}}
+
+
+def fetch_summary(rng, good: bool, k=4) -> dict:
+    centres = rng.uniform(-0.2, 0.2, (k, 3)) + np.array([1.3, 0.75, 0.55])
+    if not good:
+        centres[1] = centres[0] + 0.01  # two clusters almost on top of each other
+    conf = np.eye(k, dtype=int) * 50 + 2
+    if not good:
+        conf[1] = [40, 5, 3, 4]
+    peaks = list(range(k)) if good else [0, 0, 2, 3]
+    sizes = [1000] * k if good else [1800, 200, 1000, 1000]
+    options = [{"option": o, "fraction_ending_in_own_cluster_psi": float(conf[o, o] / conf[o].sum()),
+                "reward_peak_nearest_centre": peaks[o], "distance_to_own_centre": 0.02 if conf[o, o] > 40 else 0.1,
+                "nearest_centre": o} for o in range(k)]
+    return {"cluster_sizes": sizes, "cluster_ee_centres": centres.tolist(), "options": options,
+            "confusion_options_x_end_cluster": conf.tolist(),
+            "confusion_diagonal_fraction": float(np.trace(conf) / conf.sum()),
+            "options_mostly_in_own_cluster_psi": int(sum(int(np.argmax(conf[o]) == o) for o in range(k))),
+            "options_mostly_nearest_own_centre_ee": k if good else k - 1,
+            "options_whose_reward_peaks_nearest_own_centre": int(sum(p == o for o, p in enumerate(peaks))),
+            "sf_loss": {"td_final": 0.01, "recon_final": 0.02}, "ppo_reward_first_last": [0.1, 0.9],
+            "wall_time_s": 600.0}
+
+
+# ---------------------------------------------------------------- the rule
+
+
+def test_verdict_is_two_standard_errors_each_way():
+    assert study.verdict(1.0, 0.4) == "holds"
+    assert study.verdict(-1.0, 0.4) == "fails"
+    assert study.verdict(0.7, 0.4) == "tie" and study.verdict(-0.7, 0.4) == "tie"
+    assert study.verdict(0.0, 0.0) == "tie"
+    assert study.verdict(1.0, 0.0, n=1) == "tie"  # one seed: no standard error, no verdict
+    d = study.paired([3.0, 4.0, 5.0], [1.0, 1.5, 3.5])  # differences 2, 2.5, 1.5
+    assert d["mean"] == pytest.approx(2.0) and d["se"] == pytest.approx(0.5 / np.sqrt(3)) and d["n"] == 3
+    with pytest.raises(ValueError, match="same seeds"):
+        study.paired([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+def _grid(ae, others, nu_minus_sr=0.3, sr_minus_eigen=0.2):
+    """Hand-made per-seed AUCs: SR-AE at ``ae`` + seed effect; the rest as given."""
+    seed = np.array([0.0, 0.3, -0.2, 0.1, -0.1])
+    jitter = np.array([0.01, -0.01, 0.02, -0.02, 0.0])
+    auc = {"q": seed + others - 0.5, "sr": seed + others, "sr-nu": seed + others + nu_minus_sr + jitter,
+           "sr-ae": seed + ae + jitter[::-1], "eigen": seed + others - sr_minus_eigen + jitter,
+           "eigen-nu": seed + others - sr_minus_eigen + nu_minus_sr}
+    return {"methods": methods_from(auc)}
+
+
+def test_grid_claims_holds_fails_and_tie_from_paired_differences():
+    held = study.grid_claims("g", _grid(ae=1.0, others=0.5))
+    # the best other is SR-NU (0.8): SR-AE ahead by 0.2, seed effects cancel in the pairing
+    a = held["a"]["parts"][0]
+    assert a["b"] == "sr-nu" and a["mean"] == pytest.approx(0.2, abs=0.02) and a["verdict"] == "holds"
+    assert held["a"]["verdict"] == held["b"]["verdict"] == "holds"
+    assert held["c"]["verdict"] == "holds" and [p["verdict"] for p in held["c"]["parts"]] == ["holds"] * 3
+    assert held["d"]["verdict"] == "holds"
+
+    failed = study.grid_claims("g", _grid(ae=0.3, others=0.5, sr_minus_eigen=-0.2))
+    assert failed["a"]["verdict"] == "fails" and failed["a"]["parts"][0]["b"] == "eigen-nu"  # Eigen-NU leads here
+    assert [p["verdict"] for p in failed["c"]["parts"]] == ["holds", "fails", "holds"]
+    assert failed["c"]["verdict"] == "fails"  # one part fails: the claim fails on the grid
+    assert failed["d"]["verdict"] == "fails"
+
+    # unpaired means would say SR-AE is ahead; the paired differences scatter around 0: a tie
+    tie = {m: dict(r) for m, r in _grid(ae=0.8, others=0.5)["methods"].items()}
+    tie["sr-ae"] = {**tie["sr-ae"], "auc": _ms(np.array(tie["sr-nu"]["auc"]["per_seed"]) + [0.05, -0.04, 0.03, -0.05,
+                                                                                           0.02])}
+    t = study.grid_claims("g", {"methods": tie})
+    assert t["a"]["verdict"] == "tie" and abs(t["a"]["parts"][0]["mean"]) < 2 * t["a"]["parts"][0]["se"]
+    # c: two parts hold, one ties -> tie
+    tie_c = study.grid_claims("g", _grid(ae=0.5005, others=0.5, nu_minus_sr=0.3))
+    assert [p["verdict"] for p in tie_c["c"]["parts"]] == ["holds", "tie", "holds"] and tie_c["c"]["verdict"] == "tie"
+
+
+def test_a_missing_method_is_not_measured_and_unequal_seeds_are_refused():
+    m = _grid(ae=1.0, others=0.5)["methods"]
+    del m["eigen-nu"]
+    r = study.grid_claims("g", {"methods": m})
+    assert r["c"]["parts"][2]["verdict"] == "n/a" and r["c"]["verdict"] == "n/a"  # cannot hold without Eigen-NU
+    assert r["d"]["parts"][1]["verdict"] == "n/a"
+    m["q"]["auc"] = _ms([0.1, 0.2])
+    with pytest.raises(ValueError, match="same seeds"):
+        study.grid_claims("grid-3", {"methods": m})
+
+
+def test_every_grid_rule():
+    h, f, t = ({"verdict": v} for v in ("holds", "fails", "tie"))
+    assert study.over_grids({"g1": h, "g2": h})["verdict"] == "holds"
+    r = study.over_grids({"g1": h, "g2": t, "g3": t})
+    assert r["verdict"] == "tie" and r["tie_on"] == ["g2", "g3"] and r["holds_on"] == ["g1"]
+    r = study.over_grids({"g1": h, "g2": f, "g3": t})
+    assert r["verdict"] == "fails" and r["fails_on"] == ["g2"] and r["tie_on"] == ["g3"]
+    assert study.over_grids({"g1": {"verdict": "n/a"}})["verdict"] == "n/a"
+
+
+def test_variant_labels_drop_a_zipped_twin_and_name_the_base():
+    ov = [{"smdp.tie_rule_train": r, "smdp.tie_rule_eval": r, "eval_horizon": h}
+          for r in ("lowest", "random") for h in ("None", 100)]
+    labels = study.variant_labels(ov)
+    assert labels[3] == "smdp.tie_rule_eval=random, eval_horizon=100"
+    assert study.variant_labels([{}, {"sr.gamma": 0.9}, {"e": 5.0}], ["base", "sr.gamma=0.9", "e=5.0"]) == \
+        ["base", "sr.gamma=0.9", "e=5.0"]
+
+
+def test_the_sentence_across_variants():
+    h = {"verdict": "holds", "fails_on": [], "tie_on": []}
+    assert study.sentence("(a) X", [("A", h), ("B", h)]) == "(a) X: holds under every variant."
+    rows = [("A", h), ("B", h),
+            ("C", {"verdict": "fails", "fails_on": ["grid-2"], "tie_on": ["grid-3"]}),
+            ("D", {"verdict": "tie", "fails_on": [], "tie_on": ["grid-1", "grid-4"]})]
+    assert study.sentence("(a) X", rows) == ("(a) X: holds under `A`, `B`; fails under `C` (fails on grid-2; tie on "
+                                             "grid-3); tie under `D` (tie on grid-1, grid-4).")
+    assert study.sentence("(b) Y", [("A", {"verdict": "fails", "fails_on": ["grid-1"], "tie_on": []})]) == \
+        "(b) Y: fails under every variant: `A` (fails on grid-1)."
+
+
+def test_reproduce_study_over_variants():
+    rng = np.random.default_rng(0)
+    good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}
+    bad = {**good, "sr-ae": 0.55}
+    trials = [{"name": "eval_horizon=None", "overrides": {"eval_horizon": "None"},
+               "grids": {g: {"methods": fake_methods(good, rng)} for g in ("grid-1", "grid-2")}},
+              {"name": "eval_horizon=100", "overrides": {"eval_horizon": 100},
+               "grids": {"grid-1": {"methods": fake_methods(good, rng)},
+                         "grid-2": {"methods": fake_methods(bad, rng)}}}]
+    s = study.reproduce_study(trials)
+    assert [v["claims"]["a"]["verdict"] for v in s["variants"]] == ["holds", "fails"]
+    assert s["variants"][1]["claims"]["a"]["fails_on"] == ["grid-2"]
+    assert s["sentences"]["a"] == ("(a) SR-AE has the best area under the curve: holds under `eval_horizon=None`; "
+                                   "fails under `eval_horizon=100` (fails on grid-2).")
+    assert s["sentences"]["d"].endswith("holds under every variant.")
+
+
+def test_incremental_and_fetch_studies():
+    rng = np.random.default_rng(1)
+    inc = study.incremental_study([
+        {"name": "h=50", "overrides": {"incremental.horizon": 50}, "config": {"incremental": {"episodes": 3}},
+         "summary": incremental_summary(rng, 15.0, 2.0)},
+        {"name": "h=200", "overrides": {"incremental.horizon": 200}, "config": {"incremental": {"episodes": 3}},
+         "summary": incremental_summary(rng, -15.0, 0.0)}])
+    assert [r["claims"]["states_reached"]["verdict"] for r in inc["trials"]] == ["holds", "fails"]
+    assert inc["trials"][0]["claims"]["subgoal_spread"]["verdict"] == "holds"
+    assert "fails under `incremental.horizon=200`" in inc["sentences"]["states_reached"]
+
+    f = study.fetch_study([{"name": f"seed={s}", "overrides": {"seed": s}, "config": {"seed": s, "k": 4},
+                            "summary": fetch_summary(rng, good=s != 2)} for s in range(4)])
+    assert [x["own_cluster_psi"] for x in f["seeds"]] == [4, 4, 3, 4] and f["bimodal"]
+    assert f["bad"] == ["seed=2"] and f["seeds"][2]["reward_peaks_own"] == 3
+    rows = {r["number"]: r for r in f["good_vs_bad"]}
+    gap = rows["min distance between cluster centres (m)"]
+    assert gap["bad"] < gap["good"] and gap["separates"]
+    assert f["bad_seed_options"] == [{"seed": "seed=2", "not_in_own_cluster": [1], "reward_peak_misplaced": [1]}]
+
+
+# ---------------------------------------------------------------- the command
+
+
+def test_the_command_end_to_end_on_fake_sweeps(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}
+    rep = fake_sweep(tmp_path / "sweep-tie_cap", "reproduce", [
+        (f"smdp.tie_rule_train={r},smdp.tie_rule_eval={r},eval_horizon={h}",
+         {"smdp.tie_rule_train": r, "smdp.tie_rule_eval": r, "eval_horizon": h},
+         {g: fake_methods(good if (r, g) != ("random", "grid-2") else {**good, "sr-ae": 0.45}, rng, seeds=3)
+          for g in ("grid-1", "grid-2")})
+        for r in ("lowest", "random") for h in ("None", 100)] + [("broken", {"eval_horizon": 7}, None)], "tie_cap")
+    inc = fake_sweep(tmp_path / "sweep-inc", "incremental", [
+        (f"env={e},incremental.horizon={h}", {"env": e, "incremental.horizon": h},
+         incremental_summary(rng, 10.0 if h == 50 else -10.0, 1.0, env=e, horizon=h))
+        for e in ("grid-4", "corridor") for h in (50, 200)],
+        "incremental")
+    fet = fake_sweep(tmp_path / "sweep-fetch", "fetch", [(f"seed={s}", {"seed": s}, fetch_summary(rng, s != 1))
+                                                        for s in range(3)], "fetch_seeds")
+    out = tmp_path / "study"
+    assert cli.main(["study", str(rep), str(inc), str(fet / "sweep.json"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "fails under `smdp.tie_rule_eval=random, eval_horizon=None` (fails on grid-2)" in printed
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["report.md", "verdicts.json", "fetch_seeds_seeds.png", "incremental_differences.png",
+                            "incremental_forest.png", "tie_cap_verdicts.png"]
+                           + [f"tie_cap_claim_{c}.png" for c in "abcd"])
+    v = json.loads((out / "verdicts.json").read_text())
+    tie_cap = v["sweeps"][0]
+    assert tie_cap["job"] == "reproduce" and len(tie_cap["study"]["variants"]) == 4
+    assert [x["claims"]["a"]["verdict"] for x in tie_cap["study"]["variants"]] == ["holds", "holds", "fails", "fails"]
+    assert any("broken left out (failed: RuntimeError: out of memory)" in n for n in tie_cap["notes"])
+    assert v["sweeps"][2]["study"]["bimodal"] is True
+    md = (out / "report.md").read_text()
+    for text in ("## tie_cap (reproduce: 4 of 5 trials complete)", "### Across variants", "![(a)](tie_cap_claim_a.png)",
+                 "123.4 s", "whole sweep: 100.0 s", "cuda:0", "## incremental (incremental: 4 of 4",
+                 "### Good seeds (all k options in their own cluster) against bad seeds",
+                 "min distance between cluster centres (m)"):
+        assert text in md, text
+    for p in out.glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_path_that_is_not_a_sweep_is_refused(tmp_path, capsys):
+    assert cli.main(["study", str(tmp_path / "nowhere")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert cli.main(["study", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "is not a sweep folder: it has no sweep.json" in err and "warp-sro sweep SPEC" in err
+    _write(tmp_path / "run" / "config.json", {"job": "reproduce", "config": {}})
+    assert cli.main(["study", str(tmp_path / "run")]) == 2
+    assert "it is a run folder (warp-sro reproduce), not a sweep" in capsys.readouterr().err
+    _write(tmp_path / "ev" / "sweep.json", {"job": "evaluate", "trials": []})
+    assert cli.main(["study", str(tmp_path / "ev")]) == 2
+    assert "warp-sro study reads sweeps of reproduce, incremental, fetch" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing written
