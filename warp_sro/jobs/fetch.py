@@ -308,6 +308,7 @@ def summarise(cfg: Config, goals, option, traj, end_cluster, sf_hist, hist, env_
                     "aggregation_final": sf_hist["aggregation"][-1][1]},
         "cluster_sizes": goals.sizes,
         "cluster_ee_centres": goals.ee_centres,
+        "psi_centre_norms": np.linalg.norm(np.asarray(goals.psi_centres, dtype=np.float64), axis=1),
         "options": options,
         "confusion_options_x_end_cluster": confusion,
         "confusion_diagonal_fraction": float(np.trace(confusion) / max(confusion.sum(), 1)),
