@@ -175,3 +175,105 @@ def _kmeans_transpose(
 ):
     b, c, j = wp.tid()
     centres_t_out[b, j, c] = centres[b, c, j]
+
+
+@wp.kernel
+def _gather_rows(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    rows: wp.array2d(dtype=wp.int32),  # (nworld, m) row index into x[w]
+    # out:
+    rows_out: wp.array3d(dtype=float),  # (nworld, m, d)
+):
+    # rows_out[w, i] = x[w, rows[w, i]]: the SR rows of the candidate states, or psi_g of the sub-goals
+    worldid, i, j = wp.tid()
+    rows_out[worldid, i, j] = x[worldid, rows[worldid, i], j]
+
+
+@wp.kernel
+def _row_norm(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    # out:
+    norm_out: wp.array2d(dtype=wp.float64),  # (nworld, n)
+):
+    # max(|x_i|, 1e-12) in float64 (the floor keeps a zero row's cosine at 0)
+    worldid, i = wp.tid()
+    d = x.shape[2]
+    d4 = d - d % 4
+    s0 = wp.float64(0.0)
+    s1 = wp.float64(0.0)
+    s2 = wp.float64(0.0)
+    s3 = wp.float64(0.0)
+    for j in range(0, d4, 4):
+        e0 = wp.float64(x[worldid, i, j])
+        e1 = wp.float64(x[worldid, i, j + 1])
+        e2 = wp.float64(x[worldid, i, j + 2])
+        e3 = wp.float64(x[worldid, i, j + 3])
+        s0 += e0 * e0
+        s1 += e1 * e1
+        s2 += e2 * e2
+        s3 += e3 * e3
+    for j in range(d4, d):
+        e = wp.float64(x[worldid, i, j])
+        s0 += e * e
+    norm_out[worldid, i] = wp.max(wp.sqrt((s0 + s1) + (s2 + s3)), wp.float64(1.0e-12))
+
+
+@wp.kernel
+def _cosine_similarity(
+    # in:
+    x: wp.array3d(dtype=float),  # (nworld, n, d)
+    x_norm: wp.array2d(dtype=wp.float64),  # (nworld, n) from _row_norm
+    centres: wp.array3d(dtype=float),  # (nworld, k, d)
+    centre_norm: wp.array2d(dtype=wp.float64),  # (nworld, k) from _row_norm
+    candidate: wp.array2d(dtype=wp.int32),  # (nworld, n) 1 where row i may be chosen
+    # out:
+    cos_out: wp.array3d(dtype=wp.float64),  # (nworld, k, n) -inf outside the candidates
+):
+    # cos(x_i, mu_c) = sum_j (x_ij / |x_i|) (mu_cj / |mu_c|), in float64 and with the same element-wise
+    # steps as the NumPy twin (kmeans.cosine_argmax), so that the argmax agrees; four partial sums.
+    worldid, c, i = wp.tid()
+    if candidate[worldid, i] == 0:
+        cos_out[worldid, c, i] = wp.float64(-wp.inf)
+        return
+    d = x.shape[2]
+    d4 = d - d % 4
+    nx = x_norm[worldid, i]
+    nc = centre_norm[worldid, c]
+    s0 = wp.float64(0.0)
+    s1 = wp.float64(0.0)
+    s2 = wp.float64(0.0)
+    s3 = wp.float64(0.0)
+    for j in range(0, d4, 4):
+        s0 += (wp.float64(x[worldid, i, j]) / nx) * (wp.float64(centres[worldid, c, j]) / nc)
+        s1 += (wp.float64(x[worldid, i, j + 1]) / nx) * (wp.float64(centres[worldid, c, j + 1]) / nc)
+        s2 += (wp.float64(x[worldid, i, j + 2]) / nx) * (wp.float64(centres[worldid, c, j + 2]) / nc)
+        s3 += (wp.float64(x[worldid, i, j + 3]) / nx) * (wp.float64(centres[worldid, c, j + 3]) / nc)
+    for j in range(d4, d):
+        s0 += (wp.float64(x[worldid, i, j]) / nx) * (wp.float64(centres[worldid, c, j]) / nc)
+    cos_out[worldid, c, i] = (s0 + s1) + (s2 + s3)
+
+
+@wp.kernel
+def _cosine_argmax(
+    # in:
+    cos: wp.array3d(dtype=wp.float64),  # (nworld, k, n)
+    candidate: wp.array2d(dtype=wp.int32),  # (nworld, n) 1 where row i may be chosen
+    # out:
+    index_out: wp.array2d(dtype=wp.int32),  # (nworld, k)
+):
+    # sub-goal of cluster c = argmax_{i candidate} cos(x_i, mu_c) (ties: the lowest i, as np.argmax;
+    # no candidate: 0)
+    worldid, c = wp.tid()
+    best = wp.float64(0.0)
+    best_i = int(0)
+    found = int(0)
+    for i in range(cos.shape[2]):
+        if candidate[worldid, i] != 0:
+            v = cos[worldid, c, i]
+            if found == 0 or v > best:
+                best = v
+                best_i = i
+                found = 1
+    index_out[worldid, c] = best_i

@@ -18,6 +18,7 @@ def _allocations(argv) -> str:
     """Warp's allocation report (live and past allocations, per device) of one run in this process."""
     texts = []
     with wp.ScopedMemoryTracker("run", print=False, report_func=texts.append) as tracker:
+        tracker.clear()  # the tracker's totals are global: count this run's allocations only
         assert cli.main(argv) == 0
         tracker.report(max_items=1000)
     return "\n".join(texts)

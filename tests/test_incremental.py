@@ -310,3 +310,35 @@ def test_an_interrupt_stops_between_iterations_and_keeps_them(tmp_path, capsys, 
     assert json.loads((out / "status.json").read_text())["state"] == "interrupted"
     steps = {r["step"] for r in csv.DictReader((out / "metrics.csv").open())}
     assert steps == {"1", "2"}
+
+
+def test_the_sr_stays_on_the_device_between_iterations(device, monkeypatch):
+    """Only the final SR (Result.sr) comes to the host; each iteration brings back the small outputs."""
+    world = gridworld.load("grid-1")
+    cfg = inc.IncrementalConfig(horizon=30, iterations=3, episodes=4, k=3)
+    setup = inc._setup
+    held = {}
+
+    def spy(*args, **kwargs):
+        out = setup(*args, **kwargs)
+        held["sr"] = out[-1]
+        return out
+
+    copies = []
+    real = wp.array.numpy
+
+    def numpy(self):
+        sr_d = held.get("sr")
+        if sr_d is not None and self.ptr is not None and sr_d.ptr <= self.ptr < sr_d.ptr + sr_d.capacity:
+            copies.append(self.shape)
+        return real(self)
+
+    monkeypatch.setattr(inc, "_setup", spy)
+    monkeypatch.setattr(wp.array, "numpy", numpy)
+    r = inc.incremental_sr_options(world, cfg, nworld=2, seed=3, device=device,
+                                   option_config=OptionConfig(steps=1000, walkers=1))
+    assert copies == [(2, world.nstate, world.nstate)]
+    np.testing.assert_allclose(np.abs(r.sr).sum(-1), r.l1, rtol=1e-5)
+    for it in r.iterations:
+        assert it.l1.shape == it.candidates.shape == (2, world.nstate)
+        assert np.take_along_axis(it.candidates, it.subgoals, axis=1).all()

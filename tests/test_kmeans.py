@@ -6,6 +6,7 @@ from warp_sro import gridworld, kmeans, sr
 from warp_sro.kernels import kmeans as kk
 
 from conftest import poison
+from reference import subgoals as sref
 from reference import tabular as ref
 
 
@@ -115,3 +116,109 @@ def test_specialised_assign_and_transpose_kernels(device, rng, k):
     want_l, want_d = ref.kmeans_assign(x, centres, 2)
     np.testing.assert_array_equal(labels.numpy(), want_l)
     np.testing.assert_allclose(dist.numpy(), want_d, rtol=1e-5, atol=1e-6)
+
+
+def test_gather_rows_kernel(device, rng):
+    x = rng.normal(size=(2, 13, 6)).astype(np.float32)
+    rows = rng.integers(0, 13, size=(2, 5)).astype(np.int32)
+    rows[1, :2] = [12, 12]  # repeats and the last row
+    out = poison(wp.empty((2, 5, 6), dtype=float, device=device))
+    wp.launch(kk._gather_rows, dim=(2, 5, 6), inputs=[_arr(x, device), _arr(rows, device, wp.int32)], outputs=[out],
+              device=device)
+    np.testing.assert_array_equal(out.numpy(), sref.gather_rows(x, rows))
+    # The public function: into a view of a larger array too.
+    big = poison(wp.empty((2, 7, 6), dtype=float, device=device))
+    got = kmeans.gather_rows(_arr(x, device), rows, out=big[:, 2:])
+    np.testing.assert_array_equal(got.numpy(), sref.gather_rows(x, rows))
+    assert np.isnan(big.numpy()[:, :2]).all()
+    with pytest.raises(ValueError, match="row indices"):
+        kmeans.gather_rows(_arr(x, device), np.full((2, 1), 13))
+
+
+def test_cosine_kernels_match_reference(device, rng):
+    nworld, k, n, d = 3, 4, 40, 11  # d % 4 != 0: the tail of the partial sums
+    x = rng.random((nworld, n, d)).astype(np.float32)
+    centres = rng.random((nworld, k, d)).astype(np.float32)
+    x[0, 7] = 0.0  # a zero row: its norm is floored, cos = 0
+    x[1, 5] = x[1, 12] = 2.0 * centres[1, 0]  # an exact tie at the top: the lowest index wins
+    cand = (rng.random((nworld, n)) < 0.6).astype(np.int32)
+    cand[1, [5, 12]] = 1
+    cand[2] = 0  # no candidate: 0, as np.argmax over -inf
+    norms = []
+    for a in (x, centres):
+        nrm = poison(wp.empty(a.shape[:2], dtype=wp.float64, device=device))
+        wp.launch(kk._row_norm, dim=a.shape[:2], inputs=[_arr(a, device)], outputs=[nrm], device=device)
+        np.testing.assert_allclose(nrm.numpy(), sref.row_norm(a), rtol=1e-14)
+        norms.append(nrm)
+    assert nrm.numpy().dtype == np.float64 and norms[0].numpy()[0, 7] == 1e-12
+    for mask in (cand, np.ones_like(cand)):
+        cos = poison(wp.empty((nworld, k, n), dtype=wp.float64, device=device))
+        wp.launch(kk._cosine_similarity, dim=(nworld, k, n),
+                  inputs=[_arr(x, device), norms[0], _arr(centres, device), norms[1], _arr(mask, device, wp.int32)],
+                  outputs=[cos], device=device)
+        want_cos = np.where(mask[:, None, :] != 0, sref.cosine_similarity(x, centres), -np.inf)
+        np.testing.assert_allclose(cos.numpy(), want_cos, rtol=1e-13, atol=1e-15)
+        idx = poison(wp.empty((nworld, k), dtype=wp.int32, device=device))
+        wp.launch(kk._cosine_argmax, dim=(nworld, k), inputs=[cos, _arr(mask, device, wp.int32)], outputs=[idx],
+                  device=device)
+        np.testing.assert_array_equal(idx.numpy(), sref.masked_argmax(cos.numpy(), mask))
+        np.testing.assert_array_equal(idx.numpy(), kmeans.cosine_argmax(x, centres, mask.astype(bool)))
+    assert idx.numpy()[1, 0] == 5
+    got = kmeans.most_similar_rows(_arr(x, device), centres, cand.astype(bool))
+    np.testing.assert_array_equal(got.numpy(), kmeans.cosine_argmax(x, centres, cand.astype(bool)))
+    assert (got.numpy()[2] == 0).all()
+
+
+@pytest.mark.parametrize("name,k", [("grid-1", 2), ("grid-2", 4)])
+def test_device_subgoals_equal_the_host_float64_ones_on_learnt_srs(device, name, k):
+    psi = _learnt_sr(name, device, 200_000)
+    psi_np = psi.numpy().copy()
+    nworld, nstate, _ = psi.shape
+    cfg = kmeans.KMeansConfig(restarts=4)
+    # All states: the kernel's choice is NumPy's, for k-means centres and for every SR row as a centre.
+    res = kmeans.kmeans(psi, k, cfg, seed=1)
+    np.testing.assert_array_equal(kmeans.most_similar_rows(psi, res.centres).numpy(),
+                                  kmeans.cosine_argmax(psi_np, res.centres))
+    rows_as_centres = psi_np[:, ::3]
+    np.testing.assert_array_equal(kmeans.most_similar_rows(psi, rows_as_centres).numpy(),
+                                  kmeans.cosine_argmax(psi_np, rows_as_centres))
+    sg = kmeans.find_subgoals(psi, k, cfg, seed=1)
+    np.testing.assert_array_equal(sg.states, kmeans.cosine_argmax(psi_np, sg.centres))
+    # Candidates (as Incremental Successor Options clusters them): the host path of old, gathering the
+    # rows with NumPy and clustering host-built arrays, gives the same clusters and sub-goals.
+    l1 = np.abs(psi_np).sum(-1)
+    mask = (l1 > np.percentile(l1, 20, axis=1, keepdims=True)) & (l1 < np.percentile(l1, 70, axis=1, keepdims=True))
+    rows = [np.flatnonzero(m) for m in mask]
+    sg = kmeans.find_subgoals(psi, k, cfg, seed=5, rows=rows)
+    for w in range(nworld):
+        x = psi_np[w][rows[w]][None]
+        r = kmeans.kmeans(x, k, cfg, seed=5 + w, device=device)
+        np.testing.assert_array_equal(sg.centres[w], r.centres[0])
+        np.testing.assert_array_equal(sg.labels[w, :len(rows[w])], r.labels[0])
+        assert sg.states[w].tolist() == rows[w][kmeans.cosine_argmax(x, r.centres)[0]].tolist()
+    np.testing.assert_array_equal(sg.states, kmeans.cosine_argmax(psi_np, sg.centres, mask))
+
+
+def _no_host_copy_of(monkeypatch, sr):
+    """Make any .numpy() of (a view of) the SR's memory fail."""
+    lo, hi = sr.ptr, sr.ptr + sr.capacity
+    real = wp.array.numpy
+
+    def numpy(self):
+        if self.ptr is not None and lo <= self.ptr < hi:
+            raise AssertionError(f"host copy of the SR (shape {self.shape})")
+        return real(self)
+
+    monkeypatch.setattr(wp.array, "numpy", numpy)
+
+
+def test_find_subgoals_keeps_the_sr_on_the_device(device, monkeypatch):
+    psi = _learnt_sr("grid-1", device, 100_000)
+    want_all = kmeans.find_subgoals(psi.numpy().copy(), 2, seed=1, device=device)
+    rows = [np.arange(0, psi.shape[1], 2)]
+    want_rows = kmeans.find_subgoals(psi.numpy().copy(), 2, seed=1, rows=rows, device=device)
+    _no_host_copy_of(monkeypatch, psi)
+    for want, got in ((want_all, kmeans.find_subgoals(psi, 2, seed=1)),
+                      (want_rows, kmeans.find_subgoals(psi, 2, seed=1, rows=rows))):
+        for f in ("states", "labels", "sizes", "centres", "inertia", "points"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)

@@ -88,3 +88,36 @@ def test_option_config_errors():
         options.OptionConfig(lr=0).validate()
     with pytest.raises(ValueError, match="potential"):
         options.OptionLearner(gridworld.load("grid-1"), np.zeros((1, 2, 5)))
+
+
+def test_subgoal_potential_is_gathered_on_the_device(device, rng):
+    psi = rng.random((2, 30, 30)).astype(np.float32)
+    goals = rng.integers(0, 30, (2, 3)).astype(np.int32)
+    got = options.subgoal_potential(wp.array(psi, dtype=float, device=device), goals)
+    assert isinstance(got, wp.array) and got.device == wp.get_device(device) and got.shape == (2, 3, 30)
+    want = options.subgoal_potential(psi, goals)
+    np.testing.assert_array_equal(got.numpy(), want)
+    np.testing.assert_array_equal(want, np.stack([psi[w][goals[w]] for w in range(2)]))
+    # One world given as (nstate, nstate)
+    one = options.subgoal_potential(wp.array(psi[0], dtype=float, device=device), goals[:1])
+    np.testing.assert_array_equal(one.numpy(), want[:1])
+
+
+def test_a_device_potential_learns_the_same_options_without_the_host(device, monkeypatch):
+    from test_kmeans import _no_host_copy_of
+
+    w = gridworld.load("grid-1")
+    psi = sr.learn_sr(w, sr.SRConfig(updates=50_000), seed=0, device=device, progress=False)
+    goals = np.array([[10, 90]], dtype=np.int32)
+    cfg = options.OptionConfig(steps=4000, walkers=1)  # one walker per option: no races on a GPU
+    want = options.learn_options(w, options.subgoal_potential(psi.numpy().copy(), goals), cfg, seed=3,
+                                 device=device, progress=False)
+    _no_host_copy_of(monkeypatch, psi)
+    pot = options.subgoal_potential(psi, goals)
+    learner = options.OptionLearner(w, pot, cfg, seed=3)  # the device is the potential's
+    assert learner.device == psi.device
+    got = learner.run(progress=False).result()
+    for f in ("q", "policy", "beta", "potential"):
+        np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+    with pytest.raises(ValueError, match="potential"):
+        options.OptionLearner(w, wp.zeros((1, 2, 5), dtype=float, device=device))

@@ -282,12 +282,12 @@ class Result:
         return self.steps + self.final_option_steps
 
 
-def _learn(world, sr_np, states, opt_cfg, seed, dev, starts: np.ndarray | None = None) -> tuple[Options, int]:
+def _learn(world, sr: wp.array, states, opt_cfg, seed, dev, starts: np.ndarray | None = None) -> tuple[Options, int]:
     """LearnOption for every sub-goal (nworld, k) of every world at once (the plain pipeline's
-    Q-learning kernels). ``starts`` (nworld, nstate) bool: the states the Q-learning walkers start
-    from, drawn uniformly per walker (None: all states, as in the plain pipeline).
-    Returns the options and the environment steps spent."""
-    learner = OptionLearner(world, subgoal_potential(sr_np, states), opt_cfg, seed, dev)
+    Q-learning kernels), psi_g gathered from the SR on the device. ``starts`` (nworld, nstate) bool:
+    the states the Q-learning walkers start from, drawn uniformly per walker (None: all states, as in
+    the plain pipeline). Returns the options and the environment steps spent."""
+    learner = OptionLearner(world, subgoal_potential(sr, states), opt_cfg, seed, dev)
     if starts is not None:
         rng = np.random.default_rng(seed)
         shape = learner.state.shape
@@ -297,28 +297,28 @@ def _learn(world, sr_np, states, opt_cfg, seed, dev, starts: np.ndarray | None =
     return learner.result(), learner.nstep_total * opt_cfg.walkers * states.shape[1]
 
 
-def _cluster(sr_np, mask: np.ndarray, k: int, km_cfg, seed, dev) -> Subgoals | None:
-    """Sub-goals from the SR rows of the states in ``mask`` (nworld, nstate); k shrinks to the
-    smallest number of such states of any world (None: some world has none)."""
+def _cluster(sr: wp.array, mask: np.ndarray, k: int, km_cfg, seed, dev) -> Subgoals | None:
+    """Sub-goals from the SR rows (on the device) of the states in ``mask`` (nworld, nstate); k shrinks
+    to the smallest number of such states of any world (None: some world has none)."""
     counts = mask.sum(axis=1)
     kk = int(min(k, counts.min()))
     if kk < 1:
         return None
     rows = [np.flatnonzero(m) for m in mask]
-    return find_subgoals(sr_np, kk, km_cfg, seed, rows=rows, device=dev)
+    return find_subgoals(sr, kk, km_cfg, seed, rows=rows, device=dev)
 
 
 def _final(world, sr, config, km_cfg, opt_cfg, seed, dev, learn_final, steps, iterations) -> Result:
     l1 = sr_l1_norm(sr).numpy()
-    sr_np = sr.numpy()
     reached = l1 > config.reach_threshold
-    sg = _cluster(sr_np, reached, config.k, km_cfg, seed + 7, dev)
+    sg = _cluster(sr, reached, config.k, km_cfg, seed + 7, dev)
     if sg is None:
         raise ValueError("no state reached the threshold in some world; lower --incremental.reach-threshold or "
                          "raise --incremental.episodes")
     starts = reached if config.option_starts == "reached" else None
-    opts, n = _learn(world, sr_np, sg.states, opt_cfg, seed + 11, dev, starts) if learn_final else (None, 0)
-    return Result(sr_np, l1, reached.sum(axis=1), sg, opts, steps, n, iterations)
+    opts, n = _learn(world, sr, sg.states, opt_cfg, seed + 11, dev, starts) if learn_final else (None, 0)
+    # The SR's one trip to the host: the output Result.sr.
+    return Result(sr.numpy(), l1, reached.sum(axis=1), sg, opts, steps, n, iterations)
 
 
 def _setup(world: GridWorld, config, option_config, nworld: int, device, start):
@@ -357,16 +357,15 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
         option_fraction = ep.option_steps.numpy().sum(axis=1) / config.exploration_steps
         l1_d = sr_l1_norm(sr)
         cand, lo, hi = candidate_states(l1_d, config.sr_min, config.sr_max, config.reach_threshold)
-        l1 = l1_d.numpy()
-        sr_np = sr.numpy()
-        sg = _cluster(sr_np, cand, config.k, kmeans_config, seed + 1000 * (i + 1), dev)
+        l1 = l1_d.numpy()  # (nworld, nstate), an output; the SR itself stays on the device
+        sg = _cluster(sr, cand, config.k, kmeans_config, seed + 1000 * (i + 1), dev)
         if sg is None:
             options, states = None, np.zeros((nworld, 0), dtype=np.int32)
         else:
             # LearnOption for each sub-goal; the options of the last iteration are discarded.
             states = sg.states
             starts = l1 > config.reach_threshold if config.option_starts == "reached" else None
-            options, n = _learn(world, sr_np, states, opt_cfg, seed + 1000 * (i + 1) + 1, dev, starts)
+            options, n = _learn(world, sr, states, opt_cfg, seed + 1000 * (i + 1) + 1, dev, starts)
             steps += n
         reach = options_reach_subgoals(world, options, states, start) if options is not None \
             else np.full(nworld, np.nan)

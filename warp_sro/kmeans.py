@@ -123,7 +123,8 @@ def lloyd_step(x, centres, labels, dist, sums, counts, nrestart: int, centres_t=
 
 def cosine_argmax(x: np.ndarray, centres: np.ndarray, candidates: np.ndarray | None = None) -> np.ndarray:
     """Per world and centre, the row of x (nworld, n, d) with the largest cosine similarity to the
-    centre (nworld, k, d); restricted to ``candidates`` (nworld, n) bool where given."""
+    centre (nworld, k, d); restricted to ``candidates`` (nworld, n) bool where given. NumPy (float64)
+    twin of ``most_similar_rows``."""
     x = np.asarray(x, dtype=np.float64)
     c = np.asarray(centres, dtype=np.float64)
     xn = x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
@@ -132,6 +133,66 @@ def cosine_argmax(x: np.ndarray, centres: np.ndarray, candidates: np.ndarray | N
     if candidates is not None:
         cos = np.where(np.asarray(candidates)[:, None, :], cos, -np.inf)
     return cos.argmax(axis=-1).astype(np.int32)
+
+
+def _on(a, dtype, device) -> wp.array:
+    """``a`` as a Warp array on ``device``: a Warp array already there is used as it is (no copy)."""
+    if isinstance(a, wp.array):
+        if a.device != device:
+            raise ValueError(f"array on {a.device}, expected {device}")
+        return a
+    np_dtype = np.int32 if dtype == wp.int32 else np.float32
+    return wp.array(np.ascontiguousarray(a, dtype=np_dtype), dtype=dtype, device=device)
+
+
+def most_similar_rows(x: wp.array, centres, candidates=None) -> wp.array:
+    """Per world and centre, the index of the row of x (nworld, n, d) whose cosine similarity to the
+    centre (nworld, k, d) is largest, on x's device: (nworld, k) int32 (ties: the lowest index).
+    ``candidates`` (nworld, n) bool/int restricts the choice to those rows (no candidate: 0).
+    Dot products and norms are float64, as in the NumPy twin ``cosine_argmax``."""
+    dev = x.device
+    nworld, n, d = x.shape
+    c = _on(centres, float, dev)
+    if c.ndim != 3 or c.shape[0] != nworld or c.shape[2] != d:
+        raise ValueError(f"centres must be (nworld={nworld}, k, d={d}), got {c.shape}")
+    k = c.shape[1]
+    if candidates is None:
+        mask = wp.ones((nworld, n), dtype=wp.int32, device=dev)
+    else:
+        mask = _on(candidates if isinstance(candidates, wp.array) else np.asarray(candidates).astype(np.int32),
+                   wp.int32, dev)
+        if mask.shape != (nworld, n):
+            raise ValueError(f"candidates must be (nworld, n) = {(nworld, n)}, got {mask.shape}")
+    x_norm = wp.empty((nworld, n), dtype=wp.float64, device=dev)
+    c_norm = wp.empty((nworld, k), dtype=wp.float64, device=dev)
+    wp.launch(_k._row_norm, dim=(nworld, n), inputs=[x], outputs=[x_norm], device=dev)
+    wp.launch(_k._row_norm, dim=(nworld, k), inputs=[c], outputs=[c_norm], device=dev)
+    cos = wp.empty((nworld, k, n), dtype=wp.float64, device=dev)
+    wp.launch(_k._cosine_similarity, dim=(nworld, k, n), inputs=[x, x_norm, c, c_norm, mask], outputs=[cos],
+              device=dev)
+    idx = wp.empty((nworld, k), dtype=wp.int32, device=dev)
+    wp.launch(_k._cosine_argmax, dim=(nworld, k), inputs=[cos, mask], outputs=[idx], device=dev)
+    return idx
+
+
+def gather_rows(x: wp.array, rows, out: wp.array | None = None) -> wp.array:
+    """x[w, rows[w, i]] for x (nworld, n, d) and rows (nworld, m) (a Warp or NumPy array of row
+    indices), on x's device: (nworld, m, d), written to ``out`` where given (a view will do)."""
+    dev = x.device
+    if not isinstance(rows, wp.array):
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.ndim != 2 or rows.shape[0] != x.shape[0]:
+            raise ValueError(f"rows must be (nworld={x.shape[0]}, m), got {rows.shape}")
+        if rows.size and (rows.min() < 0 or rows.max() >= x.shape[1]):
+            raise ValueError(f"row indices must lie in [0, {x.shape[1]}), got {rows.min()}..{rows.max()}")
+    rows = _on(rows, wp.int32, dev)
+    shape = (x.shape[0], rows.shape[1], x.shape[2])
+    if out is None:
+        out = wp.empty(shape, dtype=float, device=dev)
+    elif tuple(out.shape) != shape:
+        raise ValueError(f"out must be {shape}, got {out.shape}")
+    wp.launch(_k._gather_rows, dim=shape, inputs=[x, rows], outputs=[out], device=dev)
+    return out
 
 
 @dataclasses.dataclass
@@ -156,29 +217,41 @@ def find_subgoals(sr, k: int, config: KMeansConfig | None = None, seed: int = 0,
     whose SR row is most cosine-similar to the centre (paper Section 3.1).
 
     ``rows`` (optional, a list per world of state indices) restricts clustering to those states
-    (Incremental Successor Options clusters only the candidate states). k-means runs on the SR's
-    device when it is a Warp array, else on ``device`` (never on Warp's default device by accident)."""
-    sr_np = sr.numpy() if isinstance(sr, wp.array) else np.asarray(sr, dtype=np.float32)
-    if sr_np.ndim == 2:
-        sr_np = sr_np[None]
-    nworld, nstate, _ = sr_np.shape
-    device = sr.device if isinstance(sr, wp.array) else _device.get(device if device is not None else "cpu")
+    (Incremental Successor Options clusters only the candidate states): their SR rows are gathered on
+    the device and k-means runs one world at a time. Everything runs on the SR's device when it is a
+    Warp array (the SR never comes to the host), else on ``device`` (never on Warp's default device by
+    accident); only the results (small) come back."""
+    if isinstance(sr, wp.array):
+        sr_d = sr
+        if sr_d.dtype != wp.float32:
+            raise ValueError(f"the SR must be float32, got {sr_d.dtype}")
+    else:
+        dev = _device.get(device if device is not None else "cpu")
+        sr_d = wp.array(np.ascontiguousarray(sr, dtype=np.float32), dtype=float, device=dev)
+    if sr_d.ndim == 2:
+        sr_d = sr_d.reshape((1, *sr_d.shape))
+    if sr_d.ndim != 3:
+        raise ValueError(f"the SR must be (nworld, nstate, nstate), got shape {sr_d.shape}")
+    dev = sr_d.device
+    nworld, nstate, _ = sr_d.shape
     if rows is None:
         check_k(k, nstate)
-        data = sr if isinstance(sr, wp.array) and sr.ndim == 3 else sr_np
         points = np.tile(np.arange(nstate, dtype=np.int32), (nworld, 1))
-        res = kmeans(data, k, config, seed, device)
-        idx = cosine_argmax(sr_np, res.centres)
+        res = kmeans(sr_d, k, config, seed, dev)
+        idx = most_similar_rows(sr_d, res.centres).numpy()
     else:
         results = []
         points = []
+        mask = np.zeros((nworld, nstate), dtype=np.int32)
         for w in range(nworld):
             p = np.asarray(rows[w], dtype=np.int32)
             check_k(k, len(p), "candidate states")
-            r = kmeans(sr_np[w][p][None], k, config, seed + w, device)
-            results.append(r)
+            x = gather_rows(sr_d[w:w + 1], p[None])  # (1, m, nstate) on the device
+            results.append(kmeans(x, k, config, seed + w, dev))
             points.append(p)
-        idx = np.stack([points[w][cosine_argmax(sr_np[w][points[w]][None], results[w].centres)[0]] for w in range(nworld)])
+            mask[w, p] = 1
+        # Per world, the candidate whose SR row is most cosine-similar to each centre (ties: the lowest state).
+        idx = most_similar_rows(sr_d, np.concatenate([r.centres for r in results]), mask).numpy()
         res = KMeansResult(
             labels=np.array(
                 [np.pad(r.labels[0], (0, nstate - len(r.labels[0])), constant_values=-1) for r in results], dtype=np.int32

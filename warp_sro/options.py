@@ -18,6 +18,7 @@ from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
 from warp_sro.kernels import options as _k
 from warp_sro.kernels import schedule as _ks
+from warp_sro.kmeans import gather_rows
 
 
 @dataclasses.dataclass
@@ -68,9 +69,16 @@ class Options:
         return int(self.policy.shape[1])
 
 
-def subgoal_potential(sr, subgoals: np.ndarray) -> np.ndarray:
-    """psi_g for each sub-goal: SR rows (nworld, nopt, nstate) of the sub-goal states (nworld, nopt)."""
-    sr = sr.numpy() if isinstance(sr, wp.array) else np.asarray(sr)
+def subgoal_potential(sr, subgoals: np.ndarray):
+    """psi_g for each sub-goal: SR rows (nworld, nopt, nstate) of the sub-goal states (nworld, nopt).
+
+    A Warp SR gives a Warp array on its device (the rows are gathered there; the SR never comes to
+    the host); a NumPy SR gives a NumPy float32 array."""
+    if isinstance(sr, wp.array):
+        if sr.ndim == 2:
+            sr = sr.reshape((1, *sr.shape))
+        return gather_rows(sr, subgoals)
+    sr = np.asarray(sr)
     if sr.ndim == 2:
         sr = sr[None]
     subgoals = np.asarray(subgoals)
@@ -78,18 +86,27 @@ def subgoal_potential(sr, subgoals: np.ndarray) -> np.ndarray:
 
 
 class OptionLearner:
-    """All options of all worlds learnt in one launch per block of steps."""
+    """All options of all worlds learnt in one launch per block of steps. ``potential`` (nworld, nopt,
+    nstate): NumPy, or a Warp float32 array (then ``device`` defaults to its device)."""
 
     def __init__(self, world: GridWorld, potential, config: OptionConfig | None = None, seed: int = 0, device=None):
         self.config = config or OptionConfig()
         self.config.validate()
         self.world = world
-        self.device = _device.get(device)
-        pot = np.asarray(potential, dtype=np.float32)
-        if pot.ndim != 3 or pot.shape[2] != world.nstate:
-            raise ValueError(f"potential must be (nworld, nopt, {world.nstate}), got {pot.shape}")
-        nworld, nopt, _ = pot.shape
-        self.potential = wp.array(pot, dtype=float, device=self.device)
+        if isinstance(potential, wp.array):
+            # A device potential stays on the device: copied there (device to device), never via the host.
+            self.device = _device.get(device) if device is not None else potential.device
+            if potential.dtype != wp.float32 or potential.ndim != 3 or potential.shape[2] != world.nstate:
+                raise ValueError(f"potential must be float32 (nworld, nopt, {world.nstate}), "
+                                 f"got {potential.dtype.__name__} {potential.shape}")
+            self.potential = wp.clone(potential, device=self.device)
+        else:
+            self.device = _device.get(device)
+            pot = np.asarray(potential, dtype=np.float32)
+            if pot.ndim != 3 or pot.shape[2] != world.nstate:
+                raise ValueError(f"potential must be (nworld, nopt, {world.nstate}), got {pot.shape}")
+            self.potential = wp.array(pot, dtype=float, device=self.device)
+        nworld, nopt, _ = self.potential.shape
         self.table = world.device_table(self.device)
         rng0 = np.random.default_rng(seed)
         s0 = rng0.integers(0, world.nstate, size=(nworld, nopt, self.config.walkers), dtype=np.int32)
@@ -112,7 +129,7 @@ class OptionLearner:
             outputs=[self.q, self.state, self.rng],
             device=self.device,
         )
-        wp.launch(_ks._advance_counter, dim=1, inputs=[nstep], outputs=[self.step], device=self.device)
+        wp.launch(_ks.advance_counter, dim=1, inputs=[nstep], outputs=[self.step], device=self.device)
 
     def run(self, nsteps: int | None = None, on_chunk=None, progress: bool | None = None, log_every: int = 0):
         """Run ``nsteps`` steps of every walker (default: the configured budget)."""
@@ -146,7 +163,8 @@ class OptionLearner:
 
 def learn_options(world: GridWorld, potential, config: OptionConfig | None = None, seed: int = 0, device=None,
                   progress: bool | None = None, on_log=None, log_every: int = 0) -> Options:
-    """Learn one option per potential row (nworld, nopt, nstate) by Q-learning on Eq. 3."""
+    """Learn one option per potential row (nworld, nopt, nstate) by Q-learning on Eq. 3. The potential
+    is a NumPy array or a Warp array (used on its device without a host round trip)."""
     learner = OptionLearner(world, potential, config, seed, device)
     hook = (lambda step: on_log(step, learner)) if on_log is not None else None
     learner.run(on_chunk=hook, progress=progress, log_every=log_every)

@@ -2,8 +2,8 @@
 sub-goals -> options by Q-learning (+ Eigen-options beside). The algorithm only; the
 ``warp-sro subgoals`` job (files, figures, recording) is ``warp_sro.jobs.subgoals``.
 
-Data stays on the run's device from the SR through k-means to the options; the SR comes to the
-host once, as an output (``Discovery.sr``) and for the sub-goal potentials."""
+Data stays on the run's device from the SR through k-means to the options (the sub-goal
+potentials are gathered there); the SR comes to the host once, as an output (``Discovery.sr``)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import dataclasses
 import time
 
 import numpy as np
+import warp as wp
 
 from warp_sro import device as _device
 from warp_sro import eigen, gridworld
@@ -73,17 +74,24 @@ def discover(
     sr_d = learn_sr(world, sr_config, nworld, seed, dev, log_every=log_every,
                     on_log=log_sr if recording is not None else None, progress=progress)
     seconds["sr"] = time.perf_counter() - t
-    sr = sr_d.numpy().copy()  # an output (sr.npy, the error), and the potentials' source
+    sr = sr_d.numpy().copy()  # an output (sr.npy, the error): the SR's one trip to the host
     err = sr_error(sr, exact)
 
     t = time.perf_counter()
-    subgoals = find_subgoals(sr_d, k, kmeans_config, seed)  # k-means on the SR's device
+    subgoals = find_subgoals(sr_d, k, kmeans_config, seed)  # k-means and the sub-goals on the SR's device
     seconds["kmeans"] = time.perf_counter() - t
 
-    potentials = [subgoal_potential(sr, subgoals.states)]
+    # The potentials (nworld, k [+ k], nstate) on the device: psi_g gathered from the SR, then the
+    # eigenvectors (computed on the host from the map) beside them.
+    psi_g = subgoal_potential(sr_d, subgoals.states)
     if eigen_options:
-        potentials.append(np.broadcast_to(eigen.eigen_potentials(world, k), (nworld, k, world.nstate)))
-    potential = np.concatenate(potentials, axis=1)
+        eig = np.ascontiguousarray(np.broadcast_to(eigen.eigen_potentials(world, k), (nworld, k, world.nstate)),
+                                   dtype=np.float32)
+        potential = wp.empty((nworld, k + eig.shape[1], world.nstate), dtype=float, device=dev)
+        wp.copy(potential[:, :k], psi_g)
+        wp.copy(potential[:, k:], wp.array(eig, dtype=float, device=dev))
+    else:
+        potential = psi_g
 
     def log_opt(step, learner):
         q = learner.q.numpy()
