@@ -160,3 +160,16 @@ def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
     assert cli.main(["evaluate", "--resume", str(part), "--workers", "2", "--quiet", "--no-rrd"]) == 0
     assert (part / "curves.csv").read_bytes() == (one / "curves.csv").read_bytes()
     assert _same_summary(part / "summary.json", one / "summary.json")
+
+
+def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path):
+    from warp_sro import cli
+
+    rep = ["reproduce", "--grids", "grid-1,grid-2", "--steps-scale", "0.08", "--pairs", "10", "--seeds", "2",
+           "--evals", "4", "--methods", "q,sr,sr-ae", "--sr-updates", "100000", "--option-steps", "50000",
+           "--quiet", "--no-rrd"]
+    assert cli.main([*rep, "--out", str(tmp_path / "one")]) == 0
+    assert cli.main([*rep, "--out", str(tmp_path / "two"), "--workers", "2"]) == 0
+    for g in ("grid-1", "grid-2"):
+        assert (tmp_path / "one" / g / "curves.csv").read_bytes() == (tmp_path / "two" / g / "curves.csv").read_bytes()
+        assert _same_summary(tmp_path / "one" / g / "summary.json", tmp_path / "two" / g / "summary.json")

@@ -22,6 +22,7 @@ from warp_sro.reproduce import CLAIM, verdicts
 
 OUT = "runs/reproduce"
 RESUMABLE = True
+SHARDED = True  # --workers N: each grid's learners split over N Ray workers
 ALIASES = ev_job.PROTOCOL_ALIASES
 
 
