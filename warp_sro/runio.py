@@ -103,6 +103,21 @@ def _check_writable(out: Path):
             return
 
 
+def read_json(path: Path, what: str, error=ValueError) -> dict:
+    """A JSON object from a run's file; a missing, damaged or non-object file raises ``error``
+    with a message that names the file and what it should have been."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path.parent}: no {path.name} ({what})") from None
+    except (ValueError, UnicodeDecodeError) as err:
+        raise error(f"{path} is damaged ({err})") from None
+    if not isinstance(d, dict):
+        raise error(f"{path} is not a JSON object ({what})")
+    return d
+
+
 def read_status(out: Path) -> dict | None:
     try:
         return json.loads((Path(out) / STATUS).read_text())

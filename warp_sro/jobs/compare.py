@@ -136,15 +136,9 @@ class Unit:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CompareError(f"{path.parent}: no {path.name} ({what})") from None
-    except (ValueError, UnicodeDecodeError) as err:
-        raise CompareError(f"{path} is damaged ({err})") from None
-    if not isinstance(d, dict):
-        raise CompareError(f"{path} is not a JSON object ({what})")
-    return d
+    from warp_sro.runio import read_json
+
+    return read_json(path, what, CompareError)
 
 
 def _is_run(p: Path) -> bool:

@@ -76,15 +76,9 @@ def main(name: str, argv: list[str]) -> int:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise StudyError(f"{path.parent}: no {path.name} ({what})") from None
-    except (ValueError, UnicodeDecodeError) as err:
-        raise StudyError(f"{path} is damaged ({err})") from None
-    if not isinstance(d, dict):
-        raise StudyError(f"{path} is not a JSON object ({what})")
-    return d
+    from warp_sro.runio import read_json
+
+    return read_json(path, what, StudyError)
 
 
 def sweep_folder(path) -> Path:
