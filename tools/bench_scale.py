@@ -93,7 +93,7 @@ def main():
     a = p.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out) as tmp:
+    with tempfile.TemporaryDirectory(dir=out.resolve()) as tmp:
         res = bench_workers(a, Path(tmp)) if a.what == "workers" else bench_sweep(a, Path(tmp))
     res["cpus"] = os.cpu_count()
     path = out / f"bench_scale_{a.what}.json"

@@ -404,10 +404,26 @@ def option_share(decisions: np.ndarray, picks: np.ndarray, nmethod: int) -> np.n
     return picks.reshape(nmethod, -1).sum(axis=1) / np.maximum(decisions.reshape(nmethod, -1).sum(axis=1), 1)
 
 
-def shards(total: int, n: int) -> list[tuple[int, int]]:
-    """n contiguous learner ranges of (almost) equal size."""
-    edges = np.linspace(0, total, min(n, total) + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+def shards(total: int, n: int, weights: np.ndarray | None = None) -> list[tuple[int, int]]:
+    """n contiguous learner ranges of (almost) equal work: ``weights`` (total,) is each learner's
+    relative cost (None: equal), and the edges cut its running sum in n equal parts."""
+    n = min(n, total)
+    if weights is None:
+        edges = np.linspace(0, total, n + 1).round().astype(int)
+    else:
+        cum = np.concatenate([[0.0], np.cumsum(np.asarray(weights, dtype=np.float64))])
+        edges = np.searchsorted(cum, np.linspace(0, cum[-1], n + 1)).clip(0, total)
+        edges[0], edges[-1] = 0, total
+        edges = np.maximum.accumulate(edges)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def learner_cost(cfg: EvaluateConfig, table: dict | None = None) -> np.ndarray:
+    """Relative cost of each learner (method, seed, pair order): a step scans its 5 + K choices
+    (Q-learning's 5, an option method's 5 + k), so shards of equal cost take equal time."""
+    table = table or METHODS
+    per_method = [5 + (0 if table[m].option_set is None else cfg.k) for m in cfg.methods]
+    return np.repeat(np.asarray(per_method, dtype=np.float64), cfg.seeds * cfg.pairs)
 
 
 def run_evaluation(world: gridworld.GridWorld, cfg: EvaluateConfig, sets: dict[str, OptionSet], device=None,

@@ -25,7 +25,8 @@ from warp_sro import device as _device
 from warp_sro import figures, gridworld, runio
 from warp_sro import recording as rec
 from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, boundaries, curve_point,
-                               exploration_visits, option_share, shards, summarise, visitation_metrics)
+                               exploration_visits, learner_cost, option_share, shards, summarise,
+                               visitation_metrics)
 from warp_sro.jobs import RunOptions, progress_flag, say
 from warp_sro.pipeline import Discovery, discover, eigen_subgoals
 
@@ -238,7 +239,7 @@ class Run:
         found = self.discovery()
         self.seconds["discovery"] = time.perf_counter() - t
         total = len(c.methods) * c.seeds * c.pairs
-        parts = shards(total, n)
+        parts = shards(total, n, learner_cost(c))
         stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
         if stale or (self.out / CHECKPOINT).exists():
             raise runio.RunFolderError(f"{self.out} holds checkpoints of another number of workers "

@@ -117,6 +117,10 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
             else:
                 runs[g] = r
         if opts.workers > 1:
+            if ev_job._ray_init(opts.address, opts.workers):  # one Ray for every grid
+                import ray
+
+                stack.callback(ray.shutdown)
             for g, r in runs.items():
                 results[g] = r.execute()
                 runio.check_stop(f"after {g}")
