@@ -55,7 +55,7 @@ def bench_workers(a, tmp: Path) -> dict:
 
 
 def bench_sweep(a, tmp: Path) -> dict:
-    job = ["evaluate", "--env", "grid-2", "--pairs", "100", "--seeds", "2", "--steps", "40000", "--evals", "20",
+    job = ["evaluate", "--env", "grid-2", "--pairs", "100", "--seeds", "2", "--steps", "200000", "--evals", "20",
            "--methods", "q,sr-nu,sr-ae", "--sr.updates", "400000", "--options.steps", "200000", "--quiet",
            "--no-rrd"]
     seeds = list(range(a.trials))
@@ -67,7 +67,7 @@ def bench_sweep(a, tmp: Path) -> dict:
     direct = time.perf_counter() - t
     spec = tmp / "spec.toml"
     flags = dict(zip(job[1::2], job[2::2]))
-    spec.write_text('job = "evaluate"\n[config]\nenv = "grid-2"\npairs = 100\nseeds = 2\nsteps = 40000\n'
+    spec.write_text('job = "evaluate"\n[config]\nenv = "grid-2"\npairs = 100\nseeds = 2\nsteps = 200000\n'
                     'evals = 20\nmethods = ["q", "sr-nu", "sr-ae"]\n[config.sr]\nupdates = 400000\n'
                     f'[config.options]\nsteps = 200000\n[grid]\nseed = {seeds}\n')
     assert flags["--env"] == "grid-2"
