@@ -121,13 +121,20 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
 
 
     @wp.func
+    def selectable(c: int, nopt: int, sets: OptionSets, set_id: int, s: int):
+        # Choice c at s: a primitive action always, option c - 5 where it exists and is available.
+        ok = True
+        if c >= NUM_ACTIONS:
+            ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+        return ok
+
+
+    @wp.func
     def max_value(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
         # max_c Q(s, c) over actions and available options.
         best = q[l, s, 0]
         for c in range(1, wp.static(NCHOICE)):
-            ok = True
-            if c >= NUM_ACTIONS:
-                ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+            ok = selectable(c, nopt, sets, set_id, s)
             if ok:
                 v = q[l, s, c]
                 if v > best:
@@ -148,9 +155,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
             best = q[l, s, 0]
             ntie = int(1)
             for c in range(1, wp.static(NCHOICE)):
-                ok = True
-                if c >= NUM_ACTIONS:
-                    ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+                ok = selectable(c, nopt, sets, set_id, s)
                 if ok:
                     v = q[l, s, c]
                     if v > best:
@@ -170,9 +175,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                     k = wp.randi(r, 0, ntie)
                     seen = int(0)
                     for c in range(wp.static(NCHOICE)):
-                        ok = True
-                        if c >= NUM_ACTIONS:
-                            ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
+                        ok = selectable(c, nopt, sets, set_id, s)
                         if ok and q[l, s, c] == best:
                             if seen == k:
                                 best_c = c

@@ -333,14 +333,9 @@ class Run:
     def finish(self, outcome: Outcome, found: dict, log: rec.RunLog, rate: float) -> dict:
         c, world = self.p.cfg, self.p.world
         t = time.perf_counter()
-        e_vis = [1.0, c.e, 500.0]
-        sr_set = _sets_from_arrays(found)["sr"]
-        visits = exploration_visits(world, sr_set, e_vis, steps=2000, walkers=256, horizon=100, seed=c.seed,
-                                    device=self.p.device)
+        visits, vis, e_vis = visitation(self.p, found)
         self.seconds["visitation"] = time.perf_counter() - t
         subgoals = found["subgoals"][0]
-        vis = visitation_metrics(world, visits, subgoals)
-        vis["ratios"] = e_vis
         summary = summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device)
         runio.write_json(self.out / "summary.json", summary)
         draw(self.out, world, c, outcome.curves, boundaries(c), visits, subgoals, e_vis)
@@ -349,6 +344,18 @@ class Run:
         np.save(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
+
+
+def visitation(p: Prepared, found: dict):
+    """Figure 4b's exploration visits with seed 0's SR-options at options : actions = 1 : 1, 1 : e
+    and 1 : 500: (visits (3, nstate), their metrics, the ratios)."""
+    c = p.cfg
+    e_vis = [1.0, c.e, 500.0]
+    visits = exploration_visits(p.world, _sets_from_arrays(found)["sr"], e_vis, steps=2000, walkers=256,
+                                horizon=100, seed=c.seed, device=p.device)
+    vis = visitation_metrics(p.world, visits, found["subgoals"][0])
+    vis["ratios"] = e_vis
+    return visits, vis, e_vis
 
 
 def _ray_init(address: str | None, workers: int) -> bool:
@@ -477,12 +484,7 @@ class Evaluation:
         found = discover_sets(p, self.progress)
         ev = Evaluator(p.world, p.cfg, _sets_from_arrays(found), p.device)
         ev.run()
-        sr_set = _sets_from_arrays(found)["sr"]
-        e_vis = [1.0, p.cfg.e, 500.0]
-        visits = exploration_visits(p.world, sr_set, e_vis, steps=2000, walkers=256, horizon=100, seed=p.cfg.seed,
-                                    device=p.device)
-        vis = visitation_metrics(p.world, visits, found["subgoals"][0])
-        vis["ratios"] = e_vis
+        _, vis, _ = visitation(p, found)
         rate = len(ev.spec) * ev.learners.steps_done / max(ev.train_seconds, 1e-9)
         self.curves = ev.curves
         self.summary = summary_of(p.cfg, p.world, Outcome(ev.curves, ev.option_share(), len(ev.spec)), found, vis,
