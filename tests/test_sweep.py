@@ -87,6 +87,21 @@ def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, spec, needle):
     assert not (tmp_path / "sw").exists()
 
 
+def test_resources_follow_the_device():
+    spec = _spec(resources={"cpu": 2, "gpu": 0.5})
+    assert sweep.resources(spec, "cpu") == {"cpu": 2}  # a GPU share asks nothing of CPU trials
+    assert sweep.resources(spec, "cuda:0") == {"cpu": 2, "gpu": 0.5}
+    assert sweep.resources(_spec(), "cuda") == {"cpu": 1, "gpu": 0.25}
+
+
+def test_trials_asking_more_than_the_cluster_has_are_refused(tmp_path):
+    with pytest.raises(ValueError) as err:  # Tune would leave them pending for ever
+        sweep.sweep(sweep.SweepOptions(spec=_spec(resources={"cpu": 64}), out=str(tmp_path / "sw"), quiet=True,
+                                       cpus=2))
+    assert "asks for 64 CPU ([resources] cpu = 64) but the Ray cluster has 2" in str(err.value)
+    assert not (tmp_path / "sw" / "trials").exists()
+
+
 def test_killing_the_driver_and_rerunning_resumes(tmp_path):
     spec_file = tmp_path / "spec.toml"
     spec_file.write_text('job = "evaluate"\n[config]\nenv = "grid-1"\npairs = 64\nseeds = 2\nsteps = 60000\n'

@@ -16,8 +16,8 @@ A spec (TOML or YAML) names a job, its base config, and axes:
     [[variants]]                 # alternatives (one axis at a time): each table is one variant,
     [[variants]]                 # crossed with the rest; an empty table is the base config
     "sr.gamma" = 0.9
-    [resources]                  # per trial (default: 1 CPU; 1 CPU + 0.25 GPU for GPU trials)
-    cpu = 1
+    [resources]                  # per trial (default: 1 CPU; 1 CPU + 0.25 GPU for GPU trials;
+    cpu = 1                      # gpu applies to GPU trials only)
 
 Each trial is a normal run folder ``trials/<overrides>/`` (config.json, outputs, recording). The
 sweep writes ``results.csv`` (a row per trial: status, overrides, headline numbers, error) and
@@ -134,12 +134,25 @@ def plan(spec: dict, device: str | None = None):
 
 
 def resources(spec: dict, device: str) -> dict:
+    """A trial's Ray resources: the spec's [resources] (default 1 CPU, and 0.25 GPU for GPU
+    trials); a GPU share applies to GPU trials only, so one spec serves --device cpu and cuda."""
     res = dict(spec.get("resources", {}) or {})
-    gpu = str(device).startswith("cuda")
     res.setdefault("cpu", 1)
-    if gpu:
+    if str(device).startswith("cuda"):
         res.setdefault("gpu", 0.25)
+    else:
+        res.pop("gpu", None)
     return res
+
+
+def check_fits(res: dict, cluster: dict) -> None:
+    """Refuse a sweep whose trials ask for more than the Ray cluster has (Tune would wait forever)."""
+    for key, ray_key in (("cpu", "CPU"), ("gpu", "GPU")):
+        need, have = float(res.get(key, 0) or 0), float(cluster.get(ray_key, 0))
+        if need > have:
+            raise ValueError(f"each trial asks for {need:g} {key.upper()} ([resources] {key} = {res[key]}) but the "
+                             f"Ray cluster has {have:g}; lower [resources] {key}, or run on a machine or cluster "
+                             "that has them")
 
 
 def headline(job: str, summary: dict) -> dict:
@@ -283,10 +296,11 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
         started = True
     try:
         device = next(iter(prepared.values())).device
+        res = resources(spec, device)
+        check_fits(res, ray.cluster_resources())
         table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg)} for t in todo}
         trainable = tune.with_resources(
-            tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd),
-            resources(spec, device))
+            tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
         tuner = tune.Tuner(
             trainable,
             param_space={"trial": tune.grid_search([t.name for t in todo])},
