@@ -29,6 +29,7 @@ from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, bo
                                visitation_metrics)
 from warp_sro.jobs import RunOptions, progress_flag, say
 from warp_sro.pipeline import Discovery, discover, eigen_subgoals
+from warp_sro.sr import exact_sr, sr_error
 
 Config = EvaluateConfig
 OUT = "runs/evaluate"
@@ -95,13 +96,13 @@ def _sets_from_arrays(d: dict) -> dict[str, OptionSet]:
             "eigen": OptionSet(d["eigen_policy"], d["eigen_beta"], np.ones(d["eigen_policy"].shape[:2], np.float32))}
 
 
-def discover_sets(p: Prepared, progress=None) -> dict:
+def discover_sets(p: Prepared, progress=None, with_sr: bool = False) -> dict:
     """Option discovery for every seed (SR-options and Eigen-options) as the arrays the
-    evaluation needs."""
+    evaluation needs (and the SR itself with ``with_sr``)."""
     c = p.cfg
     found = discover(p.world, c.k, c.sr, c.kmeans, c.options, nworld=c.seeds, seed=c.seed, device=p.device,
                      eigen_options=True, progress=progress)
-    return _discovery_arrays(found)
+    return {**_discovery_arrays(found), **({"sr": found.sr} if with_sr else {})}
 
 
 class Run:
@@ -156,6 +157,8 @@ class Run:
     # -- the run
     def discovery(self) -> dict:
         path = self.out / DISCOVERY
+        if path.exists() and "discovery" in self.seconds:  # found by discover_many, its time kept
+            return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
         if path.exists():
             return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
         say(self.opts, f"{self.p.cfg.env}: option discovery for {self.p.cfg.seeds} seeds")
@@ -237,7 +240,7 @@ class Run:
         c, world, n = self.p.cfg, self.p.world, self.opts.workers
         t = time.perf_counter()
         found = self.discovery()
-        self.seconds["discovery"] = time.perf_counter() - t
+        self.seconds.setdefault("discovery", time.perf_counter() - t)
         total = len(c.methods) * c.seeds * c.pairs
         parts = shards(total, n, learner_cost(c))
         stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
@@ -397,6 +400,47 @@ def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str
     dec, picks = ev.decision_counts()
     return {"returns": ev.returns, "decisions": dec, "picks": picks, "finished": finished,
             "evals_done": ev.evals_done, "seconds": ev.train_seconds}
+
+
+def _discover_task(cfg_d: dict, device: str) -> dict:
+    """One run's option discovery in a Ray worker (the computation of discover_sets, so its bytes)."""
+    from warp_sro.config import from_dict
+
+    cfg = from_dict(EvaluateConfig, cfg_d)
+    cfg.device = device
+    return discover_sets(Prepared(cfg, gridworld.load(cfg.env), device), with_sr=True)
+
+
+def discover_many(runs: list[Run]) -> None:
+    """The option discovery of several sharded runs (reproduce's grids) at once, a Ray task each
+    (one CPU core, or a share of the GPU), largest map first; each result is cached in its run's
+    folder (discovery.npz), where Run.execute_sharded finds it. Ray must be running."""
+    import ray
+
+    todo = sorted((r for r in runs if not (r.out / DISCOVERY).exists()), key=lambda r: -r.p.world.nstate)
+    if len(todo) < 2:
+        return
+    gpu = todo[0].p.device.startswith("cuda")
+    task = ray.remote(num_cpus=1, num_gpus=1 / len(todo) if gpu else 0)(_discover_task)
+    t0 = time.perf_counter()
+    for r in todo:
+        say(r.opts, f"{r.p.cfg.env}: option discovery for {r.p.cfg.seeds} seeds (a Ray task)")
+    pending = {task.remote(runio.to_jsonable(r.p.cfg), "cuda:0" if gpu else "cpu"): r for r in todo}
+    while pending:
+        done, _ = ray.wait(list(pending), timeout=0.2)
+        for ref in done:
+            r = pending.pop(ref)
+            d = ray.get(ref)
+            # The SR error again, here: its float64 sums (the inverse, the norms) follow BLAS's thread
+            # count, which Ray sets to 1 in a worker; computed here they have a one-process run's bits.
+            d["sr_error"] = sr_error(d.pop("sr"), exact_sr(r.p.world, r.p.cfg.sr.gamma))
+            runio.save_npz(r.out / DISCOVERY, **d)
+            r.seconds["discovery"] = time.perf_counter() - t0  # from the start: the wall time it cost the run
+        if pending and runio.stop_requested():
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise runio.Interrupted(f"stopped during option discovery ({', '.join(r.p.cfg.env for r in pending.values())}"
+                                    " not found yet; the rest is kept); continue with --resume")
 
 
 def merge_returns(returns: list[np.ndarray], cfg: EvaluateConfig) -> np.ndarray:

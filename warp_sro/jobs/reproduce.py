@@ -100,7 +100,8 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack) -> ev_jo
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     """The grids train together: on one GPU each grid's kernels run on their own CUDA stream, so
     they overlap (on the CPU they take turns); with --workers N each grid's learners are split
-    over N Ray workers instead, one grid after another."""
+    over N Ray workers instead (every grid's option discovery at once, then the grids' training one
+    after another)."""
     import contextlib
 
     from warp_sro.evaluate import run_together
@@ -121,6 +122,7 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
                 import ray
 
                 stack.callback(ray.shutdown)
+            ev_job.discover_many(list(runs.values()))  # every grid's discovery at once, a worker each
             for g, r in runs.items():
                 results[g] = r.execute()
                 runio.check_stop(f"after {g}")
