@@ -87,6 +87,20 @@ def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, spec, needle):
     assert not (tmp_path / "sw").exists()
 
 
+def test_set_changes_the_base_config_and_is_validated_like_the_spec():
+    spec = sweep.with_settings(_spec(grid={"seed": [0, 1]}), ["pairs=3", "sr.gamma=0.9", "methods=['q']"])
+    assert spec["config"]["pairs"] == 3 and spec["config"]["sr"] == {"updates": 20000, "gamma": 0.9}
+    assert spec["config"]["methods"] == ["q"] and BASE["pairs"] == 8  # the spec given is not changed
+    _, base, trials, _ = sweep.plan(spec)
+    assert (base.pairs, base.sr.gamma, [t.name for t in trials]) == (3, 0.9, ["seed=0", "seed=1"])
+    with pytest.raises(ValueError, match="write KEY=VALUE"):
+        sweep.with_settings(_spec(), ["pairs"])
+    with pytest.raises(ValueError, match="sr.gama"):
+        sweep.plan(sweep.with_settings(_spec(), ["sr.gama=0.9"]))
+    with pytest.raises(ValueError, match="pairs = 0"):
+        sweep.plan(sweep.with_settings(_spec(), ["pairs=0"]))
+
+
 def test_resources_follow_the_device():
     spec = _spec(resources={"cpu": 2, "gpu": 0.5})
     assert sweep.resources(spec, "cpu") == {"cpu": 2}  # a GPU share asks nothing of CPU trials

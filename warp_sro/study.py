@@ -255,7 +255,11 @@ def incremental_study(trials: list[dict]) -> dict:
         cfg, s = t.get("config") or {}, t["summary"]
         inc = cfg.get("incremental") or {}
         res = incremental_trial(s)
-        rows.append({"name": t["name"], "label": label, "overrides": t.get("overrides") or {},
+        b = s.get("budget") or {}
+        budget = ({"exploration_steps": b["exploration_steps"],
+                   "option_share": b["incremental_option_learning_steps"] / b["incremental_total"]}
+                  if {"exploration_steps", "incremental_option_learning_steps", "incremental_total"} <= set(b) else None)
+        rows.append({"budget": budget, "name": t["name"], "label": label, "overrides": t.get("overrides") or {},
                      "env": s.get("env", cfg.get("env")), "horizon": s.get("horizon", inc.get("horizon")),
                      "episodes": inc.get("episodes"), "seeds": s.get("seeds"), "claims": res,
                      "verdict": combine(r["verdict"] for r in res.values())})

@@ -447,8 +447,11 @@ def _incremental_md(sw: dict) -> list[str]:
     rows = s["trials"]
     lines = ["### Incremental minus plain SR-options at an equal budget", "",
              "Paired per seed: mean ± s.e. of the per-seed differences (incremental and plain means in brackets).", "",
-             "| trial | env | horizon | episodes | seeds | states reached | sub-goal spread |",
-             "|---|---|---|---|---|---|---|"]
+             "The budget: incremental SR-options' exploration steps, and the share of its whole budget that goes "
+             "to learning the options of every iteration (plain SR-options spend that share on exploring).", "",
+             "| trial | env | horizon | episodes | seeds | exploration steps (option learning's share) | states reached "
+             "| sub-goal spread |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = []
         for m in study.INCREMENTAL_CLAIMS:
@@ -456,8 +459,10 @@ def _incremental_md(sw: dict) -> list[str]:
             inner = (f" ({x['incremental']:.1f} vs {x['plain']:.1f})" if x.get("incremental") is not None
                      and x.get("plain") is not None else "")
             cells.append(f"{_pm(x['mean'], x['se'])} **{x['verdict']}**{inner}")
+        b = r.get("budget")
+        budget = f"{b['exploration_steps']:,} ({100 * b['option_share']:.0f}%)" if b else "—"
         lines.append(f"| `{r['label']}` | {r['env']} | {r['horizon']} | {r['episodes']} | {r['seeds'] or '—'} | "
-                     + " | ".join(cells) + " |")
+                     f"{budget} | " + " | ".join(cells) + " |")
     lines += ["", "### Where the claims hold", ""]
     for m, spec in study.INCREMENTAL_CLAIMS.items():
         vs = [r["claims"][m]["verdict"] for r in rows]

@@ -61,6 +61,7 @@ class SweepOptions:
     device: str | None = None  # set every trial's device (cpu, cuda, cuda:N); resources follow it
     cpus: int | None = None  # CPUs of the local Ray (None: all of this machine's)
     max_concurrent: int | None = None  # trials at once (None: as many as the resources allow)
+    set: tuple[str, ...] = ()  # KEY=VALUE changes to the spec's base config (dotted names, TOML values), e.g. pairs=100
     force: bool = False  # move an earlier sweep in --out (with a different spec) aside and start again
     rrd: bool = True  # trials write run.rrd
     quiet: bool = False  # no per-trial output
@@ -101,6 +102,31 @@ def expand(spec: dict) -> list[dict]:
             raise ConfigError("variants", variants, "a list of tables of overrides ([[variants]] in TOML)")
         points = [{**p, **v} for p in points for v in variants]
     return points
+
+
+def with_settings(spec: dict, settings) -> dict:
+    """The spec with KEY=VALUE changes to its base config (``--set pairs=100 --set sr.gamma=0.9``;
+    a value is read as TOML, else kept as a string); the changed spec is what sweep.json records."""
+    import copy
+    import tomllib
+
+    spec = copy.deepcopy(spec)
+    for item in settings:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError("--set", item, "write KEY=VALUE, e.g. --set pairs=100")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        node = spec.setdefault("config", {})
+        *parents, leaf = key.strip().split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError("--set", item, f"{part} is a value, not a table of settings")
+        node[leaf] = value
+    return spec
 
 
 def plan(spec: dict, device: str | None = None):
@@ -239,6 +265,7 @@ def sweep(opts: SweepOptions) -> list[dict]:
         if opts.spec in studies.NAMES:  # a study shipped with the package: `warp-sro sweep tie_cap`
             opts = dataclasses.replace(opts, spec=studies.path(opts.spec))
     spec = load_file(opts.spec, run_config=False) if not isinstance(opts.spec, dict) else opts.spec
+    spec = with_settings(spec, opts.set)
     job, base, trials, prepared = plan(spec, opts.device)
     name = spec.get("name") or Path(str(opts.spec)).stem
     out = Path(opts.out or f"runs/sweep-{name}").resolve()
@@ -283,9 +310,14 @@ def sweep(opts: SweepOptions) -> list[dict]:
 
 def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
     """Run the trials on Ray Tune; returns {trial: error} for trials that raised."""
+    import os
+
     import ray
     from ray import tune
 
+    # Tune's newer console output prints its tables at any verbosity; the sweep prints its own lines
+    # (and --quiet none), so the classic output, silent at verbose=0, is asked for.
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     started = False
     if not ray.is_initialized():
         kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
