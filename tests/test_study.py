@@ -184,11 +184,11 @@ def test_every_grid_rule():
     assert study.over_grids({"g1": {"verdict": "n/a"}})["verdict"] == "n/a"
 
 
-def test_variant_labels_drop_a_zipped_twin_and_name_the_base():
+def test_variant_labels_name_zipped_twins_once_and_name_the_base():
     ov = [{"smdp.tie_rule_train": r, "smdp.tie_rule_eval": r, "eval_horizon": h}
           for r in ("lowest", "random") for h in ("None", 100)]
     labels = study.variant_labels(ov)
-    assert labels[3] == "smdp.tie_rule_eval=random, eval_horizon=100"
+    assert labels[3] == "smdp.tie_rule_train=tie_rule_eval=random, eval_horizon=100"
     assert study.variant_labels([{}, {"sr.gamma": 0.9}, {"e": 5.0}], ["base", "sr.gamma=0.9", "e=5.0"]) == \
         ["base", "sr.gamma=0.9", "e=5.0"]
 
@@ -265,7 +265,7 @@ def test_the_command_end_to_end_on_fake_sweeps(tmp_path, capsys):
     out = tmp_path / "study"
     assert cli.main(["study", str(rep), str(inc), str(fet / "sweep.json"), "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "fails under `smdp.tie_rule_eval=random, eval_horizon=None` (fails on grid-2)" in printed
+    assert "fails under `smdp.tie_rule_train=tie_rule_eval=random, eval_horizon=None` (fails on grid-2)" in printed
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["report.md", "verdicts.json", "fetch_seeds_seeds.png", "incremental_differences.png",
                             "incremental_forest.png", "tie_cap_verdicts.png"]

@@ -6,7 +6,7 @@ of a sweep against the same jobs run directly. Prints a table and writes bench_s
 
 workers: `warp-sro reproduce` (compiled kernels cached first by a tiny run) once with one worker
 and once with N, same seed, in one run of this tool; the curves must be byte-identical (CPU).
-sweep: 8 trials of an evaluate job of about 10 s, (a) as a `warp-sro sweep` on a local Ray with
+sweep: 8 trials of an evaluate job of about 10 s (JOB), (a) as a `warp-sro sweep` on a local Ray with
 N CPUs, (b) as the same 8 `warp-sro evaluate` commands run N at a time by `xargs -P N` (the
 baseline; not part of the project); overhead = (a) / (b) - 1.
 """
@@ -54,10 +54,23 @@ def bench_workers(a, tmp: Path) -> dict:
             rows[a.workers]["seconds"], "curves_identical": same, "grids": grids}
 
 
+JOB = {"env": "grid-2", "pairs": 100, "seeds": 2, "steps": 400000, "evals": 20, "methods": ["q", "sr-nu", "sr-ae"],
+       "sr": {"updates": 400000}, "options": {"steps": 200000}}  # the sweep benchmark's job: about 10 s
+
+
+def _flags(cfg: dict, prefix: str = "") -> list[str]:
+    """A config as evaluate's flags (nested tables as dotted names, lists comma-joined)."""
+    out = []
+    for k, v in cfg.items():
+        if isinstance(v, dict):
+            out += _flags(v, f"{prefix}{k}.")
+        else:
+            out += [f"--{prefix}{k}", ",".join(map(str, v)) if isinstance(v, list) else str(v)]
+    return out
+
+
 def bench_sweep(a, tmp: Path) -> dict:
-    job = ["evaluate", "--env", "grid-2", "--pairs", "100", "--seeds", "2", "--steps", "200000", "--evals", "20",
-           "--methods", "q,sr-nu,sr-ae", "--sr.updates", "400000", "--options.steps", "200000", "--quiet",
-           "--no-rrd"]
+    job = ["evaluate", *_flags(JOB), "--quiet", "--no-rrd"]
     seeds = list(range(a.trials))
     _run(job + ["--out", str(tmp / "warm"), "--steps", "100"], tmp)  # compile outside the timings
     cmds = "\n".join(" ".join(CLI + job + ["--seed", str(s), "--out", str(tmp / "direct" / str(s))]) for s in seeds)
@@ -65,12 +78,8 @@ def bench_sweep(a, tmp: Path) -> dict:
     subprocess.run(["xargs", "-P", str(a.workers), "-I", "{}", "sh", "-c", "{}"], input=cmds, text=True, check=True,
                    cwd=tmp, stdout=subprocess.DEVNULL)
     direct = time.perf_counter() - t
-    spec = tmp / "spec.toml"
-    flags = dict(zip(job[1::2], job[2::2]))
-    spec.write_text('job = "evaluate"\n[config]\nenv = "grid-2"\npairs = 100\nseeds = 2\nsteps = 200000\n'
-                    'evals = 20\nmethods = ["q", "sr-nu", "sr-ae"]\n[config.sr]\nupdates = 400000\n'
-                    f'[config.options]\nsteps = 200000\n[grid]\nseed = {seeds}\n')
-    assert flags["--env"] == "grid-2"
+    spec = tmp / "spec.yaml"  # YAML reads JSON: the same settings as the direct commands
+    spec.write_text(json.dumps({"job": "evaluate", "config": JOB, "grid": {"seed": seeds}}))
     t = time.perf_counter()
     subprocess.run(CLI + ["sweep", str(spec), "--out", str(tmp / "sweep"), "--cpus", str(a.workers), "--quiet",
                           "--no-rrd"], cwd=tmp, check=True, stdout=subprocess.DEVNULL)

@@ -179,19 +179,26 @@ def _show(v) -> str:
 
 
 def variant_labels(overrides: list[dict], names: list[str] | None = None) -> list[str]:
-    """How the report names each variant: its overrides, "key=value, ..."; a key that a later key
-    repeats in every trial (axes zipped together with the same values, e.g. the tie rule of training
-    and of evaluation) is left out; no override: "base" (or the trial's name)."""
+    """How the report names each variant: its overrides, "key=value, ..."; keys that hold the same
+    value in every trial (axes zipped together, e.g. the tie rule of training and of evaluation) are
+    named once, "smdp.tie_rule_train=tie_rule_eval=random" (the second key without the dotted
+    prefix they share); no override: "base" (or the trial's name)."""
     keys = list(dict.fromkeys(k for o in overrides for k in o))
-    drop = set()
+    twin = {}  # key -> the earlier key it repeats
     for i, k in enumerate(keys):
-        for k2 in keys[i + 1:]:
-            if all((k in o) == (k2 in o) and (k not in o or o[k] == o[k2]) for o in overrides):
-                drop.add(k)
+        for k0 in keys[:i]:
+            if k0 not in twin and all((k in o) == (k0 in o) and (k not in o or o[k] == o[k0]) for o in overrides):
+                twin[k] = k0
                 break
+
+    def name(k):
+        later = [k2 for k2, k0 in twin.items() if k0 == k]
+        prefix = k.rpartition(".")[0] + "." if "." in k else ""
+        return "=".join([k] + [k2[len(prefix):] if k2.startswith(prefix) else k2 for k2 in later])
+
     out = []
     for j, o in enumerate(overrides):
-        parts = [f"{k}={_show(v)}" for k, v in o.items() if k not in drop]
+        parts = [f"{name(k)}={_show(v)}" for k, v in o.items() if k not in twin]
         out.append(", ".join(parts) if parts else ((names[j] if names else "") or "base"))
     return out
 

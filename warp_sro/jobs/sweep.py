@@ -318,6 +318,9 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
     # Tune's newer console output prints its tables at any verbosity; the sweep prints its own lines
     # (and --quiet none), so the classic output, silent at verbose=0, is asked for.
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+    # Tune's per-trial JSON/CSV/TensorBoard result logs: the trial folders and results.csv hold the
+    # results, and the loggers cost about 0.15 s a trial.
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     started = False
     if not ray.is_initialized():
         kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
