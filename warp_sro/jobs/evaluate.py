@@ -157,9 +157,7 @@ class Run:
     # -- the run
     def discovery(self) -> dict:
         path = self.out / DISCOVERY
-        if path.exists() and "discovery" in self.seconds:  # found by discover_many, its time kept
-            return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
-        if path.exists():
+        if path.exists():  # found earlier, or by discover_many (which keeps its time in self.seconds)
             return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
         say(self.opts, f"{self.p.cfg.env}: option discovery for {self.p.cfg.seeds} seeds")
         try:
