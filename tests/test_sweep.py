@@ -34,8 +34,10 @@ def test_a_four_trial_sweep_on_a_local_ray(tmp_path):
     table = _rows(tmp_path / "sw")
     for r in table:
         trial = tmp_path / "sw" / r["folder"]
-        cfg = json.loads((trial / "config.json").read_text())["config"]
+        record = json.loads((trial / "config.json").read_text())
+        cfg = record["config"]
         assert (cfg["e"], cfg["k"]) == (float(r["override.e"]), int(r["override.k"]))
+        assert record["command_line"].endswith(f"# trial {r['trial']}")  # the sweep's, not the Ray worker's
         summary = json.loads((trial / "summary.json").read_text())
         assert float(r["sr-nu.auc"]) == summary["methods"]["sr-nu"]["auc"]["mean"]
         assert float(r["sr-nu.auc_se"]) == summary["methods"]["sr-nu"]["auc"]["se"]
@@ -99,6 +101,15 @@ def test_set_changes_the_base_config_and_is_validated_like_the_spec():
         sweep.plan(sweep.with_settings(_spec(), ["sr.gama=0.9"]))
     with pytest.raises(ValueError, match="pairs = 0"):
         sweep.plan(sweep.with_settings(_spec(), ["pairs=0"]))
+
+
+def test_every_repeated_set_flag_is_kept():
+    """--set a=1 --set b=2 keeps both (a plain tuple flag kept only the last one, silently)."""
+    import tyro
+
+    opts = tyro.cli(sweep.SweepOptions, args=["spec.toml", "--set", "pairs=3", "--set", "sr.gamma=0.9",
+                                                "--set", "seeds=2"])
+    assert opts.set == ("pairs=3", "sr.gamma=0.9", "seeds=2")
 
 
 def test_resources_follow_the_device():

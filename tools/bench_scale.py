@@ -3,12 +3,16 @@ of a sweep against the same jobs run directly. Prints a table and writes bench_s
 
     python tools/bench_scale.py workers [--protocol full|reduced] [--workers 2] [--device cpu]
     python tools/bench_scale.py sweep [--trials 8] [--workers 2]
+    python tools/bench_scale.py together [--protocol full] [--device cuda]
 
 workers: `warp-sro reproduce` (compiled kernels cached first by a tiny run) once with one worker
 and once with N, same seed, in one run of this tool; the curves must be byte-identical (CPU).
 sweep: 8 trials of an evaluate job of about 10 s (JOB), (a) as a `warp-sro sweep` on a local Ray with
 N CPUs, (b) as the same 8 `warp-sro evaluate` commands run N at a time by `xargs -P N` (the
 baseline; not part of the project); overhead = (a) / (b) - 1.
+together: `warp-sro reproduce` with its grids training together (a CUDA stream each on a GPU)
+beside the same grids run one after another (`reproduce --grids G`, one process each, so the
+sequential wall includes a process start per grid; the job-internal seconds are given too).
 """
 
 from __future__ import annotations
@@ -32,26 +36,48 @@ def _run(args, cwd) -> float:
     return time.perf_counter() - t
 
 
-def bench_workers(a, tmp: Path) -> dict:
-    base = ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
-    # Compile every kernel the run uses (all four grids' K) outside the timings.
+GRIDS = ("grid-1", "grid-2", "grid-3", "grid-4")
+
+
+def _warm(a, tmp: Path):
+    """Compile every kernel the run uses (all four grids' K) outside the timings."""
     _run(["reproduce", "--seeds", "1", "--pairs", "4", "--evals", "2", "--steps-scale", "0.001", "--device",
           a.device, "--sr.updates", "10000", "--options.steps", "10000", "--no-rrd", "--quiet", "--out",
           str(tmp / "warm")], tmp)
+
+
+def _job_seconds(folder: Path) -> dict:
+    s = json.loads((folder / "summary.json").read_text())["seconds"]
+    return {"training": s["training"], "discovery": s["discovery"]}
+
+
+def bench_workers(a, tmp: Path) -> dict:
+    base = ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
+    _warm(a, tmp)
     rows = {}
     for n in (1, a.workers):
         out = tmp / f"w{n}"
         rows[n] = {"seconds": _run(base + ["--workers", str(n), "--out", str(out)], tmp)}
         print(f"workers {n}: {rows[n]['seconds']:.1f} s", flush=True)
     same = all((tmp / "w1" / g / "curves.csv").read_bytes() == (tmp / f"w{a.workers}" / g / "curves.csv").read_bytes()
-               for g in ("grid-1", "grid-2", "grid-3", "grid-4"))
-    grids = {}
-    for n in rows:
-        for g in ("grid-1", "grid-2", "grid-3", "grid-4"):
-            s = json.loads((tmp / f"w{n}" / g / "summary.json").read_text())
-            grids.setdefault(g, {})[n] = {"training": s["seconds"]["training"], "discovery": s["seconds"]["discovery"]}
+               for g in GRIDS)
+    grids = {g: {n: _job_seconds(tmp / f"w{n}" / g) for n in rows} for g in GRIDS}
     return {"protocol": a.protocol, "device": a.device, "runs": rows, "speedup": rows[1]["seconds"] /
             rows[a.workers]["seconds"], "curves_identical": same, "grids": grids}
+
+
+def bench_together(a, tmp: Path) -> dict:
+    base = ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
+    _warm(a, tmp)
+    together = _run(base + ["--out", str(tmp / "together")], tmp)
+    print(f"grids together: {together:.1f} s", flush=True)
+    alone = {g: _run(base + ["--grids", g, "--out", str(tmp / "alone" / g)], tmp) for g in GRIDS}
+    print(f"one after another: {sum(alone.values()):.1f} s ({', '.join(f'{v:.1f}' for v in alone.values())})")
+    return {"protocol": a.protocol, "device": a.device, "together_seconds": together,
+            "sequential_seconds": sum(alone.values()), "sequential_per_grid_wall": alone,
+            "together_grids": {g: _job_seconds(tmp / "together" / g) for g in GRIDS},
+            "alone_grids": {g: _job_seconds(tmp / "alone" / g / g) for g in GRIDS},
+            "speedup": sum(alone.values()) / together}
 
 
 JOB = {"env": "grid-2", "pairs": 100, "seeds": 2, "steps": 400000, "evals": 20, "methods": ["q", "sr-nu", "sr-ae"],
@@ -93,7 +119,7 @@ def bench_sweep(a, tmp: Path) -> dict:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("what", choices=("workers", "sweep"))
+    p.add_argument("what", choices=("workers", "sweep", "together"))
     p.add_argument("--protocol", choices=tuple(PROTOCOL), default="full")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--trials", type=int, default=8)
@@ -103,7 +129,7 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.resolve()) as tmp:
-        res = bench_workers(a, Path(tmp)) if a.what == "workers" else bench_sweep(a, Path(tmp))
+        res = {"workers": bench_workers, "sweep": bench_sweep, "together": bench_together}[a.what](a, Path(tmp))
     res["cpus"] = os.cpu_count()
     path = out / f"bench_scale_{a.what}.json"
     path.write_text(json.dumps(res, indent=2) + "\n")
@@ -112,6 +138,11 @@ def main():
         print("|---|---|---|---|---|---|")
         print(f"| {a.protocol} | {a.device} | {res['runs'][1]['seconds']:.1f} s | "
               f"{res['runs'][a.workers]['seconds']:.1f} s | {res['speedup']:.2f}x | {res['curves_identical']} |")
+    elif a.what == "together":
+        print("| protocol | device | grids one after another | grids together | speed-up |")
+        print("|---|---|---|---|---|")
+        print(f"| {a.protocol} | {a.device} | {res['sequential_seconds']:.1f} s | {res['together_seconds']:.1f} s | "
+              f"{res['speedup']:.2f}x |")
     else:
         print("| trials | workers | jobs run directly (xargs -P) | as a sweep on Ray | overhead | curves identical |")
         print("|---|---|---|---|---|---|")

@@ -338,5 +338,8 @@ def load_npz(path: str | Path, what: str, fix: str) -> dict:
         raise RunFolderError(f"{what} {path} is damaged ({type(err).__name__}: {err}); {fix}") from None
 
 
+COMMAND_LINE: str | None = None  # set where sys.argv is not the run's own (a sweep's trial in a Ray worker)
+
+
 def command_line() -> str:
-    return " ".join(["warp-sro"] + sys.argv[1:])
+    return COMMAND_LINE or " ".join(["warp-sro"] + sys.argv[1:])

@@ -61,7 +61,9 @@ class SweepOptions:
     device: str | None = None  # set every trial's device (cpu, cuda, cuda:N); resources follow it
     cpus: int | None = None  # CPUs of the local Ray (None: all of this machine's)
     max_concurrent: int | None = None  # trials at once (None: as many as the resources allow)
-    set: tuple[str, ...] = ()  # KEY=VALUE changes to the spec's base config (dotted names, TOML values), e.g. pairs=100
+    # KEY=VALUE change to the spec's base config (dotted names, TOML values); repeat the flag for
+    # several: --set pairs=100 --set sr.gamma=0.9 (a repeated flag adds, it never replaces)
+    set: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     force: bool = False  # move an earlier sweep in --out (with a different spec) aside and start again
     rrd: bool = True  # trials write run.rrd
     quiet: bool = False  # no per-trial output
@@ -225,6 +227,7 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     from warp_sro import jobs
 
     t = trials[config["trial"]]
+    runio.COMMAND_LINE = t["command"]  # the trial's config.json names the sweep, not the Ray worker's argv
     folder = Path(root) / t["folder"]
     mod = jobs.module(job)
     cfg = from_dict(mod.Config, t["config"])
@@ -333,7 +336,8 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
         device = next(iter(prepared.values())).device
         res = resources(spec, device)
         check_fits(res, ray.cluster_resources())
-        table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg)} for t in todo}
+        table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
+                          "command": f"{runio.command_line()}  # trial {t.name}"} for t in todo}
         trainable = tune.with_resources(
             tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
         tuner = tune.Tuner(
