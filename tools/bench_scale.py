@@ -9,7 +9,8 @@ workers: `warp-sro reproduce` (compiled kernels cached first by a tiny run) once
 and once with N, same seed, in one run of this tool; the curves must be byte-identical (CPU).
 sweep: 8 trials of an evaluate job of about 10 s (JOB), (a) as a `warp-sro sweep` on a local Ray with
 N CPUs, (b) as the same 8 `warp-sro evaluate` commands run N at a time by `xargs -P N` (the
-baseline; not part of the project); overhead = (a) / (b) - 1.
+baseline; not part of the project), (c) as the same sweep joining a Ray already running here
+(`ray start --head`, outside the timing; `--address auto`); overhead = (a) / (b) - 1 and (c) / (b) - 1.
 together: `warp-sro reproduce` with its grids training together (a CUDA stream each on a GPU)
 beside the same grids run one after another (`reproduce --grids G`, one process each, so the
 sequential wall includes a process start per grid; the job-internal seconds are given too).
@@ -110,11 +111,24 @@ def bench_sweep(a, tmp: Path) -> dict:
     subprocess.run(CLI + ["sweep", str(spec), "--out", str(tmp / "sweep"), "--cpus", str(a.workers), "--quiet",
                           "--no-rrd"], cwd=tmp, check=True, stdout=subprocess.DEVNULL)
     swept = time.perf_counter() - t
+    # (c) the same sweep on a Ray already running on this machine (`ray start --head`, outside the
+    # timing; what `--address auto` joins on a cluster): the sweep without Ray's own start and stop.
+    ray = [str(Path(sys.executable).with_name("ray"))]
+    subprocess.run(ray + ["start", "--head", "--num-cpus", str(a.workers), "--include-dashboard=false",
+                          "--disable-usage-stats"], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        t = time.perf_counter()
+        subprocess.run(CLI + ["sweep", str(spec), "--out", str(tmp / "joined"), "--address", "auto", "--quiet",
+                              "--no-rrd"], cwd=tmp, check=True, stdout=subprocess.DEVNULL)
+        joined = time.perf_counter() - t
+    finally:
+        subprocess.run(ray + ["stop"], check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     per_trial = [json.loads((tmp / "direct" / str(s) / "summary.json").read_text())["seconds"] for s in seeds]
     same = all((tmp / "direct" / str(s) / "curves.csv").read_bytes() ==
-               (tmp / "sweep" / "trials" / f"seed={s}" / "curves.csv").read_bytes() for s in seeds)
+               (tmp / sw / "trials" / f"seed={s}" / "curves.csv").read_bytes() for s in seeds for sw in ("sweep", "joined"))
     return {"trials": a.trials, "workers": a.workers, "direct_seconds": direct, "sweep_seconds": swept,
-            "overhead": swept / direct - 1, "trial_work_seconds": per_trial, "curves_identical": same}
+            "overhead": swept / direct - 1, "joined_sweep_seconds": joined, "joined_overhead": joined / direct - 1,
+            "trial_work_seconds": per_trial, "curves_identical": same}
 
 
 def main():
@@ -144,10 +158,12 @@ def main():
         print(f"| {a.protocol} | {a.device} | {res['sequential_seconds']:.1f} s | {res['together_seconds']:.1f} s | "
               f"{res['speedup']:.2f}x |")
     else:
-        print("| trials | workers | jobs run directly (xargs -P) | as a sweep on Ray | overhead | curves identical |")
-        print("|---|---|---|---|---|---|")
+        print("| trials | workers | jobs run directly (xargs -P) | sweep, Ray started by it | overhead | "
+              "sweep, Ray already running (--address auto) | overhead | curves identical |")
+        print("|---|---|---|---|---|---|---|---|")
         print(f"| {a.trials} | {a.workers} | {res['direct_seconds']:.1f} s | {res['sweep_seconds']:.1f} s | "
-              f"{100 * res['overhead']:+.1f}% | {res['curves_identical']} |")
+              f"{100 * res['overhead']:+.1f}% | {res['joined_sweep_seconds']:.1f} s | {100 * res['joined_overhead']:+.1f}% | "
+              f"{res['curves_identical']} |")
     print(f"wrote {path}")
 
 

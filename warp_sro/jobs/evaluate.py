@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, gridworld, runio
+from warp_sro import gridworld, runio
 from warp_sro import recording as rec
 from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, boundaries, curve_point,
                                exploration_visits, learner_cost, option_share, shards, summarise,
@@ -468,6 +468,8 @@ def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: dict, vis: dic
 
 
 def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
+    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+
     figures.visitation(world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
                        out / "visitation.png")
     labels = [METHODS[m].label for m in c.methods]
@@ -520,6 +522,8 @@ class Evaluation:
         if self.out is not None:
             opts = RunOptions(out=str(self.out), force=force, rrd=self.record, quiet=self.progress is False)
             self.summary = jobs.launch("evaluate", self.cfg, opts)
+            from warp_sro import figures
+
             self.curves = figures.read_curves(self.out / "curves.csv")
             return self.summary
         p = prepare(self.cfg)

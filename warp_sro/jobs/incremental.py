@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, gridworld, runio
+from warp_sro import gridworld, runio
 from warp_sro import recording as rec
 from warp_sro.recording import CANDIDATES, ENV_STEPS, OPTION_FRACTION, OPTIONS_REACH, SUBGOAL_SPREAD
 from warp_sro.config import ConfigError, check_int, check_seed
@@ -222,6 +222,8 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
 
 def draw(out, p: Prepared, cmp: Comparison, w: int = 0):
     """l1_norms.png (Figure 5) and final_subgoals.png (Figure 6), of seed ``w``."""
+    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+
     world = p.world
     its = cmp.incremental.iterations
     figures.l1_norms(world, [it.l1[w] for it in its], [it.reached[w] for it in its], [it.candidates[w] for it in its],

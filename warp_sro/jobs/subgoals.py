@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, gridworld, runio
+from warp_sro import gridworld, runio
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.jobs import RunOptions, progress_flag, say
@@ -136,6 +136,8 @@ def summary_of(world, found: Discovery, w: int = 0) -> dict:
 
 
 def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, log: rec.RunLog, w: int = 0):
+    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+
     sg = found.subgoals
     cells = world.cells[sg.states[w]]
     runio.write_json(out / "subgoals.json", summary)
