@@ -300,3 +300,32 @@ def test_a_path_that_is_not_a_sweep_is_refused(tmp_path, capsys):
     assert cli.main(["study", str(tmp_path / "ev")]) == 2
     assert "warp-sro study reads sweeps of reproduce, incremental, fetch" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_two_sweeps_read_as_one_with_a_plus(tmp_path, capsys):
+    """A+B: the readings of one question run as two sweeps give one section (trials in order, the
+    wall times summed); sweeps of two jobs, or one trial in both, are refused."""
+    rng = np.random.default_rng(3)
+    good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}
+
+    def trials(rules):
+        return [(f"smdp.tie_rule_train={r},smdp.tie_rule_eval={r}", {"smdp.tie_rule_train": r, "smdp.tie_rule_eval": r},
+                 {"grid-1": fake_methods(good, rng, seeds=3)}) for r in rules]
+
+    a = fake_sweep(tmp_path / "a", "reproduce", trials(["lowest"]), "part_a", seconds=10.0)
+    b = fake_sweep(tmp_path / "b", "reproduce", trials(["random", "lowest-move"]), "part_b", seconds=30.0)
+    out = tmp_path / "study"
+    assert cli.main(["study", f"{a}+{b}", "--out", str(out), "--quiet"]) == 0
+    sw = json.loads((out / "verdicts.json").read_text())["sweeps"]
+    assert len(sw) == 1 and sw[0]["name"] == "part_a + part_b" and sw[0]["seconds"] == 40.0
+    assert [t["name"] for t in sw[0]["trials"]] == [f"smdp.tie_rule_train={r},smdp.tie_rule_eval={r}"
+                                                   for r in ("lowest", "random", "lowest-move")]
+    assert len(sw[0]["study"]["variants"]) == 3
+    assert any("read as one from 2 sweeps: part_a (1 trials, 10 s); part_b (2 trials, 30 s)" in n for n in sw[0]["notes"])
+    assert "## part_a + part_b (reproduce: 3 of 3 trials complete)" in (out / "report.md").read_text()
+    inc = fake_sweep(tmp_path / "inc", "incremental", [("env=grid-4", {"env": "grid-4"},
+                                                        incremental_summary(rng, 1.0, 1.0))], "inc")
+    assert cli.main(["study", f"{a}+{inc}", "--out", str(tmp_path / "o2")]) == 2
+    assert "joined sweeps must be of one job" in capsys.readouterr().err
+    assert cli.main(["study", f"{a}+{a}", "--out", str(tmp_path / "o3")]) == 2
+    assert "is in more than one of the joined sweeps" in capsys.readouterr().err

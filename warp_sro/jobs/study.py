@@ -46,7 +46,9 @@ class StudyError(ValueError):
 class StudyArgs:
     """Verdicts on the paper's claims over the variants of a study's sweeps (warp-sro sweep folders)."""
 
-    sweeps: tyro.conf.Positional[tuple[str, ...]]  # sweep folders (each holds sweep.json)
+    # sweep folders (each holds sweep.json); A+B reads sweeps A and B as one (the same job, e.g. the
+    # readings of one question run as two sweeps)
+    sweeps: tyro.conf.Positional[tuple[str, ...]]
     out: str = OUT  # where report.md, verdicts.json and the figures go
     quiet: bool = False  # do not print the sentences and the files written
 
@@ -187,6 +189,34 @@ def read_sweep(path) -> dict:
             "device": sw.get("device"), "trials": rows, "loaded": loaded, "notes": notes}
 
 
+def read_joined(arg: str) -> dict:
+    """``A+B+...``: the sweeps read as one (their trials in order; the wall time their sum); a
+    plain path: read_sweep. The parts must be sweeps of one job with distinct trial names."""
+    parts = [q for q in str(arg).split("+") if q]
+    if len(parts) == 1 and Path(str(arg)).exists():
+        return read_sweep(arg)
+    sweeps = [read_sweep(q) for q in parts]
+    jobs = sorted({sw["job"] for sw in sweeps})
+    if len(jobs) > 1:
+        raise StudyError(f"{arg}: joined sweeps must be of one job; these are of {', '.join(jobs)}")
+    names = [t["name"] for sw in sweeps for t in sw["trials"]]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise StudyError(f"{arg}: trial {dup[0]!r} is in more than one of the joined sweeps; join sweeps of "
+                         "different variants")
+    seconds = [sw["seconds"] for sw in sweeps]
+    devices = sorted({str(sw["device"]) for sw in sweeps})
+    return {"name": " + ".join(sw["name"] for sw in sweeps), "folder": " + ".join(sw["folder"] for sw in sweeps),
+            "job": jobs[0], "spec": sweeps[0]["spec"], "device": devices[0] if len(devices) == 1 else ", ".join(devices),
+            "seconds": sum(seconds) if all(isinstance(x, (int, float)) for x in seconds) else None,
+            "trials": [t for sw in sweeps for t in sw["trials"]], "loaded": [t for sw in sweeps for t in sw["loaded"]],
+            "notes": [n for sw in sweeps for n in sw["notes"]] + [
+                f"read as one from {len(sweeps)} sweeps: " + "; ".join(
+                    f"{sw['name']} ({len(sw['loaded'])} trials"
+                    + (f", {sw['seconds']:.0f} s" if isinstance(sw["seconds"], (int, float)) else "") + ")"
+                    for sw in sweeps)]}
+
+
 # ---------------------------------------------------------------- the study
 
 
@@ -205,7 +235,7 @@ def run(paths, out=OUT) -> dict:
     """Read the sweeps, decide, write report.md, verdicts.json and the figures into ``out``."""
     if not paths:
         raise StudyError("name at least one sweep folder (warp-sro study SWEEP ...)")
-    sweeps = [read_sweep(p) for p in paths]
+    sweeps = [read_joined(p) for p in paths]
     seen = {}
     for sw in sweeps:  # figure names: one per sweep
         n = seen[sw["name"]] = seen.get(sw["name"], 0) + 1
