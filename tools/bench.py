@@ -8,6 +8,7 @@ or $OUT/bench.json when OUT is set).
 
     python tools/bench.py                 # every device, default sizes
     python tools/bench.py --quick         # smaller sizes (CPU smoke run)
+    python tools/bench.py --devices cuda --protocol full --protocol-only   # the protocol alone
 """
 
 from __future__ import annotations
@@ -274,13 +275,16 @@ def main(argv=None):
     p.add_argument("--out", default=os.environ.get("OUT", "runs/bench"), help="folder for bench.json")
     p.add_argument("--protocol", choices=("none", "reduced", "full"), default="none",
                    help="also time the evaluation protocol on the four grids")
+    p.add_argument("--protocol-only", action="store_true", help="time the protocol alone (no kernel rows)")
     args = p.parse_args(argv)
+    if args.protocol_only and args.protocol == "none":
+        p.error("--protocol-only needs --protocol reduced or full")
     devices = args.devices.split(",") if args.devices else _device.available()
     result = {"host": platform.node(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "numpy": np.__version__,
               "devices": {}, "rows": []}
     for name in devices:
         d = _device.get(name)
-        rows, sweeps = run_device(name, args.quick)
+        rows, sweeps = run_device(name, args.quick) if not args.protocol_only else ([], {"sr_walkers": [], "sr_states": []})
         result["rows"] += rows
         result["devices"][name] = {"name": d.name, "sweeps": sweeps}
     out = Path(args.out)
