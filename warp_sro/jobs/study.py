@@ -205,7 +205,7 @@ def read_joined(arg: str) -> dict:
         raise StudyError(f"{arg}: trial {dup[0]!r} is in more than one of the joined sweeps; join sweeps of "
                          "different variants")
     seconds = [sw["seconds"] for sw in sweeps]
-    devices = sorted({str(sw["device"]) for sw in sweeps})
+    devices = sorted({str(sw["device"]) for sw in sweeps if sw["device"] is not None}) or [None]
     return {"name": " + ".join(sw["name"] for sw in sweeps), "folder": " + ".join(sw["folder"] for sw in sweeps),
             "job": jobs[0], "spec": sweeps[0]["spec"], "device": devices[0] if len(devices) == 1 else ", ".join(devices),
             "seconds": sum(seconds) if all(isinstance(x, (int, float)) for x in seconds) else None,
