@@ -40,11 +40,13 @@ def _run(args, cwd) -> float:
 GRIDS = ("grid-1", "grid-2", "grid-3", "grid-4")
 
 
-def _warm(a, tmp: Path):
-    """Compile every kernel the run uses (all four grids' K) outside the timings."""
+def _warm(a, tmp: Path) -> list[str]:
+    """Compile every kernel the run uses (all four grids' K) outside the timings; returns the
+    timed runs' reproduce command (the protocol on the device, no recording)."""
     _run(["reproduce", "--seeds", "1", "--pairs", "4", "--evals", "2", "--steps-scale", "0.001", "--device",
           a.device, "--sr.updates", "10000", "--options.steps", "10000", "--no-rrd", "--quiet", "--out",
           str(tmp / "warm")], tmp)
+    return ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
 
 
 def _job_seconds(folder: Path) -> dict:
@@ -53,8 +55,7 @@ def _job_seconds(folder: Path) -> dict:
 
 
 def bench_workers(a, tmp: Path) -> dict:
-    base = ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
-    _warm(a, tmp)
+    base = _warm(a, tmp)
     rows = {}
     for n in (1, a.workers):
         out = tmp / f"w{n}"
@@ -68,8 +69,7 @@ def bench_workers(a, tmp: Path) -> dict:
 
 
 def bench_together(a, tmp: Path) -> dict:
-    base = ["reproduce", *PROTOCOL[a.protocol], "--device", a.device, "--no-rrd", "--quiet"]
-    _warm(a, tmp)
+    base = _warm(a, tmp)
     together = _run(base + ["--out", str(tmp / "together")], tmp)
     print(f"grids together: {together:.1f} s", flush=True)
     alone = {g: _run(base + ["--grids", g, "--out", str(tmp / "alone" / g)], tmp) for g in GRIDS}
