@@ -108,7 +108,7 @@ def fetch_summary(rng, good: bool, k=4) -> dict:
             "options_mostly_in_own_cluster_psi": int(sum(int(np.argmax(conf[o]) == o) for o in range(k))),
             "options_mostly_nearest_own_centre_ee": k if good else k - 1,
             "options_whose_reward_peaks_nearest_own_centre": int(sum(p == o for o, p in enumerate(peaks))),
-            "sf_loss": {"td_final": 0.01, "recon_final": 0.02}, "ppo_reward_first_last": [0.1, 0.9],
+            "sf_loss": {"td_final": 0.01, "recon_final": 0.02}, "ppo_reward_first_last": [[0.1] * k, [0.9] * k],
             "wall_time_s": 600.0}
 
 

@@ -351,9 +351,11 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
     for key, name in (("td_final", "SF TD loss (final)"), ("recon_final", "SF reconstruction loss (final)")):
         if key in sf:
             numbers[name] = float(sf[key])
-    rf = summary.get("ppo_reward_first_last")
+    rf = summary.get("ppo_reward_first_last")  # [first, last], each the mean PPO reward per option
     if rf and len(rf) == 2:
-        numbers["PPO reward (last)"] = float(rf[1])
+        last = np.asarray(rf[1], dtype=np.float64).ravel()
+        numbers["PPO reward (last, lowest option)"] = float(last.min())
+        numbers["PPO reward (last, mean over options)"] = float(last.mean())
     numbers.update(_norm_leaves(summary))
     f["numbers"] = numbers
     f["seconds"] = summary.get("wall_time_s")
@@ -412,7 +414,8 @@ def fetch_study(trials: list[dict]) -> dict:
         out["sentence"] = (f"No seed has all {k} options ending mostly in their own psi cluster "
                            f"(per seed: {', '.join(str(c) for c in counts)} of {k}).")
     else:
+        verb = "has" if len(bad) == 1 else "have"
         out["sentence"] = (f"Bimodal over seeds: {len(good)} of {len(seeds)} have all {k} options ending mostly in "
-                           f"their own psi cluster ({', '.join(out['good'])}); {len(bad)} have fewer "
+                           f"their own psi cluster ({', '.join(out['good'])}); {len(bad)} {verb} fewer "
                            "(" + ", ".join(f"{s['label']}: {s['own_cluster_psi']}" for s in bad) + ").")
     return out
