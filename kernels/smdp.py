@@ -129,14 +129,27 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         return ok
 
 
+    # Q(s, .) of one learner, held in registers: the 5 + K loads of a row are issued together
+    # (no store between them), and the kernel keeps the row of its current state from step to
+    # step instead of reading it again.
+    ROW = wp.types.vector(length=NCHOICE, dtype=wp.float32)
+
     @wp.func
-    def max_value(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int):
-        # max_c Q(s, c) over actions and available options.
-        best = q[l, s, 0]
+    def load_row(q: wp.array3d(dtype=float), l: int, s: int):
+        row = ROW()
+        for c in range(wp.static(NCHOICE)):
+            row[c] = q[l, s, c]
+        return row
+
+
+    @wp.func
+    def max_value(row: ROW, s: int, nopt: int, sets: OptionSets, set_id: int):
+        # max_c Q(s, c) over actions and available options; row = Q(s, .).
+        best = row[0]
         for c in range(1, wp.static(NCHOICE)):
             ok = selectable(c, nopt, sets, set_id, s)
             if ok:
-                v = q[l, s, c]
+                v = row[c]
                 if v > best:
                     best = v
         return best
@@ -147,17 +160,16 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         LOWEST_MOVE = rule == "lowest-move"
 
         @wp.func
-        def greedy_choice(q: wp.array3d(dtype=float), l: int, s: int, nopt: int, sets: OptionSets, set_id: int,
-                          r: wp.uint32):
-            # argmax_c Q(s, c) over actions and available options, ties by the rule; returns
-            # (choice, max, RNG state after the draws of the rule).
+        def greedy_choice(row: ROW, s: int, nopt: int, sets: OptionSets, set_id: int, r: wp.uint32):
+            # argmax_c Q(s, c) over actions and available options (row = Q(s, .)), ties by the rule;
+            # returns (choice, max, RNG state after the draws of the rule).
             best_c = int(0)
-            best = q[l, s, 0]
+            best = row[0]
             ntie = int(1)
             for c in range(1, wp.static(NCHOICE)):
                 ok = selectable(c, nopt, sets, set_id, s)
                 if ok:
-                    v = q[l, s, c]
+                    v = row[c]
                     if v > best:
                         best = v
                         best_c = c
@@ -176,7 +188,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                     seen = int(0)
                     for c in range(wp.static(NCHOICE)):
                         ok = selectable(c, nopt, sets, set_id, s)
-                        if ok and q[l, s, c] == best:
+                        if ok and row[c] == best:
                             if seen == k:
                                 best_c = c
                             seen += 1
@@ -235,6 +247,17 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         t0 = step[0]
         gamma = params.gamma
         lr = params.lr
+        # The learner's scalars live in registers for the launch (written back at the end): in
+        # memory each step's read-modify-write of them queued behind the Q stores.
+        s0 = ln.opt_start[l]  # where the executing option started
+        ret = ln.opt_return[l]  # its discounted reward so far
+        disc = ln.opt_discount[l]  # gamma^tau
+        tau = ln.opt_steps[l]
+        ep = ln.episode_steps[l]
+        last = ln.last_option[l]
+        decisions = ln.decisions[l]
+        picks = ln.option_picks[l]
+        row = load_row(ln.q, l, s)  # Q(s, .), kept equal to ln.q[l, s] at the top of every step
         for t in range(nstep):
             # --- choose, when no option is executing: epsilon-greedy over actions + options
             a = int(0)
@@ -250,35 +273,39 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                     elif scheme == SCHEME_AE:
                         # AE: after option o_i the ratio is 1 : e * size(o_i) / mean size
                         weight = tasks.ratio[l]
-                        last = ln.last_option[l]
                         if last >= 0:
                             weight = tasks.ratio[l] * sets.size_ratio[set_id, last]
                     c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
                 else:
-                    c, _v, r = greedy_train(ln.q, l, s, nopt, sets, set_id, r)
-                ln.decisions[l] = ln.decisions[l] + 1
+                    c, _v, r = greedy_train(row, s, nopt, sets, set_id, r)
+                decisions += 1
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
                     first_step = True
-                    ln.option_picks[l] = ln.option_picks[l] + 1
-                    ln.opt_start[l] = s
-                    ln.opt_return[l] = 0.0
-                    ln.opt_discount[l] = 1.0
-                    ln.opt_steps[l] = 0
-                    ln.last_option[l] = o
+                    picks += 1
+                    s0 = s
+                    ret = 0.0
+                    disc = 1.0
+                    tau = 0
+                    last = o
                 else:
                     a = c
             if o >= 0:
                 a = sets.policy[set_id, o, s]
             # --- one primitive step
             s_next = next_state[s, a]
+            nrow = load_row(ln.q, l, s_next)  # Q(s', .) before this step's updates
             done = s_next == goal
             reward = wp.where(done, params.goal_reward, 0.0)
             ln.visits[l, s_next] = ln.visits[l, s_next] + 1
-            v_next = max_value(ln.q, l, s_next, nopt, sets, set_id)
+            v_next = max_value(nrow, s_next, nopt, sets, set_id)
             v_next = wp.where(done, 0.0, v_next)
-            # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))
-            ln.q[l, s, a] = ln.q[l, s, a] + lr * (reward + gamma * v_next - ln.q[l, s, a])
+            # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))   (a < 5: selected, not indexed,
+            # so that the row stays in registers)
+            for c in range(wp.static(NUM_ACTIONS)):
+                if c == a:
+                    row[c] = row[c] + lr * (reward + gamma * v_next - row[c])
+                    ln.q[l, s, c] = row[c]
             # Intra-option updates: every option k executing at s (beta_k(s) = 0) whose policy takes a,
             # Q(s, k) += lr * (r + gamma * U(s', k) - Q(s, k)),
             # U(s', k) = (1 - beta_k(s')) Q(s', k) + beta_k(s') max_c Q(s', c).
@@ -287,34 +314,47 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                 if k < nopt and running(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
                     u = v_next
                     if not done and sets.beta[set_id, k, s_next] == 0:
-                        u = ln.q[l, s_next, NUM_ACTIONS + k]
-                    ln.q[l, s, NUM_ACTIONS + k] = ln.q[l, s, NUM_ACTIONS + k] + lr * (
-                        reward + gamma * u - ln.q[l, s, NUM_ACTIONS + k]
-                    )
+                        u = nrow[NUM_ACTIONS + k]
+                    row[NUM_ACTIONS + k] = row[NUM_ACTIONS + k] + lr * (reward + gamma * u - row[NUM_ACTIONS + k])
+                    ln.q[l, s, NUM_ACTIONS + k] = row[NUM_ACTIONS + k]
+            if s_next == s:
+                nrow = row  # a step that stays put: Q(s', .) is the row just updated
             # --- the executing option: accumulate, and at termination the SMDP update
-            ep = ln.episode_steps[l] + 1
+            ep += 1
             cut = ep >= params.train_horizon
             if o >= 0:
-                ln.opt_return[l] = ln.opt_return[l] + ln.opt_discount[l] * reward
-                ln.opt_discount[l] = ln.opt_discount[l] * gamma
-                tau = ln.opt_steps[l] + 1
-                ln.opt_steps[l] = tau
+                ret = ret + disc * reward
+                disc = disc * gamma
+                tau += 1
                 if done or cut or sets.beta[set_id, o, s_next] == 1 or tau >= params.max_option_steps:
-                    s0 = ln.opt_start[l]
-                    # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))
-                    ln.q[l, s0, NUM_ACTIONS + o] = ln.q[l, s0, NUM_ACTIONS + o] + lr * (
-                        ln.opt_return[l] + ln.opt_discount[l] * v_next - ln.q[l, s0, NUM_ACTIONS + o]
-                    )
+                    # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))   (read after this
+                    # step's stores: s0 may be s)
+                    q0 = ln.q[l, s0, NUM_ACTIONS + o]
+                    q0 = q0 + lr * (ret + disc * v_next - q0)
+                    ln.q[l, s0, NUM_ACTIONS + o] = q0
+                    if s0 == s_next:
+                        for k in range(wp.static(K)):
+                            if k == o:
+                                nrow[NUM_ACTIONS + k] = q0
                     o = -1
             s = s_next
+            row = nrow
             if done or cut:
                 s = tasks.start[l]
                 ep = 0
                 o = -1
-            ln.episode_steps[l] = ep
+                row = load_row(ln.q, l, s)
         ln.state[l] = s
         ln.option[l] = o
         ln.rng[l] = r
+        ln.opt_start[l] = s0
+        ln.opt_return[l] = ret
+        ln.opt_discount[l] = disc
+        ln.opt_steps[l] = tau
+        ln.episode_steps[l] = ep
+        ln.last_option[l] = last
+        ln.decisions[l] = decisions
+        ln.option_picks[l] = picks
 
 
     @wp.kernel(module="unique")
@@ -349,7 +389,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         tau = int(0)
         for t in range(horizon):
             if o < 0:
-                c, _v, r = greedy_eval(q, l, s, nopt, sets, set_id, r)
+                c, _v, r = greedy_eval(load_row(q, l, s), s, nopt, sets, set_id, r)
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
                     tau = 0
