@@ -5,7 +5,7 @@
 POINT names where the N-th event sends SIGNAL (INT, TERM or KILL) to the process itself:
   sr        the N-th block of SR TD updates (option discovery)
   options   the N-th block of option Q-learning (option discovery)
-  train     the N-th poll of the stop flag between two training launches
+  train     the N-th poll of the stop flag between two training launches of the evaluation
   eval      right after the N-th greedy evaluation
   save      the N-th atomic file write, after the temporary file is written, before the rename
   figure    the N-th figure (the end of the run)
@@ -53,7 +53,8 @@ elif POINT == "train":
 
     def train(self, nstep, per_launch=256, stop=None):
         def polled():
-            hit()
+            if (self.spec.goal >= 0).all():  # the evaluation's learners (not Figure 4b's walkers)
+                hit()
             return stop() if stop is not None else False
 
         return original_train(self, nstep, 128, polled)

@@ -53,7 +53,7 @@ def test_ctrl_c_stops_at_a_safe_point_and_resumes_to_the_same_result(tmp_path, m
     original = evaluate.SMDPLearners.train
 
     def train(self, nstep, per_launch=256, stop=None):
-        calls["n"] += 1
+        calls["n"] += int((self.spec.goal >= 0).all())  # the evaluation's learners (not Figure 4b's walkers)
         if calls["n"] == 4:  # Ctrl-C in the middle of a training block (between two launches)
             os.kill(os.getpid(), signal.SIGINT)
         return original(self, nstep, 64, stop)

@@ -87,7 +87,8 @@ def reproduce_reference(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("point,n,sig", [("eval", 6, "KILL"), ("train", 3, "INT"), ("options", 2, "KILL")])
+@pytest.mark.parametrize("point,n,sig", [("eval", 6, "KILL"), ("train", 3, "INT"), ("options", 2, "KILL"),
+                                         ("options", 2, "INT")])
 def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tmp_path, point, n, sig):
     out = tmp_path / "rep"
     first = _driver(point, n, sig, ["reproduce", *REPRO, "--no-rrd", "--out", str(out)], tmp_path)

@@ -181,3 +181,39 @@ def test_no_rrd_loses_no_number(tmp_path):
     for m in ("q", "sr", "sr-ae"):
         mean = np.mean([float(c["return"]) for c in curves if c["method"] == m and c["eval"] == "3"])
         assert per_eval[("800", m)] == pytest.approx(mean, abs=1e-5)
+
+
+def _curve_args(path):
+    x = np.arange(12)
+    return x, {"a": np.sin(x), "b": np.cos(x)}, path, "step", "return", "a figure"
+
+
+def test_figures_drawn_in_painter_processes_are_the_bytes_drawn_here(tmp_path):
+    here = runio.Painter(0)
+    here.draw("curve", *_curve_args(tmp_path / "here.png"))
+    here.close()
+    away = runio.Painter(2)
+    away.draw("curve", *_curve_args(tmp_path / "away.png"))
+    away.draw("curve", *_curve_args(tmp_path / "away2.png"))
+    away.close()
+    assert (tmp_path / "here.png").read_bytes() == (tmp_path / "away.png").read_bytes() \
+        == (tmp_path / "away2.png").read_bytes()
+
+
+def test_a_failed_figure_is_raised_by_close_not_lost(tmp_path):
+    p = runio.Painter(1)
+    p.draw("curve", *_curve_args(tmp_path / "no such folder" / "x.png"))
+    with pytest.raises(FileNotFoundError):
+        p.close()
+    quiet = runio.Painter(1)  # a job that is stopping anyway keeps its own error
+    quiet.draw("curve", *_curve_args(tmp_path / "no such folder" / "x.png"))
+    quiet.close(errors=False)
+
+
+def test_a_job_drawing_in_painter_processes_writes_the_same_files(tmp_path, monkeypatch):
+    """What a GPU run does (its figures in processes of their own), here on the CPU."""
+    assert cli.main([*EV, "--out", str(tmp_path / "here")]) == 0
+    monkeypatch.setattr(runio.Painter, "workers_for", staticmethod(lambda device, figures: 2))
+    assert cli.main([*EV, "--out", str(tmp_path / "away")]) == 0
+    for f in ("curves.csv", "curves.png", "visitation.png"):
+        assert (tmp_path / "here" / f).read_bytes() == (tmp_path / "away" / f).read_bytes(), f

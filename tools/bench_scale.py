@@ -50,8 +50,7 @@ def _warm(a, tmp: Path) -> list[str]:
 
 
 def _job_seconds(folder: Path) -> dict:
-    s = json.loads((folder / "summary.json").read_text())["seconds"]
-    return {"training": s["training"], "discovery": s["discovery"]}
+    return json.loads((folder / "summary.json").read_text())["seconds"]  # discovery, visitation, training
 
 
 def bench_workers(a, tmp: Path) -> dict:

@@ -320,12 +320,17 @@ class Evaluator:
         return i
 
     def state_dict(self) -> dict:
-        d = self.learners.state_dict()
-        d["curves"] = self.curves
-        d["returns"] = self.returns
-        d["evals_done"] = np.array(self.evals_done)
-        d["shard"] = np.array(self.shard)
-        return d
+        """Everything a resumed run needs, as arrays the caller owns."""
+        return {**self.learners.state_dict(), **self._own_state()}
+
+    def snapshot(self):
+        """The same as ``state_dict``, for a checkpoint written while training goes on: (the
+        learners' ``Snapshot``, the evaluator's own arrays, copied)."""
+        return self.learners.snapshot(), self._own_state()
+
+    def _own_state(self) -> dict:
+        return {"curves": self.curves.copy(), "returns": self.returns.copy(), "evals_done": np.array(self.evals_done),
+                "shard": np.array(self.shard)}
 
     def load_state_dict(self, d: dict):
         if d["curves"].shape != self.curves.shape or tuple(d["shard"]) != self.shard:

@@ -106,25 +106,6 @@ def curve_panels(panels: dict, path, xlabel: str = "training steps", ylabel: str
     return Path(path)
 
 
-def read_curves(path) -> dict:
-    """curves.csv -> {method: (steps (n,), returns (seeds, n))}."""
-    import csv
-
-    rows = list(csv.DictReader(Path(path).open()))
-    out = {}
-    for m in dict.fromkeys(r["method"] for r in rows):
-        sel = [r for r in rows if r["method"] == m]
-        seeds = sorted({int(r["seed"]) for r in sel})
-        evals = sorted({int(r["eval"]) for r in sel})
-        y = np.full((len(seeds), len(evals)), np.nan)
-        steps = np.zeros(len(evals), dtype=np.int64)
-        for r in sel:
-            y[seeds.index(int(r["seed"])), evals.index(int(r["eval"]))] = float(r["return"])
-            steps[evals.index(int(r["eval"]))] = int(r["step"])
-        out[m] = (steps, y)
-    return out
-
-
 def visitation(world, visits: np.ndarray, subgoals, titles, path):
     """Figure 4b: state visitation (log scale) of exploration under each options : actions ratio,
     with the sub-goals as stars."""

@@ -308,6 +308,74 @@ def in_background(fn, *args, **kwargs):
     return _writer.submit(fn, *args, **kwargs)
 
 
+class Painter:
+    """Figures drawn off the critical path: in ``workers`` processes of their own (started at once,
+    so that their imports of matplotlib overlap the job's work; they ignore SIGINT, which the job
+    handles), or here, one after another, with ``workers`` 0. ``draw(name, *args)`` queues the
+    figure ``warp_sro.figures.<name>(*args)`` (its arguments must pickle: arrays, a GridWorld; the
+    job's own process need not import matplotlib); ``close()`` waits for every figure and re-raises
+    the first that failed.
+
+    The processes are forked, as PyTorch's DataLoader forks its workers from a process that uses
+    CUDA: they draw with NumPy and matplotlib only, never touching the GPU. Spawned processes would
+    re-run the caller's script (a script without ``if __name__ == "__main__":`` would run twice)."""
+
+    def __init__(self, workers: int = 0):
+        self._pool, self._pending = None, []
+        if workers > 0:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                             initializer=_painter_start)
+            self._pending = [self._pool.submit(_painter_start) for _ in range(workers)]
+
+    @staticmethod
+    def workers_for(device: str, figures: int) -> int:
+        """Processes for a job's ``figures`` on ``device``: on a GPU, where the host's cores are
+        otherwise idle and the figures would be a large share of a short job, one per figure (as
+        many as the cores allow); on the CPU none (the kernels use the cores; a process's start
+        would cost about what it saves), and none in a process where Ray runs (a sweep's trial: its
+        threads make a fork unsafe, and the trials beside it keep the GPU busy)."""
+        ray = sys.modules.get("ray")
+        if not str(device).startswith("cuda") or (ray is not None and ray.is_initialized()):
+            return 0
+        return max(0, min(figures, (os.cpu_count() or 1) - 1))
+
+    def draw(self, name: str, *args, **kwargs):
+        if self._pool is None:
+            _paint(name, *args, **kwargs)
+        else:
+            self._pending.append(self._pool.submit(_paint, name, *args, **kwargs))
+
+    def close(self, errors: bool = True):
+        """Wait for the figures; ``errors`` False (a job that is failing or stopping anyway) drops
+        a figure's failure instead of raising it over the job's own."""
+        try:
+            for f in self._pending:
+                if errors:
+                    f.result()
+                else:
+                    f.exception()
+        finally:
+            self._pending = []
+            if self._pool is not None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = None
+
+
+def _paint(name: str, *args, **kwargs):
+    from warp_sro import figures
+
+    getattr(figures, name)(*args, **kwargs)
+
+
+def _painter_start():
+    """A painter process's start: SIGINT is the job's (its stop request), matplotlib imported."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import warp_sro.figures  # noqa: F401
+
+
 def write_json(path: str | Path, obj) -> Path:
     text = json.dumps(to_jsonable(obj), indent=2) + "\n"
     return _atomic(Path(path), lambda tmp: tmp.write_text(text))
@@ -324,6 +392,26 @@ def save_npz(path: str | Path, compressed: bool = True, **arrays) -> Path:
 
 def save_npy(path: str | Path, array) -> Path:
     return _atomic(Path(path), lambda tmp: np.save(tmp, array))
+
+
+def read_curves(path) -> dict:
+    """curves.csv -> {method: (steps (n,), returns (seeds, n))}."""
+    import csv
+
+    with Path(path).open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    out = {}
+    for m in dict.fromkeys(r["method"] for r in rows):
+        sel = [r for r in rows if r["method"] == m]
+        seeds = sorted({int(r["seed"]) for r in sel})
+        evals = sorted({int(r["eval"]) for r in sel})
+        y = np.full((len(seeds), len(evals)), np.nan)
+        steps = np.zeros(len(evals), dtype=np.int64)
+        for r in sel:
+            y[seeds.index(int(r["seed"])), evals.index(int(r["eval"]))] = float(r["return"])
+            steps[evals.index(int(r["eval"]))] = int(r["step"])
+        out[m] = (steps, y)
+    return out
 
 
 def load_npz(path: str | Path, what: str, fix: str) -> dict:

@@ -102,6 +102,20 @@ def choosable(next_state: np.ndarray, policy: np.ndarray, beta: np.ndarray, opti
     return ok.astype(np.int32)
 
 
+@dataclasses.dataclass
+class Snapshot:
+    """The learners' state at one point, in host buffers (``SMDPLearners.snapshot``)."""
+
+    event: object  # the copy's CUDA event (None on the CPU: the copy is done)
+    host: dict
+
+    def arrays(self) -> dict:
+        """The arrays, once the copy is complete (waits for it on a GPU)."""
+        if self.event is not None:
+            wp.synchronize_event(self.event)
+        return self.host
+
+
 STATE_FIELDS = ("q", "state", "option", "opt_start", "opt_return", "opt_discount", "opt_steps", "episode_steps",
                 "last_option", "rng", "visits", "decisions", "option_picks")
 
@@ -175,6 +189,7 @@ class SMDPLearners:
         self.steps_done = 0  # host mirror of ``step``
         self._returns = wp.zeros(L, dtype=float, device=dev)
         self._steps = wp.zeros(L, dtype=wp.int32, device=dev)
+        self._host = None  # the snapshots' host buffers, made by the first
         self._bind()
 
     def _bind(self):
@@ -224,9 +239,24 @@ class SMDPLearners:
 
     # -- checkpoints: every array of the learners' state, and the step counter
     def state_dict(self) -> dict:
-        d = {name: a.numpy().copy() for name, a in self.arrays.items()}
-        d["step"] = self.step.numpy().copy()
-        return d
+        """A copy of the state that the caller owns (see ``snapshot`` for the checkpoints' copy)."""
+        return {name: np.array(a) for name, a in self.snapshot().arrays().items()}
+
+    def snapshot(self) -> "Snapshot":
+        """Copy the state now (a consistent point: the current stream's work so far) into host
+        buffers that these learners keep, so that later checkpoints neither allocate nor touch new
+        memory (a fresh 554 MB copy of grid-3's Q tables costs seconds; into the kept buffers, tens
+        of milliseconds). On a GPU the buffers are page-locked and the copy is queued on the current
+        stream, which only that copy delays. The buffers are reused: a snapshot's arrays are valid
+        until the next ``snapshot``."""
+        state = {**self.arrays, "step": self.step}
+        if self._host is None:
+            self._host = {name: wp.empty(a.shape, dtype=a.dtype, device="cpu", pinned=self.device.is_cuda)
+                          for name, a in state.items()}
+        for name, a in state.items():
+            wp.copy(self._host[name], a)
+        return Snapshot(wp.record_event() if self.device.is_cuda else None,
+                        {name: h.numpy() for name, h in self._host.items()})
 
     def load_state_dict(self, d: dict):
         for name, a in self.arrays.items():

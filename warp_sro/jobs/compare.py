@@ -47,6 +47,8 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from warp_sro import runio
+
 OUT = "runs/compare"
 # Not grouped by default: seed tells replicates apart; checkpoint_every changes no result; a
 # reproduce run's grids list says nothing about one grid's results.
@@ -618,14 +620,12 @@ def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
 def _pooled_curves(units: list[Unit]) -> dict:
     """{method: [(steps, per-seed values (seeds, n))]} of the units' curves.csv, the seeds of runs
     with the same evaluation steps stacked."""
-    from warp_sro import figures
-
     out = {}
     for u in units:
         path = u.folder / "curves.csv"
         if not path.is_file():
             continue
-        for m, (x, y) in figures.read_curves(path).items():
+        for m, (x, y) in runio.read_curves(path).items():
             lines = out.setdefault(m, [])
             same = next((i for i, (x0, _) in enumerate(lines) if np.array_equal(x0, x)), None)
             if same is None:
@@ -756,14 +756,13 @@ def plot(path) -> tuple[list[Path], list[str]]:
 
 
 def _plot_evaluate(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
-    from warp_sro import figures
     from warp_sro.evaluate import EvaluateConfig
     from warp_sro.jobs import evaluate as ev_job
 
     c = _config(EvaluateConfig, rec, p)
     _need(p, "curves.csv")
     world = _world(c.env, p)
-    data = figures.read_curves(p / "curves.csv")
+    data = runio.read_curves(p / "curves.csv")
     missing = [m for m in c.methods if m not in data]
     if missing:
         raise CompareError(f"{p}/curves.csv has no rows of {', '.join(missing)} (config.json's methods)")
@@ -790,9 +789,6 @@ def _plot_evaluate(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
 
 
 def _plot_reproduce(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
-    from warp_sro import figures
-    from warp_sro.evaluate import METHODS
-
     files, notes, done = [], [], []
     for g in (rec.get("config") or {}).get("grids") or []:
         gdir = p / str(g)
@@ -803,9 +799,9 @@ def _plot_reproduce(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
         files, notes, done = files + f, notes + n, done + [str(g)]
     if not done:
         raise CompareError(f"{p}: no grid folder with curves.csv, nothing to redraw from")
-    # As warp_sro.jobs.reproduce.execute draws it.
-    figures.curve_panels({g: {METHODS[m].label: xy for m, xy in figures.read_curves(p / g / "curves.csv").items()}
-                          for g in done}, p / "figure4c.png")
+    from warp_sro.jobs import reproduce as rp_job
+
+    rp_job.draw_figure4c(runio.Painter(), p, done)
     return files + [p / "figure4c.png"], notes
 
 

@@ -108,22 +108,28 @@ def discover_sets(p: Prepared, progress=None, with_sr: bool = False) -> dict:
 class Run:
     """One evaluate run in a folder: discovery (cached), the evaluator, checkpoints, outputs."""
 
-    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, label: str = "evaluate"):
+    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, label: str = "evaluate",
+                 painter: runio.Painter | None = None):
+        """painter: where the figures are drawn (None: the run's own, closed when it ends)."""
         self.p, self.folder, self.opts, self.label = p, folder, opts, label
         self.out = folder.out
         self.seconds = {}
+        self.painter = painter
+        self.own_painter = painter is None
+        self.visited = None  # Figure 4b's exploration (visits, metrics, ratios), once computed
 
     # -- checkpoint
     def _fingerprint(self) -> str:
         return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
 
     def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False):
-        """Copy the learners' state now (a consistent point) and write it in the background (off
-        the training's critical path; atomically, so a kill mid-write keeps the previous one)."""
-        d = ev.state_dict()
-        d["config"] = np.array(self._fingerprint())
-        d["recording_id"] = np.array(recording_id)
-        self.wait_writes()
+        """Copy the learners' state now (a consistent point) into the host buffers the learners keep
+        (``SMDPLearners.snapshot``: no allocation, page-locked on a GPU) and write it in the
+        background (off the training's critical path; atomically, so a kill mid-write keeps the
+        previous one)."""
+        self.wait_writes()  # the previous write still reads the buffers this copy fills
+        snap, own = ev.snapshot()
+        d = {**snap.arrays(), **own, "config": np.array(self._fingerprint()), "recording_id": np.array(recording_id)}
         self._write = runio.in_background(runio.save_npz, self.out / CHECKPOINT, compressed=False, **d)
         if wait:
             self.wait_writes()
@@ -155,25 +161,54 @@ class Run:
         return str(d["recording_id"])
 
     # -- the run
+    def resume_command(self, flags: str = "") -> str:
+        """How to continue this run: its own job's --resume (a reproduce grid's is reproduce's, on
+        the reproduce folder)."""
+        out = self.folder.out if self.folder.job == "evaluate" else self.out.parent
+        return f"warp-sro {self.folder.job} --resume {flags + ' ' if flags else ''}--out {out}"
+
     def discovery(self) -> dict:
         path = self.out / DISCOVERY
         if path.exists():  # found earlier, or by discover_many (which keeps its time in self.seconds)
-            return runio.load_npz(path, "the option discovery", f"delete it and resume to rediscover the options")
+            return runio.load_npz(path, "the option discovery", "delete it and resume to rediscover the options")
         say(self.opts, f"{self.p.cfg.env}: option discovery for {self.p.cfg.seeds} seeds")
         try:
             d = discover_sets(self.p, progress_flag(self.opts))
         except runio.Interrupted as err:
-            raise runio.Interrupted(f"{err.message} during option discovery: nothing to keep yet; --resume --out "
-                                    f"{self.folder.out} starts it again") from None
+            raise runio.Interrupted(f"{err.message} during option discovery: nothing to keep yet; "
+                                    f"{self.resume_command()} starts it again") from None
         runio.save_npz(path, **d)
         return d
 
     def execute(self) -> dict:
-        if self.opts.workers > 1:
-            return self.execute_sharded()
-        self.begin()
-        finished = self.ev.run(self.on_eval, stop=runio.stop_requested)
-        return self.end(finished)
+        try:
+            if self.opts.workers > 1:
+                summary = self.execute_sharded()
+            else:
+                self.begin()
+                summary = self.end(self.ev.run(self.on_eval, stop=runio.stop_requested))
+        except BaseException:
+            self.close_painter(errors=False)
+            raise
+        self.close_painter()
+        return summary
+
+    def close_painter(self, errors: bool = True):
+        """Wait for this run's figures, if the painter is its own (see Painter.close)."""
+        if self.own_painter and self.painter is not None:
+            self.painter.close(errors)
+
+    def start_figures(self, found: dict):
+        """Figure 4b (the exploration visits: option discovery's result, so before the training)
+        and its figure, drawn while the training runs."""
+        if self.painter is None:
+            self.painter = runio.Painter(runio.Painter.workers_for(self.p.device, FIGURES))
+        if self.visited is None:
+            t = time.perf_counter()
+            self.visited = visitation(self.p, found)
+            self.seconds["visitation"] = time.perf_counter() - t
+            visits, _, e_vis = self.visited
+            draw_visitation(self.painter, self.out, self.p.world, visits, found["subgoals"][0], e_vis)
 
     def begin(self):
         """Discovery (or its cache), the evaluator, the checkpoint, the log and the progress bar."""
@@ -182,6 +217,7 @@ class Run:
         self.found = self.discovery()
         self.seconds["discovery"] = time.perf_counter() - t
         self.ev = ev = Evaluator(self.p.world, c, _sets_from_arrays(self.found), self.p.device)
+        self.start_figures(self.found)
         self.recording_id = str(uuid.uuid4())
         resumed = (self.out / CHECKPOINT).exists()
         if resumed:
@@ -215,8 +251,7 @@ class Run:
             self.log.close()
             raise runio.Interrupted(
                 f"stopped after evaluation {ev.evals_done}/{c.evals} at training step {ev.learners.steps_done:,}; "
-                f"the checkpoint is saved; continue with: warp-sro {self.folder.job} --resume --out "
-                f"{self.folder.out if self.folder.job == 'evaluate' else self.out.parent}")
+                f"the checkpoint is saved; continue with: {self.resume_command()}")
         self.seconds["training"] = ev.train_seconds
         trained = ev.learners.steps_done - self.steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
@@ -235,10 +270,11 @@ class Run:
         merged in learner order, the returns give the bytes of a one-process run."""
         import ray
 
-        c, world, n = self.p.cfg, self.p.world, self.opts.workers
+        c, n = self.p.cfg, self.opts.workers
         t = time.perf_counter()
         found = self.discovery()
         self.seconds.setdefault("discovery", time.perf_counter() - t)
+        self.start_figures(found)
         total = len(c.methods) * c.seeds * c.pairs
         parts = shards(total, n, learner_cost(c))
         stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
@@ -274,8 +310,7 @@ class Run:
         done = min(r["evals_done"] for r in results)
         if any(not r["finished"] for r in results):
             raise runio.Interrupted(f"stopped with every shard checkpointed (evaluation {done}/{c.evals} or later); "
-                                    f"continue with: warp-sro {self.folder.job} --resume --workers {len(parts)} --out "
-                                    f"{self.folder.out if self.folder.job == 'evaluate' else self.out.parent}")
+                                    f"continue with: {self.resume_command(f'--workers {len(parts)}')}")
         merged = merge_returns([r["returns"] for r in results], c)
         dec = np.concatenate([r["decisions"] for r in results])
         picks = np.concatenate([r["picks"] for r in results])
@@ -333,13 +368,11 @@ class Run:
 
     def finish(self, outcome: Outcome, found: dict, log: rec.RunLog, rate: float) -> dict:
         c, world = self.p.cfg, self.p.world
-        t = time.perf_counter()
-        visits, vis, e_vis = visitation(self.p, found)
-        self.seconds["visitation"] = time.perf_counter() - t
-        subgoals = found["subgoals"][0]
+        self.start_figures(found)
+        visits, vis, e_vis = self.visited
         summary = summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device)
         runio.write_json(self.out / "summary.json", summary)
-        draw(self.out, world, c, outcome.curves, boundaries(c), visits, subgoals, e_vis)
+        draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
         np.save(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
@@ -388,13 +421,17 @@ def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str
     if path.exists():
         ev.load_state_dict(runio.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
 
+    def checkpoint():
+        snap, own = ev.snapshot()
+        runio.save_npz(path, compressed=False, **snap.arrays(), **own)
+
     def on_eval(i):
         if cfg.checkpoint_every and (i + 1) % cfg.checkpoint_every == 0 and i + 1 < cfg.evals:
-            runio.save_npz(path, compressed=False, **ev.state_dict())
+            checkpoint()
 
     finished = ev.run(on_eval, stop=stop.exists)
     if not finished:
-        runio.save_npz(path, compressed=False, **ev.state_dict())
+        checkpoint()
     dec, picks = ev.decision_counts()
     return {"returns": ev.returns, "decisions": dec, "picks": picks, "finished": finished,
             "evals_done": ev.evals_done, "seconds": ev.train_seconds}
@@ -467,18 +504,30 @@ def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: dict, vis: dic
     }
 
 
-def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
-    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+FIGURES = 2  # an evaluate run's figures: visitation.png and curves.png
 
-    figures.visitation(world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
-                       out / "visitation.png")
+
+def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis,
+         painter: runio.Painter | None = None):
+    """Both figures of an evaluate run (here, or queued on ``painter``)."""
+    painter = painter or runio.Painter()
+    draw_visitation(painter, out, world, visits, subgoals, e_vis)
+    draw_curves(painter, out, c, curves, bounds)
+
+
+def draw_visitation(painter: runio.Painter, out: Path, world, visits, subgoals, e_vis):
+    painter.draw("visitation", world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
+                 out / "visitation.png")
+
+
+def draw_curves(painter: runio.Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
     labels = [METHODS[m].label for m in c.methods]
     mean = curves.mean(axis=1)
     se = curves.std(axis=1, ddof=1) / np.sqrt(c.seeds) if c.seeds > 1 else np.zeros_like(mean)
-    figures.curve(bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
-                  "training steps", "return (greedy, mean over pairs)",
-                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
-                  bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
+    painter.draw("curve", bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
+                 "training steps", "return (greedy, mean over pairs)",
+                 f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
+                 bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
@@ -522,9 +571,7 @@ class Evaluation:
         if self.out is not None:
             opts = RunOptions(out=str(self.out), force=force, rrd=self.record, quiet=self.progress is False)
             self.summary = jobs.launch("evaluate", self.cfg, opts)
-            from warp_sro import figures
-
-            self.curves = figures.read_curves(self.out / "curves.csv")
+            self.curves = runio.read_curves(self.out / "curves.csv")
             return self.summary
         p = prepare(self.cfg)
         found = discover_sets(p, self.progress)

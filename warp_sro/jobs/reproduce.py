@@ -74,7 +74,7 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, grids, next(iter(grids.values())).device)
 
 
-def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack) -> ev_job.Run | dict:
+def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter: runio.Painter) -> ev_job.Run | dict:
     """One grid's evaluate run folder inside the reproduce folder: its finished summary (kept on
     --resume), or an open Run."""
     from warp_sro.config import differences
@@ -94,7 +94,7 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack) -> ev_jo
             raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
                              f"start again with --force")
         folder.set_status("running")
-    return ev_job.Run(gp, folder, opts, label="reproduce")
+    return ev_job.Run(gp, folder, opts, label="reproduce", painter=painter)
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
@@ -102,6 +102,25 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     they overlap (on the CPU they take turns); with --workers N each grid's learners are split
     over N Ray workers instead (every grid's option discovery at once, then the grids' training one
     after another)."""
+    out = folder.out
+    # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
+    painter = runio.Painter(runio.Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1))
+    try:
+        results, total = _train(p, folder, opts, painter)
+    except BaseException:
+        painter.close(errors=False)
+        raise
+    v = verdicts(results)
+    runio.write_text(out / "report.md", report(results, v, total))
+    runio.write_json(out / "verdicts.json", v)
+    draw_figure4c(painter, out, list(results))
+    painter.close()
+    say(opts, f"wrote {out / 'report.md'}")
+    return {"grids": results, "verdicts": v, "seconds": total}
+
+
+def _train(p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runio.Painter) -> tuple[dict, float]:
+    """Every grid's discovery, training and evaluation: (the grids' summaries, seconds)."""
     import contextlib
 
     from warp_sro.evaluate import run_together
@@ -112,7 +131,7 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     with contextlib.ExitStack() as stack:
         runs = {}
         for g, gp in p.grids.items():
-            r = open_grid(gp, out / g, opts, stack)
+            r = open_grid(gp, out / g, opts, stack, painter)
             if isinstance(r, dict):
                 results[g] = r
             else:
@@ -143,17 +162,13 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     for g in p.grids:
         if g in runs:
             ev_job.print_summary(results[g], p.grids[g].cfg, out / g, opts)
-    results = {g: results[g] for g in p.grids}
-    total = time.perf_counter() - t0
-    v = verdicts(results)
-    runio.write_text(out / "report.md", report(results, v, total))
-    runio.write_json(out / "verdicts.json", v)
-    from warp_sro import figures
+    return {g: results[g] for g in p.grids}, time.perf_counter() - t0
 
-    figures.curve_panels({g: {METHODS[m].label: xy for m, xy in figures.read_curves(out / g / "curves.csv").items()}
-                          for g in results}, out / "figure4c.png")
-    say(opts, f"wrote {out / 'report.md'}")
-    return {"grids": results, "verdicts": v, "seconds": total}
+
+def draw_figure4c(painter: runio.Painter, out: Path, grids: list[str]):
+    """figure4c.png: a panel per grid, from the grids' curves.csv."""
+    painter.draw("curve_panels", {g: {METHODS[m].label: xy for m, xy in runio.read_curves(out / g / "curves.csv").items()}
+                                  for g in grids}, out / "figure4c.png")
 
 
 def report(results: dict, v: dict, total_seconds: float) -> str:
