@@ -313,8 +313,8 @@ class Painter:
     so that their imports of matplotlib overlap the job's work; they ignore SIGINT, which the job
     handles), or here, one after another, with ``workers`` 0. ``draw(name, *args)`` queues the
     figure ``warp_sro.figures.<name>(*args)`` (its arguments must pickle: arrays, a GridWorld; the
-    job's own process need not import matplotlib); ``close()`` waits for every figure and re-raises
-    the first that failed.
+    job's own process need not import matplotlib); ``close()``, or leaving a ``with Painter(n) as
+    painter:`` block, waits for every figure and re-raises the first that failed.
 
     The processes are forked, as PyTorch's DataLoader forks its workers from a process that uses
     CUDA: they draw with NumPy and matplotlib only, never touching the GPU. Spawned processes would
@@ -347,6 +347,12 @@ class Painter:
             _paint(name, *args, **kwargs)
         else:
             self._pending.append(self._pool.submit(_paint, name, *args, **kwargs))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close(errors=exc_type is None)  # a failing or stopping job keeps its own error
 
     def close(self, errors: bool = True):
         """Wait for the figures; ``errors`` False (a job that is failing or stopping anyway) drops

@@ -108,15 +108,14 @@ def discover_sets(p: Prepared, progress=None, with_sr: bool = False) -> dict:
 class Run:
     """One evaluate run in a folder: discovery (cached), the evaluator, checkpoints, outputs."""
 
-    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, label: str = "evaluate",
-                 painter: runio.Painter | None = None):
-        """painter: where the figures are drawn (None: the run's own, closed when it ends)."""
+    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runio.Painter,
+                 label: str = "evaluate"):
+        """painter: where the figures are drawn (the caller waits for them)."""
         self.p, self.folder, self.opts, self.label = p, folder, opts, label
         self.out = folder.out
         self.seconds = {}
         self.painter = painter
-        self.own_painter = painter is None
-        self.visited = None  # Figure 4b's exploration (visits, metrics, ratios), once computed
+        self.visited = None  # Figure 4b's exploration (visits, metrics, ratios), from start_figures
 
     # -- checkpoint
     def _fingerprint(self) -> str:
@@ -181,34 +180,19 @@ class Run:
         return d
 
     def execute(self) -> dict:
-        try:
-            if self.opts.workers > 1:
-                summary = self.execute_sharded()
-            else:
-                self.begin()
-                summary = self.end(self.ev.run(self.on_eval, stop=runio.stop_requested))
-        except BaseException:
-            self.close_painter(errors=False)
-            raise
-        self.close_painter()
-        return summary
-
-    def close_painter(self, errors: bool = True):
-        """Wait for this run's figures, if the painter is its own (see Painter.close)."""
-        if self.own_painter and self.painter is not None:
-            self.painter.close(errors)
+        if self.opts.workers > 1:
+            return self.execute_sharded()
+        self.begin()
+        return self.end(self.ev.run(self.on_eval, stop=runio.stop_requested))
 
     def start_figures(self, found: dict):
         """Figure 4b (the exploration visits: option discovery's result, so before the training)
         and its figure, drawn while the training runs."""
-        if self.painter is None:
-            self.painter = runio.Painter(runio.Painter.workers_for(self.p.device, FIGURES))
-        if self.visited is None:
-            t = time.perf_counter()
-            self.visited = visitation(self.p, found)
-            self.seconds["visitation"] = time.perf_counter() - t
-            visits, _, e_vis = self.visited
-            draw_visitation(self.painter, self.out, self.p.world, visits, found["subgoals"][0], e_vis)
+        t = time.perf_counter()
+        self.visited = visitation(self.p, found)
+        self.seconds["visitation"] = time.perf_counter() - t
+        visits, _, e_vis = self.visited
+        draw_visitation(self.painter, self.out, self.p.world, visits, found["subgoals"][0], e_vis)
 
     def begin(self):
         """Discovery (or its cache), the evaluator, the checkpoint, the log and the progress bar."""
@@ -368,7 +352,6 @@ class Run:
 
     def finish(self, outcome: Outcome, found: dict, log: rec.RunLog, rate: float) -> dict:
         c, world = self.p.cfg, self.p.world
-        self.start_figures(found)
         visits, vis, e_vis = self.visited
         summary = summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device)
         runio.write_json(self.out / "summary.json", summary)
@@ -507,10 +490,9 @@ def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: dict, vis: dic
 FIGURES = 2  # an evaluate run's figures: visitation.png and curves.png
 
 
-def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis,
-         painter: runio.Painter | None = None):
-    """Both figures of an evaluate run (here, or queued on ``painter``)."""
-    painter = painter or runio.Painter()
+def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
+    """Both figures of an evaluate run, here (``warp-sro plot``)."""
+    painter = runio.Painter()
     draw_visitation(painter, out, world, visits, subgoals, e_vis)
     draw_curves(painter, out, c, curves, bounds)
 
@@ -531,7 +513,8 @@ def draw_curves(painter: runio.Painter, out: Path, c: EvaluateConfig, curves: np
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
-    summary = Run(p, folder, opts).execute()
+    with runio.Painter(runio.Painter.workers_for(p.device, FIGURES)) as painter:
+        summary = Run(p, folder, opts, painter).execute()
     print_summary(summary, p.cfg, folder.out, opts)
     return summary
 

@@ -94,7 +94,7 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter:
             raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
                              f"start again with --force")
         folder.set_status("running")
-    return ev_job.Run(gp, folder, opts, label="reproduce", painter=painter)
+    return ev_job.Run(gp, folder, opts, painter, label="reproduce")
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
@@ -104,17 +104,12 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     after another)."""
     out = folder.out
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
-    painter = runio.Painter(runio.Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1))
-    try:
+    with runio.Painter(runio.Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
         results, total = _train(p, folder, opts, painter)
-    except BaseException:
-        painter.close(errors=False)
-        raise
-    v = verdicts(results)
-    runio.write_text(out / "report.md", report(results, v, total))
-    runio.write_json(out / "verdicts.json", v)
-    draw_figure4c(painter, out, list(results))
-    painter.close()
+        v = verdicts(results)
+        runio.write_text(out / "report.md", report(results, v, total))
+        runio.write_json(out / "verdicts.json", v)
+        draw_figure4c(painter, out, list(results))
     say(opts, f"wrote {out / 'report.md'}")
     return {"grids": results, "verdicts": v, "seconds": total}
 
