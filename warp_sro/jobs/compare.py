@@ -801,7 +801,8 @@ def _plot_reproduce(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
         raise CompareError(f"{p}: no grid folder with curves.csv, nothing to redraw from")
     from warp_sro.jobs import reproduce as rp_job
 
-    rp_job.draw_figure4c(runio.Painter(), p, done)
+    with runio.Painter() as painter:
+        rp_job.draw_figure4c(painter, p, done)
     return files + [p / "figure4c.png"], notes
 
 

@@ -492,9 +492,9 @@ FIGURES = 2  # an evaluate run's figures: visitation.png and curves.png
 
 def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
     """Both figures of an evaluate run, here (``warp-sro plot``)."""
-    painter = runio.Painter()
-    draw_visitation(painter, out, world, visits, subgoals, e_vis)
-    draw_curves(painter, out, c, curves, bounds)
+    with runio.Painter() as painter:
+        draw_visitation(painter, out, world, visits, subgoals, e_vis)
+        draw_curves(painter, out, c, curves, bounds)
 
 
 def draw_visitation(painter: runio.Painter, out: Path, world, visits, subgoals, e_vis):
