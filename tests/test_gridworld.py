@@ -54,6 +54,16 @@ def test_map_files_and_generated(tmp_path):
         gridworld.load("open-0")
 
 
+@pytest.mark.parametrize("name", ["grid-2", "grid-4", "open-5x7"])
+def test_distances_match_one_bfs_per_source(name):
+    w = gridworld.load(name)
+    d = w.distances()
+    np.testing.assert_array_equal(d, ref.distances(w.next_state))
+    assert (d == d.T).all() and (np.diag(d) == 0).all() and d.min() >= 0  # moves are reversible, maps connected
+    if name.startswith("open"):  # no walls inside: the shortest path is the Manhattan distance
+        np.testing.assert_array_equal(d, np.abs(w.cells[:, None, :] - w.cells[None, :, :]).sum(-1))
+
+
 def test_step_kernel(device, rng):
     w = gridworld.load("grid-2")
     table = w.device_table(device)

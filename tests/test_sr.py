@@ -129,3 +129,25 @@ def test_replay_layout_matches_reference(device):
                                         world.nstate)
     np.testing.assert_allclose(learner.sr.numpy(), want, rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(learner.state.numpy(), s_end)
+
+
+def test_memory_check_asks_the_gpu_only_about_a_large_sr(monkeypatch):
+    """The free-memory query of a GPU waits for the device: a small SR skips it, a large one is
+    still refused with the GPU's free memory in the message (a stand-in GPU with 1 GiB free)."""
+    from warp_sro.config import ConfigError
+
+    class StandInGPU:
+        is_cuda = True
+
+        def __str__(self):
+            return "cuda:9"
+
+    asked = []
+    monkeypatch.setattr(sr._device, "get", lambda device: StandInGPU())
+    monkeypatch.setattr(sr, "available_memory",
+                        lambda device: asked.append(str(device)) or (2**30 if str(device) == "cuda:9" else 24 * 2**30))
+    sr.check_memory(gridworld.load("grid-4"), 5, "cuda:9")  # 5 x 599^2 float32 = 7 MB
+    assert asked == ["cpu"]
+    with pytest.raises(ConfigError, match=r"10,000 states.*1\.0 GiB are free on cuda:9"):
+        sr.check_memory(gridworld.load("open-100"), 5, "cuda:9")  # 5 x 10,000^2 float32 = 1.9 GiB
+    assert asked == ["cpu", "cpu", "cuda:9"]

@@ -78,19 +78,27 @@ class GridWorld:
         return P
 
     def distances(self) -> np.ndarray:
-        """All-pairs shortest-path lengths (nstate, nstate) in moves, by BFS from each state."""
+        """All-pairs shortest-path lengths (nstate, nstate) in moves (-1 where unreachable).
+
+        One breadth-first search from every state at once: the frontier holds the (source, state)
+        pairs first reached at distance d, as flat indices source * nstate + state, and
+        d(src, s') = d + 1 for each successor s' = next_state[s, a] not yet reached. Each pair
+        enters the frontier once, so the whole matrix costs O(5 nstate^2) NumPy work.
+        """
         n = self.nstate
-        dist = np.full((n, n), -1, dtype=np.int32)
-        for src in range(n):
-            dist[src, src] = 0
-            queue = deque([src])
-            while queue:
-                s = queue.popleft()
-                for s2 in self.next_state[s]:
-                    if dist[src, s2] < 0:
-                        dist[src, s2] = dist[src, s] + 1
-                        queue.append(s2)
-        return dist
+        dist = np.full(n * n, -1, dtype=np.int32)
+        frontier = np.arange(n, dtype=np.int64) * (n + 1)  # the pairs (src, src), at distance 0
+        dist[frontier] = 0
+        succ = self.next_state.astype(np.int64)
+        d = 0
+        while frontier.size:
+            src, s = np.divmod(frontier, n)
+            reach = (src[:, None] * n + succ[s]).ravel()
+            reach = reach[dist[reach] < 0]
+            d += 1
+            dist[reach] = d
+            frontier = np.unique(reach)
+        return dist.reshape(n, n)
 
     def bottom_left(self) -> int:
         """The free cell with the largest row, then the smallest column (the paper's start)."""

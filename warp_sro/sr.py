@@ -63,6 +63,12 @@ def available_memory(device) -> int:
     return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
 
 
+# Below this SR size the GPU's free memory is not queried: the query waits for the device (0.15 s a
+# call on an H100 while other grids' kernels run, 8 calls in `reproduce`), and an SR this small that
+# still does not fit fails at Warp's allocation, which names the bytes it wanted.
+DEVICE_QUERY_ABOVE = 256 * 2**20
+
+
 def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
     """Refuse, before allocating, a map whose SR does not fit: the learnt SR needs nworld x
     nstate^2 float32 on the device, and the exact SR (the error reference) nstate^2 float64 twice
@@ -73,15 +79,20 @@ def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
     need_dev = nworld * n * n * 4
     need_host = 2 * n * n * 8
     dev = _device.get(device)
-    have_dev = available_memory(dev)
     have_host = available_memory("cpu")
-    fits = (min(int(np.sqrt(have_dev / (4 * nworld))), int(np.sqrt(have_host / 16))) if dev.is_cuda
-            else int(np.sqrt(have_host / (4 * nworld + 16))))
+    if not dev.is_cuda:  # one memory holds both
+        have_dev, fits = have_host, int(np.sqrt(have_host / (4 * nworld + 16)))
+    elif need_dev < DEVICE_QUERY_ABOVE:
+        have_dev, fits = None, int(np.sqrt(have_host / 16))
+    else:
+        have_dev = available_memory(dev)
+        fits = min(int(np.sqrt(have_dev / (4 * nworld))), int(np.sqrt(have_host / 16)))
     if n > fits:
+        free = f"{have_dev / 2**30:.1f} GiB are free on {dev}" if have_dev is not None else \
+            f"{have_host / 2**30:.1f} GiB are free on the host"
         raise ConfigError(field, world.name, f"{n:,} states: the SR needs {need_dev / 2**30:.1f} GiB on {dev} "
                           f"({nworld} x {n}^2 float32) and the exact SR {need_host / 2**30:.1f} GiB on the host, but "
-                          f"{have_dev / 2**30:.1f} GiB are free on {dev}; the largest map that fits has about "
-                          f"{fits:,} free cells (fewer seeds also help)")
+                          f"{free}; the largest map that fits has about {fits:,} free cells (fewer seeds also help)")
 
 
 def exact_sr(world: GridWorld, gamma: float) -> np.ndarray:

@@ -1,5 +1,7 @@
 """NumPy references for the tabular kernels; random draws replay Warp's RNG (rng.py)."""
 
+from collections import deque
+
 import numpy as np
 
 from .rng import Stream, rand_init
@@ -142,3 +144,19 @@ def sr_replay_learner(next_state, state, rng_state, nworld_steps, block, gamma, 
                     sr[w, s0] += alpha * (eye[s0] + np.float32(gamma) * sr[w, s1] - sr[w, s0])  # Eq. 1
         done += m
     return sr, s.reshape(nworld, nwalker)
+
+
+def distances(next_state):
+    """All-pairs shortest paths by one queue-based BFS per source (the textbook loop)."""
+    n = len(next_state)
+    dist = np.full((n, n), -1, dtype=np.int32)
+    for src in range(n):
+        dist[src, src] = 0
+        queue = deque([src])
+        while queue:
+            s = queue.popleft()
+            for s2 in next_state[s]:
+                if dist[src, s2] < 0:
+                    dist[src, s2] = dist[src, s] + 1
+                    queue.append(s2)
+    return dist
