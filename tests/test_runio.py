@@ -217,3 +217,35 @@ def test_a_job_drawing_in_painter_processes_writes_the_same_files(tmp_path, monk
     assert cli.main([*EV, "--out", str(tmp_path / "away")]) == 0
     for f in ("curves.csv", "curves.png", "visitation.png"):
         assert (tmp_path / "here" / f).read_bytes() == (tmp_path / "away" / f).read_bytes(), f
+
+
+def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monkeypatch):
+    """At a checkpoint the metrics file's fsync runs on the background writer, queued ahead of the
+    checkpoint (so a checkpoint on disk implies its rows are), not on the training's thread; and a
+    run folder is marked complete only after everything queued on the writer has run."""
+    import threading
+    import time
+
+    from warp_sro import recording
+
+    events = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (events.append(("fsync", threading.current_thread().name)),
+                                                 real_fsync(fd)))
+    out = tmp_path / "run"
+    with runio.RunFolder(out, "evaluate") as folder:
+        folder.set_status("running")
+        log = recording.RunLog(out / "metrics.csv")
+        log.time(1, "train_step")
+        log.scalar("x", 1.0)
+        runio.in_background(time.sleep, 0.3)  # the writer is busy: the fsync must queue behind it
+        log.flush(background=True)
+        runio.in_background(lambda: (events.append(("checkpoint", threading.current_thread().name)),
+                                     (out / "late.txt").write_text("written")))
+        log.close()  # the file may close before the writer reaches the fsync (it syncs its own fd)
+        assert events == []  # nothing synced yet on this thread
+    assert [e for e, _ in events] == ["fsync", "checkpoint"]
+    assert all(t.startswith("warp_sro_writer") for _, t in events)
+    assert (out / "late.txt").read_text() == "written"  # complete waited for the queued write
+    assert json.loads((out / "status.json").read_text())["state"] == "complete"
+    assert (out / "metrics.csv").read_text().splitlines()[-1] == "train_step,1,x,1.0"

@@ -112,6 +112,13 @@ class Recording:
             raise OSError(28, f"no space left on the device: the recording {self.path} is incomplete")
 
 
+def _fsync_and_close(fd: int):
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 class RunLog:
     """Where a run's scalars and images go: every scalar to ``metrics.csv`` (phase, step, name,
     value: a tidy table pandas reads) and, when a recording is open, to run.rrd as well, so that
@@ -156,10 +163,18 @@ class RunLog:
         if self.recording is not None:
             self.recording.scalar(name, value)
 
-    def flush(self):
+    def flush(self, background: bool = False):
+        """Make what was logged durable (at a checkpoint). ``background``: the fsync runs on the
+        background writer (``runio.in_background``, in order), so a checkpoint queued after it is
+        written only once the rows before it are on disk, and the training does not wait for it."""
         if self._file is not None:
             self._file.flush()
-            os.fsync(self._file.fileno())
+            if background:
+                from warp_sro.runio import in_background
+
+                in_background(_fsync_and_close, os.dup(self._file.fileno()))  # its own fd: the file may close first
+            else:
+                os.fsync(self._file.fileno())
         if self.recording is not None:
             self.recording.flush()
 

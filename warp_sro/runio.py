@@ -144,6 +144,7 @@ class RunFolder:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
+            wait_background()  # nothing queued on the writer is outstanding in a complete run
             self.set_status("complete")
         elif issubclass(exc_type, (Interrupted, KeyboardInterrupt)):
             self.set_status("interrupted", reason=str(exc) or exc_type.__name__)
@@ -306,6 +307,13 @@ def in_background(fn, *args, **kwargs):
 
         _writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warp_sro_writer")
     return _writer.submit(fn, *args, **kwargs)
+
+
+def wait_background():
+    """Wait until every write queued so far on the background writer has run (each write's own
+    Future reports its failure)."""
+    if _writer is not None:
+        _writer.submit(lambda: None).result()
 
 
 class Painter:

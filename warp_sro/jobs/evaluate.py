@@ -221,7 +221,7 @@ class Run:
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
         if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
-            log.flush()
+            log.flush(background=True)  # ahead of the checkpoint on the writer: its rows are on disk first
             self.save_checkpoint(ev, self.recording_id)
             self.write_curves(ev.curves, ev.evals_done)
 
@@ -242,7 +242,9 @@ class Run:
         self.write_curves(ev.curves, ev.evals_done)
         summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), self.found, self.log, rate)
         self.wait_writes()
-        (self.out / CHECKPOINT).unlink(missing_ok=True)
+        # the finished run's checkpoint goes on the writer too (deleting 0.5 GB takes a while); the
+        # run folder is marked complete only after the writer is done (RunFolder.__exit__)
+        runio.in_background((self.out / CHECKPOINT).unlink, missing_ok=True)
         return summary
 
     # -- many workers
