@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# On the GPU machine, after the parts of tools/gpu_bundle.sh are copied to /tmp/bwhl (bench) or
+# /tmp/swhl (full): unpack the site once, then, as the variables ask (writes under $OUT):
+#   BENCH=1   tools/bench_scale.py together and tools/bench.py --protocol full --protocol-only
+#             (the job beside the bench, kernels cached), then one profiled `reproduce`
+#   WARM=1    (full) a 64-world `fetch` in the background, at nice 19, to compile mujoco_warp's
+#             kernels (about 190 s) while the benchmarks run
+#   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
+#             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
+#   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
+set -uo pipefail
+T0=$(date +%s)
+say() { echo "[$(( $(date +%s) - T0 ))s] $*"; }
+kind=$([ -d /tmp/swhl ] && echo s || echo b)
+site=/tmp/${kind}site
+if [ ! -f "$site/.ok" ]; then
+  mkdir -p "$site" && cat $(ls /tmp/${kind}whl/${kind}part.* | sort) | xz -dc | tar -x -C "$site" && touch "$site/.ok"
+  say "unpacked into $site"
+fi
+ln -sfn "$PWD/kernels" warp_sro/kernels  # the package maps warp_sro.kernels to kernels/
+export PYTHONPATH=$site:$PWD WARP_CACHE_PATH=/tmp/warpcache
+python3 -c "import warp, tyro; warp.init()" 2>&1 | tail -2
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+mkdir -p "$OUT/bench"
+if [ "${WARM:-0}" = 1 ]; then
+  nice -n 19 python3 -m warp_sro.cli fetch --worlds 64 --sf-steps 20 --sf.updates 10 --ppo-steps 6400 \
+    --device cuda --no-rrd --quiet --force --out /tmp/fwarm > "$OUT/fwarm.log" 2>&1 &
+  wpid=$!
+fi
+if [ "${BENCH:-0}" = 1 ]; then
+  say "bench_scale together"
+  python3 tools/bench_scale.py together --protocol full --device cuda --out "$OUT/bench" > "$OUT/bench/together.txt" 2>&1
+  say "bench.py --protocol full"
+  python3 tools/bench.py --devices cuda --protocol full --protocol-only --out "$OUT/bench" > "$OUT/bench/bench.txt" 2>&1
+  say "profiled reproduce"
+  python3 -m cProfile -o "$OUT/bench/reproduce.prof" -m warp_sro.cli reproduce --device cuda --no-rrd --quiet --force \
+    --out /tmp/rp > "$OUT/bench/reproduce.log" 2>&1
+  python3 -c "import pstats; pstats.Stats('$OUT/bench/reproduce.prof').sort_stats('tottime').print_stats(22)" \
+    > "$OUT/bench/profile.txt" 2>&1
+fi
+if [ -n "${wpid:-}" ]; then wait "$wpid"; say "fetch warm-up rc=$?"; fi
+if [ -n "${SEEDS:-}" ]; then
+  gpu=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | grep -o 'H[0-9]00' | tr 'H' 'h')
+  name="fetch_${gpu}_s$(echo "$SEEDS" | tr ',' '_')"
+  sed -e "s/^seed = .*/seed = [$SEEDS]/" -e "s/^name = .*/name = \"$name\"/" warp_sro/studies/fetch_seeds.toml > "/tmp/$name.toml"
+  say "sweep $name"
+  timeout "${LIMIT:-540}" python3 -m warp_sro.cli sweep "/tmp/$name.toml" --out "/tmp/sweeps/$name" --device cuda \
+    --no-rrd --quiet > "$OUT/$name.log" 2>&1
+  say "sweep rc=$?"
+  tar czf "$OUT/sweeps.tgz" --exclude="*.pt" --exclude="*.rrd" --exclude="*.npz" -C /tmp/sweeps .
+fi
+for f in "$OUT"/bench/together.txt "$OUT"/bench/bench.txt; do [ -f "$f" ] && { echo "== $f"; tail -12 "$f"; }; done
+say "end"
