@@ -239,7 +239,7 @@ def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monk
         log.time(1, "train_step")
         log.scalar("x", 1.0)
         runio.in_background(time.sleep, 0.3)  # the writer is busy: the fsync must queue behind it
-        log.flush(background=True)
+        log.flush()
         runio.in_background(lambda: (events.append(("checkpoint", threading.current_thread().name)),
                                      (out / "late.txt").write_text("written")))
         log.close()  # the file may close before the writer reaches the fsync (it syncs its own fd)
@@ -249,3 +249,18 @@ def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monk
     assert (out / "late.txt").read_text() == "written"  # complete waited for the queued write
     assert json.loads((out / "status.json").read_text())["state"] == "complete"
     assert (out / "metrics.csv").read_text().splitlines()[-1] == "train_step,1,x,1.0"
+
+
+def test_a_failed_metrics_fsync_fails_the_checkpoint_not_silently(tmp_path, capsys, monkeypatch):
+    """The fsync queued on the writer is not fire-and-forget: if it fails, the checkpoint after it
+    is not written and the run fails, naming the error."""
+    def fsync(fd):
+        raise OSError(5, "Input/output error (injected)")
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    out = tmp_path / "run"
+    assert cli.main([*EV, "--checkpoint-every", "1", "--out", str(out)]) != 0
+    assert "Input/output error (injected)" in capsys.readouterr().err
+    assert not (out / "checkpoint.npz").exists()
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "failed" and "injected" in status["reason"]

@@ -163,20 +163,20 @@ class RunLog:
         if self.recording is not None:
             self.recording.scalar(name, value)
 
-    def flush(self, background: bool = False):
-        """Make what was logged durable (at a checkpoint). ``background``: the fsync runs on the
-        background writer (``runio.in_background``, in order), so a checkpoint queued after it is
-        written only once the rows before it are on disk, and the training does not wait for it."""
+    def flush(self):
+        """Write what was logged to the files now (at a checkpoint), and queue the fsync that makes
+        metrics.csv durable on the background writer (``runio.in_background``, in order, so the
+        training does not wait for it). Returns its Future (None without a file): a checkpoint
+        written after ``result()`` has its rows on disk before it."""
+        synced = None
         if self._file is not None:
-            self._file.flush()
-            if background:
-                from warp_sro.runio import in_background
+            from warp_sro.runio import in_background
 
-                in_background(_fsync_and_close, os.dup(self._file.fileno()))  # its own fd: the file may close first
-            else:
-                os.fsync(self._file.fileno())
+            self._file.flush()
+            synced = in_background(_fsync_and_close, os.dup(self._file.fileno()))  # its own fd: the file may close first
         if self.recording is not None:
             self.recording.flush()
+        return synced
 
     def __getattr__(self, name):
         # image, heatmap, points2d, points3d, lines3d: recording only (no-ops without one)

@@ -121,15 +121,22 @@ class Run:
     def _fingerprint(self) -> str:
         return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
 
-    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False):
+    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None):
         """Copy the learners' state now (a consistent point) into the host buffers the learners keep
         (``SMDPLearners.snapshot``: no allocation, page-locked on a GPU) and write it in the
         background (off the training's critical path; atomically, so a kill mid-write keeps the
-        previous one)."""
+        previous one). ``after``: the Future of the metrics' fsync (``RunLog.flush``), queued before
+        this write; the checkpoint is written only if it succeeded."""
         self.wait_writes()  # the previous write still reads the buffers this copy fills
         snap, own = ev.snapshot()
         d = {**snap.arrays(), **own, "config": np.array(self._fingerprint()), "recording_id": np.array(recording_id)}
-        self._write = runio.in_background(runio.save_npz, self.out / CHECKPOINT, compressed=False, **d)
+
+        def write():
+            if after is not None:
+                after.result()  # done (the writer runs in order); a failed fsync fails this write
+            runio.save_npz(self.out / CHECKPOINT, compressed=False, **d)
+
+        self._write = runio.in_background(write)
         if wait:
             self.wait_writes()
 
@@ -221,8 +228,7 @@ class Run:
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
         if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
-            log.flush(background=True)  # ahead of the checkpoint on the writer: its rows are on disk first
-            self.save_checkpoint(ev, self.recording_id)
+            self.save_checkpoint(ev, self.recording_id, after=log.flush())
             self.write_curves(ev.curves, ev.evals_done)
 
     def end(self, finished: bool) -> dict:
@@ -242,9 +248,7 @@ class Run:
         self.write_curves(ev.curves, ev.evals_done)
         summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), self.found, self.log, rate)
         self.wait_writes()
-        # the finished run's checkpoint goes on the writer too (deleting 0.5 GB takes a while); the
-        # run folder is marked complete only after the writer is done (RunFolder.__exit__)
-        runio.in_background((self.out / CHECKPOINT).unlink, missing_ok=True)
+        (self.out / CHECKPOINT).unlink(missing_ok=True)
         return summary
 
     # -- many workers
