@@ -235,12 +235,33 @@ def test_incremental_and_fetch_studies():
 
     f = study.fetch_study([{"name": f"seed={s}", "overrides": {"seed": s}, "config": {"seed": s, "k": 4},
                             "summary": fetch_summary(rng, good=s != 2)} for s in range(4)])
-    assert [x["own_cluster_psi"] for x in f["seeds"]] == [4, 4, 3, 4] and f["bimodal"]
+    assert [x["own_cluster_psi"] for x in f["seeds"]] == [4, 4, 3, 4] and f["split"] and not f["bimodal"]
     assert f["bad"] == ["seed=2"] and f["seeds"][2]["reward_peaks_own"] == 3
     rows = {r["number"]: r for r in f["good_vs_bad"]}
     gap = rows["min distance between cluster centres (m)"]
     assert gap["bad"] < gap["good"] and gap["separates"]
-    assert f["bad_seed_options"] == [{"seed": "seed=2", "not_in_own_cluster": [1], "reward_peak_misplaced": [1]}]
+    # seed 2's option 1 (the smallest cluster, rank 4) ends in cluster 0, the largest
+    assert f["bad_seed_options"] == [{"seed": "seed=2", "not_in_own_cluster": [1], "reward_peak_misplaced": [1],
+                                      "failing": [{"option": 1, "ends_in": 0, "own_size_rank": 4,
+                                                   "ends_in_size_rank": 1}]}]
+    assert f["failing_touch_largest"] == {"failing": 1, "touch_largest": 1, "chance_all": 0.5}
+    # one bad seed of 4: any number puts it outside the 3 good ones' range with probability 2/4
+    assert f["chance_of_separation"] == 0.5
+    assert rows["confusion diagonal fraction (psi)"]["criterion"] and not gap["criterion"]
+    assert f["separating_numbers"]["tested"] == sum(not r["criterion"] for r in f["good_vs_bad"])
+    assert f["separating_numbers"]["expected_by_chance"] == 0.5 * f["separating_numbers"]["tested"]
+
+
+def test_two_modes_need_a_lower_bin_between_them_and_chance_separation_is_two_in_c_n_b():
+    assert not study.bimodal_counts([0, 0, 0, 0, 4, 3])  # 4 seeds at 4 of 5, 3 at 5 of 5: adjacent, one mode
+    assert study.bimodal_counts([0, 0, 3, 0, 0, 3]) and study.bimodal_counts([2, 0, 1, 0, 0, 1])
+    assert not study.bimodal_counts([0, 3, 3, 0]) and not study.bimodal_counts([0, 0, 0, 0, 0, 7])
+    assert study.chance_of_separation(3, 4) == 2 / 35 and study.chance_of_separation(1, 1) == 1.0
+    # brute force over the labellings of 7 distinct values: 2 of the 35 put the 4 bad on one side
+    import itertools
+    hits = sum(max(b) < min(set(range(7)) - set(b)) or min(b) > max(set(range(7)) - set(b))
+               for b in itertools.combinations(range(7), 4))
+    assert hits == 2
 
 
 # ---------------------------------------------------------------- the command
@@ -275,7 +296,7 @@ def test_the_command_end_to_end_on_fake_sweeps(tmp_path, capsys):
     assert tie_cap["job"] == "reproduce" and len(tie_cap["study"]["variants"]) == 4
     assert [x["claims"]["a"]["verdict"] for x in tie_cap["study"]["variants"]] == ["holds", "holds", "fails", "fails"]
     assert any("broken left out (failed: RuntimeError: out of memory)" in n for n in tie_cap["notes"])
-    assert v["sweeps"][2]["study"]["bimodal"] is True
+    assert v["sweeps"][2]["study"]["split"] is True
     md = (out / "report.md").read_text()
     for text in ("## tie_cap (reproduce: 4 of 5 trials complete)", "### Across variants", "![(a)](tie_cap_claim_a.png)",
                  "123.4 s", "whole sweep: 100.0 s", "cuda:0", "## incremental (incremental: 4 of 4",

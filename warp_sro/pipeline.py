@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import warp as wp
@@ -60,13 +61,25 @@ def discover(
     option_config = option_config or OptionConfig()
     dev = _device.get(device)
     check_k(k, world.nstate)
-    exact = exact_sr(world, sr_config.gamma)
+    # Host work that needs only the map runs in threads while the SR is learnt on the device (LAPACK
+    # releases the GIL): the exact SR (I - gamma P)^-1, for the SR's error, and the Laplacian's
+    # eigenvectors, for Eigen-options. The same calls in the same process, so the same bits.
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="warp_sro_host") as host:
+        exact = host.submit(exact_sr, world, sr_config.gamma)
+        eig = host.submit(eigen.eigen_potentials, world, k) if eigen_options else None
+        return _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, dev, exact, eig, recording,
+                         sr_state, progress)
+
+
+def _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, dev, exact, eig, recording, sr_state,
+              progress) -> Discovery:
+    """discover's stages; ``exact`` and ``eig``: Futures of the exact SR and the eigen-potentials."""
     seconds = {}
 
     def log_sr(step, sr):
         psi = sr.numpy()
         recording.time(step, "sr_step")
-        recording.scalar(rec.SR_ERROR, float(sr_error(psi[0], exact)))
+        recording.scalar(rec.SR_ERROR, float(sr_error(psi[0], exact.result())))
         recording.heatmap(rec.SR_HEATMAP, world.to_grid(psi[0, sr_state]))
 
     t = time.perf_counter()
@@ -75,7 +88,7 @@ def discover(
                     on_log=log_sr if recording is not None else None, progress=progress)
     seconds["sr"] = time.perf_counter() - t
     sr = sr_d.numpy().copy()  # an output (sr.npy, the error): the SR's one trip to the host
-    err = sr_error(sr, exact)
+    err = sr_error(sr, exact.result())
 
     t = time.perf_counter()
     subgoals = find_subgoals(sr_d, k, kmeans_config, seed)  # k-means and the sub-goals on the SR's device
@@ -84,9 +97,8 @@ def discover(
     # The potentials (nworld, k [+ k], nstate) on the device: psi_g gathered from the SR, then the
     # eigenvectors (computed on the host from the map) beside them.
     psi_g = subgoal_potential(sr_d, subgoals.states)
-    if eigen_options:
-        eig = np.ascontiguousarray(np.broadcast_to(eigen.eigen_potentials(world, k), (nworld, k, world.nstate)),
-                                   dtype=np.float32)
+    if eig is not None:
+        eig = np.ascontiguousarray(np.broadcast_to(eig.result(), (nworld, k, world.nstate)), dtype=np.float32)
         potential = wp.empty((nworld, k + eig.shape[1], world.nstate), dtype=float, device=dev)
         wp.copy(potential[:, :k], psi_g)
         wp.copy(potential[:, k:], wp.array(eig, dtype=float, device=dev))
@@ -109,7 +121,7 @@ def discover(
                          log_every=max(nsteps // 50, 1) if recording is not None else 0)
     seconds["options"] = time.perf_counter() - t
     sr_opts = _slice(opts, 0, k)
-    eig_opts = _slice(opts, k, potential.shape[1]) if eigen_options else None
+    eig_opts = _slice(opts, k, potential.shape[1]) if eig is not None else None
     return Discovery(sr, err, subgoals, sr_opts, eig_opts, seconds)
 
 

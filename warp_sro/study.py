@@ -322,6 +322,12 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
     if conf is not None:
         conf = np.asarray(conf)
         f["options_not_in_own_cluster"] = [o for o in range(len(conf)) if int(np.argmax(conf[o])) != o]
+        sizes = summary.get("cluster_sizes")
+        if sizes and len(sizes) == len(conf):
+            rank = {c: r + 1 for r, c in enumerate(np.argsort(-np.asarray(sizes), kind="stable"))}  # 1: the largest
+            f["failing_options"] = [{"option": o, "ends_in": int(np.argmax(conf[o])), "own_size_rank": rank[o],
+                                     "ends_in_size_rank": rank[int(np.argmax(conf[o]))]}
+                                    for o in f["options_not_in_own_cluster"]]
     f["reward_peak_misplaced"] = [{"option": o.get("option"), "peak_nearest": o.get("reward_peak_nearest_centre")}
                                   for o in options if o.get("reward_peak_nearest_centre") != o.get("option")]
     numbers = {}
@@ -362,10 +368,32 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
     return f
 
 
+# numbers computed from the criterion itself (roll-outs ending in their own psi cluster): they separate
+# good from bad seeds by construction, so they carry no evidence of what makes a seed bad
+CRITERION_NUMBERS = ("min fraction of roll-outs ending in own cluster (psi)",
+                     "mean fraction of roll-outs ending in own cluster (psi)", "confusion diagonal fraction (psi)")
+
+
+def bimodal_counts(histogram: list[int]) -> bool:
+    """Two modes: the histogram of a count over 0..k has two local maxima with a strictly lower bin
+    between them (4 seeds at 4 of 5 and 3 at 5 of 5 is one mode; 3 at 2 of 5 and 3 at 5 of 5 is two)."""
+    peaks = [i for i, n in enumerate(histogram) if n > 0
+             and (i == 0 or n >= histogram[i - 1]) and (i == len(histogram) - 1 or n >= histogram[i + 1])]
+    return any(min(histogram[a:b + 1]) < min(histogram[a], histogram[b]) for a in peaks for b in peaks if b > a)
+
+
+def chance_of_separation(n_good: int, n_bad: int) -> float:
+    """The probability that a number unrelated to the split puts every bad seed on one side of every good
+    seed: 2 of the C(n_good + n_bad, n_bad) equally likely labellings of distinct values do."""
+    return min(1.0, 2.0 / math.comb(n_good + n_bad, n_bad))
+
+
 def fetch_study(trials: list[dict]) -> dict:
     """trials: [{"name", "overrides", "config", "summary"}] (one per seed). Per seed: fetch_seed;
-    the distribution of the headline over seeds; bimodal (some seeds k of k, others fewer): the
-    good and the bad seeds and, per number, its mean over each group and the difference."""
+    the distribution of the headline over seeds and whether it has two modes (bimodal_counts); when
+    the seeds split (some k of k, others fewer): the good and the bad seeds and, per number, its
+    mean over each group, the difference, whether it separates them, and how often chance alone
+    separates them (chance_of_separation; the criterion's own numbers marked)."""
     labels = variant_labels([t.get("overrides") or {} for t in trials], [t["name"] for t in trials])
     seeds = []
     for t, label in zip(trials, labels):
@@ -379,7 +407,8 @@ def fetch_study(trials: list[dict]) -> dict:
     bad = [s for s in seeds if s["own_cluster_psi"] is not None and s["own_cluster_psi"] < s["k"]]
     out = {"kind": "fetch", "k": k, "seeds": seeds,
            "distribution": {str(v): counts.count(v) for v in sorted(set(counts))},
-           "good": [s["label"] for s in good], "bad": [s["label"] for s in bad], "bimodal": bool(good and bad)}
+           "good": [s["label"] for s in good], "bad": [s["label"] for s in bad], "split": bool(good and bad),
+           "bimodal": bimodal_counts([counts.count(v) for v in range(k + 1)]) if counts else False}
     if good and bad:
         names = list(dict.fromkeys(n for s in seeds for n in s["numbers"]))
         extra = [("reward peaks nearest own centre", "reward_peaks_own"), ("options mostly nearest own centre (ee)",
@@ -401,11 +430,24 @@ def fetch_study(trials: list[dict]) -> dict:
             # separated: every bad seed on one side of every good seed
             row["separates"] = bool(max(row["bad_values"]) < min(row["good_values"])
                                     or min(row["bad_values"]) > max(row["good_values"]))
+            row["criterion"] = row["number"] in CRITERION_NUMBERS
         out["good_vs_bad"] = table
+        out["chance_of_separation"] = chance_of_separation(len(good), len(bad))
+        other = [r for r in table if not r["criterion"]]
+        out["separating_numbers"] = {"tested": len(other), "separate": sum(r["separates"] for r in other),
+                                     "expected_by_chance": len(other) * out["chance_of_separation"]}
         # the options that fail in the bad seeds, against those whose reward peak is misplaced
         out["bad_seed_options"] = [{"seed": s["label"], "not_in_own_cluster": s.get("options_not_in_own_cluster"),
-                                    "reward_peak_misplaced": [m["option"] for m in s["reward_peak_misplaced"]]}
+                                    "reward_peak_misplaced": [m["option"] for m in s["reward_peak_misplaced"]],
+                                    "failing": s.get("failing_options")}
                                    for s in bad]
+        # does a failing option belong to, or end in, the largest psi cluster? If the failing option and
+        # the cluster it ends in were drawn uniformly, each would do so with probability 2/k
+        failing = [x for s in bad for x in (s.get("failing_options") or [])]
+        if failing and k:
+            n = sum(x["own_size_rank"] == 1 or x["ends_in_size_rank"] == 1 for x in failing)
+            out["failing_touch_largest"] = {"failing": len(failing), "touch_largest": n,
+                                            "chance_all": (2 / k) ** len(failing) if n == len(failing) else None}
     if not counts:
         out["sentence"] = "No seed's summary has options_mostly_in_own_cluster_psi."
     elif good and not bad:
@@ -415,7 +457,9 @@ def fetch_study(trials: list[dict]) -> dict:
                            f"(per seed: {', '.join(str(c) for c in counts)} of {k}).")
     else:
         verb = "has" if len(bad) == 1 else "have"
-        out["sentence"] = (f"Bimodal over seeds: {len(good)} of {len(seeds)} have all {k} options ending mostly in "
-                           f"their own psi cluster ({', '.join(out['good'])}); {len(bad)} {verb} fewer "
+        modes = ("two modes" if out["bimodal"] else
+                 "one mode, not bimodal: " + ", ".join(f"{c} of {k} in {n}" for c, n in out["distribution"].items()))
+        out["sentence"] = (f"Split over seeds ({modes}): {len(good)} of {len(seeds)} have all {k} options ending mostly "
+                           f"in their own psi cluster ({', '.join(out['good'])}); {len(bad)} {verb} fewer "
                            "(" + ", ".join(f"{s['label']}: {s['own_cluster_psi']}" for s in bad) + ").")
     return out

@@ -527,22 +527,34 @@ def _fetch_md(sw: dict) -> list[str]:
                      f"{'—' if cd is None else f'{cd:.3f}'} | {'—' if sh is None else f'{sh:.3f}'} |")
     dist = ", ".join(f"{c} of {k}: {n} seed{'s' if n != 1 else ''}" for c, n in s["distribution"].items())
     lines += ["", f"Distribution of options mostly in their own psi cluster over seeds: {dist}.", ""]
-    if s.get("bimodal"):
+    if s.get("split"):
+        sep = s["separating_numbers"]
         lines += ["### Good seeds (all k options in their own cluster) against bad seeds", "",
                   f"Good: {', '.join(s['good'])}; bad: {', '.join(s['bad'])}. \"separates\": every bad seed lies on "
-                  "one side of every good seed.", "",
+                  f"one side of every good seed. A number unrelated to the split does so by chance with probability "
+                  f"{s['chance_of_separation']:.3f}: of the {sep['tested']} numbers that are not the criterion itself "
+                  f"(marked *criterion*), {sep['expected_by_chance']:.1f} would separate by chance; "
+                  f"{sep['separate']} do.", "",
                   "| number | good (mean) | bad (mean) | bad − good | separates | good values | bad values |",
                   "|---|---|---|---|---|---|---|"]
         for row in s["good_vs_bad"]:
-            lines.append(f"| {row['number']} | {row['good']:.4g} | {row['bad']:.4g} | {row['bad_minus_good']:+.4g} | "
+            lines.append(f"| {row['number']}{' (*criterion*)' if row['criterion'] else ''} | {row['good']:.4g} | {row['bad']:.4g} | {row['bad_minus_good']:+.4g} | "
                          f"{'yes' if row['separates'] else 'no'} | "
                          f"{', '.join(f'{v:.4g}' for v in row['good_values'])} | "
                          f"{', '.join(f'{v:.4g}' for v in row['bad_values'])} |")
         lines += ["", "In the bad seeds, the options not ending mostly in their own cluster, against those whose "
                       "reward peak is nearest another centre:", ""]
         for b in s["bad_seed_options"]:
+            ends = "".join(f"; option {x['option']} (cluster size rank {x['own_size_rank']} of {k}) ends mostly in "
+                           f"cluster {x['ends_in']} (size rank {x['ends_in_size_rank']})" for x in b.get("failing") or [])
             lines.append(f"- {b['seed']}: not in own cluster {b['not_in_own_cluster']}; reward peak misplaced "
-                         f"{b['reward_peak_misplaced'] or 'none'}")
+                         f"{b['reward_peak_misplaced'] or 'none'}{ends}")
+        t = s.get("failing_touch_largest")
+        if t:
+            chance = (f"; if the failing option and where it ends were uniform, all {t['failing']} would with "
+                      f"probability (2/{k})^{t['failing']} = {t['chance_all']:.3f}") if t["chance_all"] else ""
+            lines += ["", f"{t['touch_largest']} of the {t['failing']} failing options belong to, or end in, the "
+                          f"largest psi cluster{chance}."]
         lines.append("")
     for f in sw["figures"]:
         lines += [f"![{f}]({f})", ""]
