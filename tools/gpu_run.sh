@@ -3,8 +3,9 @@
 # /tmp/swhl (full): unpack the site once, then, as the variables ask (writes under $OUT):
 #   BENCH=1   tools/bench_scale.py together and tools/bench.py --protocol full --protocol-only
 #             (the job beside the bench, kernels cached), then one profiled `reproduce`
-#   WARM=1    (full) a 64-world `fetch` in the background, at nice 19, to compile mujoco_warp's
-#             kernels (about 190 s) while the benchmarks run
+#             ($OUT/bench.tgz: the tables, JSON and the profile)
+#   WARM=1    (full) a 64-world `fetch`, after the benchmarks, to compile mujoco_warp's kernels
+#             (about 190 s; beside the benchmarks it would share the cores with their timings)
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
@@ -21,13 +22,8 @@ ln -sfn "$PWD/kernels" warp_sro/kernels  # the package maps warp_sro.kernels to 
 export PYTHONPATH=$site:$PWD WARP_CACHE_PATH=/tmp/warpcache
 python3 -c "import warp, tyro; warp.init()" 2>&1 | tail -2
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-mkdir -p "$OUT/bench"
-if [ "${WARM:-0}" = 1 ]; then
-  nice -n 19 python3 -m warp_sro.cli fetch --worlds 64 --sf-steps 20 --sf.updates 10 --ppo-steps 6400 \
-    --device cuda --no-rrd --quiet --force --out /tmp/fwarm > "$OUT/fwarm.log" 2>&1 &
-  wpid=$!
-fi
 if [ "${BENCH:-0}" = 1 ]; then
+  mkdir -p "$OUT/bench"
   say "bench_scale together"
   python3 tools/bench_scale.py together --protocol full --device cuda --out "$OUT/bench" > "$OUT/bench/together.txt" 2>&1
   say "bench.py --protocol full"
@@ -35,10 +31,18 @@ if [ "${BENCH:-0}" = 1 ]; then
   say "profiled reproduce"
   python3 -m cProfile -o "$OUT/bench/reproduce.prof" -m warp_sro.cli reproduce --device cuda --no-rrd --quiet --force \
     --out /tmp/rp > "$OUT/bench/reproduce.log" 2>&1
-  python3 -c "import pstats; pstats.Stats('$OUT/bench/reproduce.prof').sort_stats('tottime').print_stats(22)" \
-    > "$OUT/bench/profile.txt" 2>&1
+  python3 -c "import pstats; p = pstats.Stats('$OUT/bench/reproduce.prof'); p.sort_stats('tottime').print_stats(22); \
+p.sort_stats('cumulative').print_stats(60); p.print_callers(r'zlib.crc32|tobytes|_linalg.py:[0-9]*.(inv|eigh)|context.py:[0-9]*.copy.')" > "$OUT/bench/profile.txt" 2>&1
+  for f in "$OUT"/bench/together.txt "$OUT"/bench/bench.txt; do echo "== $f"; tail -12 "$f"; done
+  tar czf "$OUT/bench.tgz" -C "$OUT" bench && rm -rf "$OUT/bench"  # one file back, not one per output
 fi
-if [ -n "${wpid:-}" ]; then wait "$wpid"; say "fetch warm-up rc=$?"; fi
+# after the benchmarks, so that its compile does not share the machine's cores with their timings
+if [ "${WARM:-0}" = 1 ]; then
+  say "fetch warm-up (mujoco_warp's compile)"
+  python3 -m warp_sro.cli fetch --worlds 64 --sf-steps 20 --sf.updates 10 --ppo-steps 6400 \
+    --device cuda --no-rrd --quiet --force --out /tmp/fwarm > "$OUT/fwarm.log" 2>&1
+  say "fetch warm-up rc=$?"
+fi
 if [ -n "${SEEDS:-}" ]; then
   gpu=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | grep -o 'H[0-9]00' | tr 'H' 'h')
   name="fetch_${gpu}_s$(echo "$SEEDS" | tr ',' '_')"
@@ -49,5 +53,4 @@ if [ -n "${SEEDS:-}" ]; then
   say "sweep rc=$?"
   tar czf "$OUT/sweeps.tgz" --exclude="*.pt" --exclude="*.rrd" --exclude="*.npz" -C /tmp/sweeps .
 fi
-for f in "$OUT"/bench/together.txt "$OUT"/bench/bench.txt; do [ -f "$f" ] && { echo "== $f"; tail -12 "$f"; }; done
 say "end"
