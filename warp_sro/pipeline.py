@@ -64,16 +64,10 @@ def discover(
     # Host work that needs only the map runs in threads while the SR is learnt on the device (LAPACK
     # releases the GIL): the exact SR (I - gamma P)^-1, for the SR's error, and the Laplacian's
     # eigenvectors, for Eigen-options. The same calls in the same process, so the same bits.
-    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="warp_sro_host") as host:
-        exact = host.submit(exact_sr, world, sr_config.gamma)
-        eig = host.submit(eigen.eigen_potentials, world, k) if eigen_options else None
-        return _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, dev, exact, eig, recording,
-                         sr_state, progress)
-
-
-def _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, dev, exact, eig, recording, sr_state,
-              progress) -> Discovery:
-    """discover's stages; ``exact`` and ``eig``: Futures of the exact SR and the eigen-potentials."""
+    host = ThreadPoolExecutor(max_workers=2, thread_name_prefix="warp_sro_host")
+    exact = host.submit(exact_sr, world, sr_config.gamma)
+    eigen_potential = host.submit(eigen.eigen_potentials, world, k) if eigen_options else None
+    host.shutdown(wait=False)  # the two run to their end; nothing else is queued
     seconds = {}
 
     def log_sr(step, sr):
@@ -97,8 +91,9 @@ def _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, d
     # The potentials (nworld, k [+ k], nstate) on the device: psi_g gathered from the SR, then the
     # eigenvectors (computed on the host from the map) beside them.
     psi_g = subgoal_potential(sr_d, subgoals.states)
-    if eig is not None:
-        eig = np.ascontiguousarray(np.broadcast_to(eig.result(), (nworld, k, world.nstate)), dtype=np.float32)
+    if eigen_options:
+        eig = np.ascontiguousarray(np.broadcast_to(eigen_potential.result(), (nworld, k, world.nstate)),
+                                   dtype=np.float32)
         potential = wp.empty((nworld, k + eig.shape[1], world.nstate), dtype=float, device=dev)
         wp.copy(potential[:, :k], psi_g)
         wp.copy(potential[:, k:], wp.array(eig, dtype=float, device=dev))
@@ -121,7 +116,7 @@ def _discover(world, k, sr_config, kmeans_config, option_config, nworld, seed, d
                          log_every=max(nsteps // 50, 1) if recording is not None else 0)
     seconds["options"] = time.perf_counter() - t
     sr_opts = _slice(opts, 0, k)
-    eig_opts = _slice(opts, k, potential.shape[1]) if eig is not None else None
+    eig_opts = _slice(opts, k, potential.shape[1]) if eigen_options else None
     return Discovery(sr, err, subgoals, sr_opts, eig_opts, seconds)
 
 

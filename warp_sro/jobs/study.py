@@ -538,7 +538,8 @@ def _fetch_md(sw: dict) -> list[str]:
                   "| number | good (mean) | bad (mean) | bad − good | separates | good values | bad values |",
                   "|---|---|---|---|---|---|---|"]
         for row in s["good_vs_bad"]:
-            lines.append(f"| {row['number']}{' (*criterion*)' if row['criterion'] else ''} | {row['good']:.4g} | {row['bad']:.4g} | {row['bad_minus_good']:+.4g} | "
+            mark = " (*criterion*)" if row["criterion"] else ""
+            lines.append(f"| {row['number']}{mark} | {row['good']:.4g} | {row['bad']:.4g} | {row['bad_minus_good']:+.4g} | "
                          f"{'yes' if row['separates'] else 'no'} | "
                          f"{', '.join(f'{v:.4g}' for v in row['good_values'])} | "
                          f"{', '.join(f'{v:.4g}' for v in row['bad_values'])} |")
