@@ -6,7 +6,7 @@ POINT names where the N-th event sends SIGNAL (INT, TERM or KILL) to the process
   sr        the N-th block of SR TD updates (option discovery)
   options   the N-th block of option Q-learning (option discovery)
   train     the N-th poll of the stop flag between two training launches of the evaluation
-  eval      right after the N-th greedy evaluation
+  eval      right after the N-th greedy evaluation is read
   save      the N-th atomic file write, after the temporary file is written, before the rename
   figure    the N-th figure (the end of the run)
 With SIGINT/SIGTERM the run stops at its next safe point; SIGKILL ends it at once. The tests
@@ -42,7 +42,7 @@ def wrap(owner, name, before=False):
     setattr(owner, name, wrapped)
 
 
-from warp_sro import cli, figures, options, runio, smdp, sr  # noqa: E402
+from warp_sro import cli, evaluate, figures, options, runio, smdp, sr  # noqa: E402
 
 if POINT == "sr":
     wrap(sr.SRLearner, "_body")
@@ -61,7 +61,7 @@ elif POINT == "train":
 
     smdp.SMDPLearners.train = train
 elif POINT == "eval":
-    wrap(smdp.SMDPLearners, "evaluate_result")
+    wrap(evaluate.Evaluator, "collect")
 elif POINT == "save":
     original_replace = os.replace
 

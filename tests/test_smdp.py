@@ -328,9 +328,9 @@ def test_evaluator_uses_eval_horizon(monkeypatch):
     seen = []
     original = smdp.SMDPLearners.evaluate_launch
 
-    def evaluate(self, horizon):
+    def evaluate(self, horizon, into=None):
         seen.append(horizon)
-        return original(self, horizon)
+        return original(self, horizon, into)
 
     monkeypatch.setattr(smdp.SMDPLearners, "evaluate_launch", evaluate)
     for horizon, want in [(7, 7), (None, 2 * int(w.distances().max()))]:
@@ -451,3 +451,74 @@ def test_random_rules_give_the_same_bytes_in_shards_and_after_a_resume():
     resumed.run()
     assert resumed.returns.tobytes() == whole.returns.tobytes()
     assert (whole.returns > 0).any()
+
+
+def _small_protocol(env="grid-2", steps=400, evals=6):
+    from warp_sro.evaluate import EvaluateConfig, OptionSet
+
+    w = gridworld.load(env)
+    rng = np.random.default_rng(7)
+    seeds, K = 2, 3
+    sets = {"sr": OptionSet(rng.integers(1, 5, (seeds, K, w.nstate)).astype(np.int32),
+                            (rng.random((seeds, K, w.nstate)) < 0.3).astype(np.int32),
+                            np.ones((seeds, K), np.float32))}
+    cfg = EvaluateConfig(env=env, methods=("q", "sr-nu"), pairs=5, seeds=seeds, steps=steps, evals=evals, e=2.0,
+                         k=K).resolved(w)
+    cfg.validate(w)
+    return w, cfg, sets
+
+
+def test_evaluations_queued_ahead_give_the_same_bytes_and_snapshots_in_stream_order(device):
+    # A window of queued evaluations changes when the host reads, never what is computed: the
+    # returns, and each kept snapshot is the state right after its evaluation, however far the
+    # training was queued beyond it (compared with a run stopped exactly there).
+    from warp_sro.evaluate import Evaluator
+
+    w, cfg, sets = _small_protocol()
+    one = Evaluator(w, cfg, sets, device, window=1)
+    one.run()
+    ahead = Evaluator(w, cfg, sets, device, window=5)
+    ahead.keep_snapshots(3)
+    assert ahead.window == 3  # a snapshot is read before the next one is taken
+    kept, depth = {}, []
+
+    def on_eval(i):
+        depth.append(ahead.queued)
+        snap = ahead.snapshots.pop(i, None)
+        if snap is not None:
+            kept[i] = {k: np.array(v) for k, v in snap.arrays().items()}
+
+    ahead.run(on_eval)
+    assert ahead.returns.tobytes() == one.returns.tobytes()
+    assert max(depth) == 2  # evaluations were queued behind the one being read
+    assert sorted(kept) == [2]  # after evaluation 3 of 6 (the last one is never a checkpoint)
+    upto = Evaluator(w, cfg, sets, device, window=1)
+    stop_after = {"n": 0}
+
+    def stop():
+        stop_after["n"] += 1
+        return stop_after["n"] >= 3  # polled once per evaluation read
+
+    assert upto.run(stop=stop) is False and upto.evals_done == 3
+    for name, a in upto.learners.state_dict().items():
+        assert kept[2][name].tobytes() == a.tobytes(), name
+
+
+def test_evaluators_joining_while_others_train_give_their_own_results(device):
+    from warp_sro.evaluate import Evaluator, Together
+
+    alone = {}
+    for env, steps in (("grid-2", 400), ("grid-1", 300)):
+        w, cfg, sets = _small_protocol(env, steps)
+        ev = Evaluator(w, cfg, sets, device)
+        ev.run()
+        alone[env] = ev.returns.tobytes()
+    together, done, evs = Together(), [], {}
+    for env, steps in (("grid-2", 400), ("grid-1", 300)):
+        w, cfg, sets = _small_protocol(env, steps)
+        evs[env] = Evaluator(w, cfg, sets, device, window=3)
+        together.add(evs[env], on_done=lambda env=env: done.append(env))
+        together.launch()  # grid-2 is queued before grid-1 joins
+    assert together.run() is True
+    assert sorted(done) == ["grid-1", "grid-2"]
+    assert all(evs[env].returns.tobytes() == alone[env] for env in alone)

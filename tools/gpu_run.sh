@@ -2,7 +2,7 @@
 # On the GPU machine, after the parts of tools/gpu_bundle.sh are copied to /tmp/bwhl (bench) or
 # /tmp/swhl (full): unpack the site once, then, as the variables ask (writes under $OUT):
 #   BENCH=1   tools/bench_scale.py together and tools/bench.py --protocol full --protocol-only
-#             (the job beside the bench, kernels cached), then one profiled `reproduce`
+#             (the job beside the bench, kernels cached), tools/timeline.py of `reproduce`, then one profiled `reproduce`
 #             ($OUT/bench.tgz: the tables, JSON and the profile)
 #   WARM=1    (full) a 64-world `fetch`, after the benchmarks, to compile mujoco_warp's kernels
 #             (about 190 s; beside the benchmarks it would share the cores with their timings)
@@ -26,6 +26,9 @@ if [ "${BENCH:-0}" = 1 ]; then
   mkdir -p "$OUT/bench"
   say "bench_scale together"
   python3 tools/bench_scale.py together --protocol full --device cuda --out "$OUT/bench" > "$OUT/bench/together.txt" 2>&1
+  say "timeline of reproduce"
+  python3 tools/timeline.py --out "$OUT/bench" -- reproduce --device cuda --no-rrd --quiet --force --out /tmp/rp_tl \
+    > "$OUT/bench/timeline.txt" 2>&1
   say "bench.py --protocol full"
   python3 tools/bench.py --devices cuda --protocol full --protocol-only --out "$OUT/bench" > "$OUT/bench/bench.txt" 2>&1
   say "profiled reproduce"
@@ -33,7 +36,7 @@ if [ "${BENCH:-0}" = 1 ]; then
     --out /tmp/rp > "$OUT/bench/reproduce.log" 2>&1
   python3 -c "import pstats; p = pstats.Stats('$OUT/bench/reproduce.prof'); p.sort_stats('tottime').print_stats(22); \
 p.sort_stats('cumulative').print_stats(60); p.print_callers(r'zlib.crc32|tobytes|_linalg.py:[0-9]*.(inv|eigh)|context.py:[0-9]*.copy.')" > "$OUT/bench/profile.txt" 2>&1
-  for f in "$OUT"/bench/together.txt "$OUT"/bench/bench.txt; do echo "== $f"; tail -12 "$f"; done
+  for f in "$OUT"/bench/timeline.txt "$OUT"/bench/together.txt "$OUT"/bench/bench.txt; do echo "== $f"; tail -${TAIL:-12} "$f"; done
   tar czf "$OUT/bench.tgz" -C "$OUT" bench && rm -rf "$OUT/bench"  # one file back, not one per output
 fi
 # after the benchmarks, so that its compile does not share the machine's cores with their timings

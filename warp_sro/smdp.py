@@ -228,11 +228,18 @@ class SMDPLearners:
         self.evaluate_launch(horizon)
         return self.evaluate_result()
 
-    def evaluate_launch(self, horizon: int):
-        """Launch the greedy evaluation without waiting for it (``evaluate_result`` reads it)."""
+    def evaluate_launch(self, horizon: int, into: wp.array | None = None):
+        """Launch the greedy evaluation without waiting for it (``evaluate_result`` reads it). With
+        ``into`` (a host float32 array (L,), page-locked for a GPU) the copy of the returns into it
+        is queued after it, and the copy's CUDA event is returned (None on the CPU, where the copy
+        is done on return)."""
         wp.launch(self.kernels.evaluate, dim=len(self.spec),
                   inputs=[self.table, self.tasks, self.sets, self.params, self.q, self.arrays["rng"], int(horizon)],
                   outputs=[self._returns, self._steps], device=self.device)
+        if into is None:
+            return None
+        wp.copy(into, self._returns)
+        return self.device.stream.record_event() if self.device.is_cuda else None
 
     def evaluate_result(self) -> tuple[np.ndarray, np.ndarray]:
         return self._returns.numpy().copy(), self._steps.numpy().copy()
@@ -255,7 +262,7 @@ class SMDPLearners:
                           for name, a in state.items()}
         for name, a in state.items():
             wp.copy(self._host[name], a)
-        return Snapshot(wp.record_event() if self.device.is_cuda else None,
+        return Snapshot(self.device.stream.record_event() if self.device.is_cuda else None,
                         {name: h.numpy() for name, h in self._host.items()})
 
     def load_state_dict(self, d: dict):

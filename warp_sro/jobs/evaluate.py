@@ -121,20 +121,26 @@ class Run:
     def _fingerprint(self) -> str:
         return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
 
-    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None):
-        """Copy the learners' state now (a consistent point) into the host buffers the learners keep
-        (``SMDPLearners.snapshot``: no allocation, page-locked on a GPU) and write it in the
-        background (off the training's critical path; atomically, so a kill mid-write keeps the
-        previous one). ``after``: the Future of the metrics' fsync (``RunLog.flush``), queued before
-        this write; the checkpoint is written only if it succeeded."""
+    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None, snap=None):
+        """Write a checkpoint in the background (off the training's critical path; atomically, so a
+        kill mid-write keeps the previous one): the learners' state copied into the host buffers
+        they keep (``SMDPLearners.snapshot``: no allocation, page-locked on a GPU), now (a
+        consistent point: nothing queued), or ``snap``, the snapshot taken right after the
+        evaluation just read (``Evaluator.keep_snapshots``), with the evaluator's arrays as they
+        are now. ``after``: the Future of the metrics' fsync (``RunLog.flush``), queued before this
+        write; the checkpoint is written only if it succeeded."""
         self.wait_writes()  # the previous write still reads the buffers this copy fills
-        snap, own = ev.snapshot()
-        d = {**snap.arrays(), **own, "config": np.array(self._fingerprint()), "recording_id": np.array(recording_id)}
+        if snap is None:
+            snap, own = ev.snapshot()
+        else:
+            own = ev.own_state()
+        d = {**own, "config": np.array(self._fingerprint()), "recording_id": np.array(recording_id)}
 
         def write():
             if after is not None:
                 after.result()  # done (the writer runs in order); a failed fsync fails this write
-            runio.save_npz(self.out / CHECKPOINT, compressed=False, **d)
+            arrays = snap.arrays()  # waits for the snapshot's copy (on a GPU), here, not on the training's thread
+            runio.save_npz(self.out / CHECKPOINT, compressed=False, **arrays, **d)
 
         self._write = runio.in_background(write)
         if wait:
@@ -208,6 +214,7 @@ class Run:
         self.found = self.discovery()
         self.seconds["discovery"] = time.perf_counter() - t
         self.ev = ev = Evaluator(self.p.world, c, _sets_from_arrays(self.found), self.p.device)
+        ev.keep_snapshots(c.checkpoint_every, before=self.wait_writes)
         self.start_figures(self.found)
         self.recording_id = str(uuid.uuid4())
         resumed = (self.out / CHECKPOINT).exists()
@@ -227,8 +234,9 @@ class Run:
         log.time(int(boundaries(c)[i]), "train_step")
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
-        if c.checkpoint_every and (i + 1) % c.checkpoint_every == 0 and i + 1 < c.evals:
-            self.save_checkpoint(ev, self.recording_id, after=log.flush())
+        snap = ev.snapshots.pop(i, None)  # taken right after evaluation i (every checkpoint_every)
+        if snap is not None:
+            self.save_checkpoint(ev, self.recording_id, after=log.flush(), snap=snap)
             self.write_curves(ev.curves, ev.evals_done)
 
     def end(self, finished: bool) -> dict:
@@ -410,13 +418,16 @@ def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str
     if path.exists():
         ev.load_state_dict(runio.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
 
-    def checkpoint():
-        snap, own = ev.snapshot()
+    def checkpoint(snap=None):
+        snap, own = ev.snapshot() if snap is None else (snap, ev.own_state())
         runio.save_npz(path, compressed=False, **snap.arrays(), **own)
 
+    ev.keep_snapshots(cfg.checkpoint_every)  # each written (synchronously) before the next is taken
+
     def on_eval(i):
-        if cfg.checkpoint_every and (i + 1) % cfg.checkpoint_every == 0 and i + 1 < cfg.evals:
-            checkpoint()
+        snap = ev.snapshots.pop(i, None)
+        if snap is not None:
+            checkpoint(snap)
 
     finished = ev.run(on_eval, stop=stop.exists)
     if not finished:

@@ -98,10 +98,12 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter:
 
 
 def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
-    """The grids train together: on one GPU each grid's kernels run on their own CUDA stream, so
-    they overlap (on the CPU they take turns); with --workers N each grid's learners are split
-    over N Ray workers instead (every grid's option discovery at once, then the grids' training one
-    after another)."""
+    """The grids train together (``_train_together``): the costliest grid's option discovery
+    first, its training launched at once; on one GPU each grid's kernels run on a CUDA stream of
+    their own with evaluations queued ahead (``Evaluator.window``), so the next grids' discovery,
+    the grids' kernels and every finished grid's outputs overlap (on the CPU the grids take turns);
+    with --workers N each grid's learners are split over N Ray workers instead (every grid's option
+    discovery at once, then the grids' training one after another)."""
     out = folder.out
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     with runio.Painter(runio.Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
@@ -117,8 +119,6 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
 def _train(p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runio.Painter) -> tuple[dict, float]:
     """Every grid's discovery, training and evaluation: (the grids' summaries, seconds)."""
     import contextlib
-
-    from warp_sro.evaluate import run_together
 
     out = folder.out
     results = {}
@@ -141,23 +141,45 @@ def _train(p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runi
                 results[g] = r.execute()
                 runio.check_stop(f"after {g}")
         elif runs:
-            for r in runs.values():
-                r.begin()
-            finished = run_together([r.ev for r in runs.values()], [r.on_eval for r in runs.values()],
-                                    stop=runio.stop_requested)
-            stopped = []
-            for g, r in runs.items():
-                try:
-                    results[g] = r.end(finished)
-                except runio.Interrupted as err:
-                    stopped.append(f"{g}: {err.message.split(';')[0]}")
-            if stopped:
-                raise runio.Interrupted("; ".join(stopped) + f"; the checkpoints are saved; continue with: warp-sro "
-                                        f"reproduce --resume --out {out}")
+            results.update(_train_together(runs, out))
     for g in p.grids:
         if g in runs:
             ev_job.print_summary(results[g], p.grids[g].cfg, out / g, opts)
     return {g: results[g] for g in p.grids}, time.perf_counter() - t0
+
+
+def _train_together(runs: dict, out: Path) -> dict:
+    """The grids' training in one process, each grid joining as soon as its option discovery (and
+    evaluator) is ready, the costliest grid first: on a GPU its training runs while the next
+    grids' discovery does, and a finished grid's outputs are written while the others train.
+    Returns the grids' summaries; on a stop, every started grid is checkpointed at a safe point."""
+    from warp_sro.evaluate import Together, learner_cost
+
+    together = Together(stop=runio.stop_requested)
+    results, stopped = {}, []
+    order = sorted(runs, key=lambda g: -float(learner_cost(runs[g].p.cfg).sum()) * runs[g].p.cfg.steps)
+    started = []
+    for g in order:
+        r = runs[g]
+        try:
+            r.begin()
+        except runio.Interrupted as err:
+            stopped.append(f"{g}: {err.message.split(';')[0]}")
+            break
+        started.append(g)
+        together.add(r.ev, r.on_eval, on_done=lambda g=g, r=r: results.__setitem__(g, r.end(True)))
+        together.launch()
+    finished = together.run()
+    for g in started:
+        if g not in results:
+            try:
+                results[g] = runs[g].end(finished)
+            except runio.Interrupted as err:
+                stopped.append(f"{g}: {err.message.split(';')[0]}")
+    if stopped:
+        raise runio.Interrupted("; ".join(stopped) + f"; the checkpoints are saved; continue with: warp-sro "
+                                f"reproduce --resume --out {out}")
+    return results
 
 
 def draw_figure4c(painter: runio.Painter, out: Path, grids: list[str]):
