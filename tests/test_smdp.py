@@ -522,3 +522,23 @@ def test_evaluators_joining_while_others_train_give_their_own_results(device):
     assert together.run() is True
     assert sorted(done) == ["grid-1", "grid-2"]
     assert all(evs[env].returns.tobytes() == alone[env] for env in alone)
+
+
+def test_a_stop_with_evaluations_queued_reads_them_and_resumes_to_the_same_bytes(device):
+    # stop() while evaluations are queued ahead: nothing more is launched, what is queued is read
+    # (evals_done catches up with what was launched), and the state resumes to the bytes of an
+    # uninterrupted run.
+    from warp_sro.evaluate import Evaluator
+
+    w, cfg, sets = _small_protocol()
+    whole = Evaluator(w, cfg, sets, device, window=1)
+    whole.run()
+    first = Evaluator(w, cfg, sets, device, window=4)
+    # polled after the first read, with 3 evaluations queued behind it (one interval is a single
+    # training launch, so train() polls nothing)
+    assert first.run(stop=lambda: True) is False
+    assert first.queued == 0 and first.evals_done == 4 < cfg.evals
+    resumed = Evaluator(w, cfg, sets, device, window=4)
+    resumed.load_state_dict(first.state_dict())
+    assert resumed.run() is True
+    assert resumed.returns.tobytes() == whole.returns.tobytes()
