@@ -484,9 +484,9 @@ def test_evaluations_queued_ahead_give_the_same_bytes_and_snapshots_in_stream_or
 
     def on_eval(i):
         depth.append(ahead.queued)
-        snap = ahead.snapshots.pop(i, None)
-        if snap is not None:
-            kept[i] = {k: np.array(v) for k, v in snap.arrays().items()}
+        state = ahead.checkpoint_after(i)
+        if state is not None:
+            kept[i] = {k: np.array(v) for k, v in state[0].arrays().items()}
 
     ahead.run(on_eval)
     assert ahead.returns.tobytes() == one.returns.tobytes()

@@ -13,6 +13,7 @@ the next stage that waits for the device carries the rest.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import importlib
 import json
@@ -55,21 +56,17 @@ def process_age() -> float:
 T0 = time.perf_counter() - process_age()  # perf_counter at the process's start
 
 
+@contextlib.contextmanager
 def span(name: str):
-    """A context manager timing ``name`` (nested spans are indented by their depth)."""
-
-    class _Span:
-        def __enter__(self):
-            self.depth = getattr(_depth, "n", 0)
-            _depth.n = self.depth + 1
-            self.t = time.perf_counter()
-
-        def __exit__(self, *exc):
-            _depth.n = self.depth
-            SPANS.append({"name": name, "start": self.t - T0, "seconds": time.perf_counter() - self.t,
-                          "depth": self.depth, "thread": threading.current_thread().name})
-
-    return _Span()
+    """Times ``name`` (nested spans are indented by their depth)."""
+    depth = getattr(_depth, "n", 0)
+    _depth.n, t = depth + 1, time.perf_counter()
+    try:
+        yield
+    finally:
+        _depth.n = depth
+        SPANS.append({"name": name, "start": t - T0, "seconds": time.perf_counter() - t, "depth": depth,
+                      "thread": threading.current_thread().name})
 
 
 def wrap(probe: str):

@@ -373,7 +373,7 @@ class Evaluator:
 
     def state_dict(self) -> dict:
         """Everything a resumed run needs, as arrays the caller owns."""
-        return {**self.learners.state_dict(), **self.own_state()}
+        return {**self.learners.state_dict(), **self._own_state()}
 
     def snapshot(self):
         """The same as ``state_dict``, for a checkpoint written while training goes on: (the
@@ -381,9 +381,16 @@ class Evaluator:
         ``snapshots`` for the checkpoints taken while training is queued ahead)."""
         if self._queued:
             raise RuntimeError("collect the queued evaluations before a snapshot of the current state")
-        return self.learners.snapshot(), self.own_state()
+        return self.learners.snapshot(), self._own_state()
 
-    def own_state(self) -> dict:
+    def checkpoint_after(self, i: int):
+        """What ``snapshot`` gives, for the checkpoint after evaluation i (just read): the snapshot
+        kept right after it (``keep_snapshots``) with the evaluator's arrays now; None when no
+        checkpoint falls after i."""
+        snap = self.snapshots.pop(i, None)
+        return None if snap is None else (snap, self._own_state())
+
+    def _own_state(self) -> dict:
         """The evaluator's arrays (curves, returns, evaluations read), copied."""
         return {"curves": self.curves.copy(), "returns": self.returns.copy(), "evals_done": np.array(self.evals_done),
                 "shard": np.array(self.shard)}

@@ -121,19 +121,15 @@ class Run:
     def _fingerprint(self) -> str:
         return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
 
-    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None, snap=None):
+    def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None, state=None):
         """Write a checkpoint in the background (off the training's critical path; atomically, so a
         kill mid-write keeps the previous one): the learners' state copied into the host buffers
         they keep (``SMDPLearners.snapshot``: no allocation, page-locked on a GPU), now (a
-        consistent point: nothing queued), or ``snap``, the snapshot taken right after the
-        evaluation just read (``Evaluator.keep_snapshots``), with the evaluator's arrays as they
-        are now. ``after``: the Future of the metrics' fsync (``RunLog.flush``), queued before this
+        consistent point: nothing queued), or ``state``, the one kept for the evaluation just read
+        (``Evaluator.checkpoint_after``). ``after``: the Future of the metrics' fsync (``RunLog.flush``), queued before this
         write; the checkpoint is written only if it succeeded."""
         self.wait_writes()  # the previous write still reads the buffers this copy fills
-        if snap is None:
-            snap, own = ev.snapshot()
-        else:
-            own = ev.own_state()
+        snap, own = state if state is not None else ev.snapshot()
         d = {**own, "config": np.array(self._fingerprint()), "recording_id": np.array(recording_id)}
 
         def write():
@@ -234,9 +230,9 @@ class Run:
         log.time(int(boundaries(c)[i]), "train_step")
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
-        snap = ev.snapshots.pop(i, None)  # taken right after evaluation i (every checkpoint_every)
-        if snap is not None:
-            self.save_checkpoint(ev, self.recording_id, after=log.flush(), snap=snap)
+        state = ev.checkpoint_after(i)  # kept right after evaluation i (every checkpoint_every)
+        if state is not None:
+            self.save_checkpoint(ev, self.recording_id, after=log.flush(), state=state)
             self.write_curves(ev.curves, ev.evals_done)
 
     def end(self, finished: bool) -> dict:
@@ -418,16 +414,16 @@ def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str
     if path.exists():
         ev.load_state_dict(runio.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
 
-    def checkpoint(snap=None):
-        snap, own = ev.snapshot() if snap is None else (snap, ev.own_state())
+    def checkpoint(state=None):
+        snap, own = state if state is not None else ev.snapshot()
         runio.save_npz(path, compressed=False, **snap.arrays(), **own)
 
     ev.keep_snapshots(cfg.checkpoint_every)  # each written (synchronously) before the next is taken
 
     def on_eval(i):
-        snap = ev.snapshots.pop(i, None)
-        if snap is not None:
-            checkpoint(snap)
+        state = ev.checkpoint_after(i)
+        if state is not None:
+            checkpoint(state)
 
     finished = ev.run(on_eval, stop=stop.exists)
     if not finished:
