@@ -10,6 +10,7 @@ ties follow ``tie_rule_train`` / ``tie_rule_eval`` (``smdp_kernels`` defines the
 import functools
 import types
 
+import numpy as np
 import warp as wp
 
 from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU, SCHEME_UNIFORM
@@ -32,10 +33,36 @@ class Tasks:
 
 @wp.struct
 class OptionSets:
-    policy: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) greedy option policy
-    beta: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) 1 where the option terminates
-    choosable: wp.array3d(dtype=wp.int32)  # (nset, K, nstate) 1 where it may be chosen (read by no-immediate)
+    packed: wp.array3d(dtype=wp.int32)  # (nset, nstate, option_words(K)) pi_k(s), beta_k(s), choosable: pack_options
     size_ratio: wp.array2d(dtype=float)  # (nset, K) cluster size / mean cluster size (AE)
+
+
+# The option sets as the kernels read them: for each (set, state) a few int32 words that hold every
+# option's greedy action pi_k(s) (4 bits each, 8 to a word), its termination beta_k(s) (1 bit) and
+# whether it may be chosen at s (1 bit, by the option-choice rule), so that a state's option data
+# is one short contiguous read instead of 3 K loads strided by nstate.
+POLICY_BITS = 4
+
+
+def option_words(K: int) -> tuple[int, int, int]:
+    """(words of policies, words of beta bits, words in all) for K options."""
+    pw = -(-K * POLICY_BITS // 32)
+    bw = -(-K // 32)
+    return pw, bw, pw + 2 * bw
+
+
+def pack_options(policy: np.ndarray, beta: np.ndarray, choosable: np.ndarray) -> np.ndarray:
+    """(nset, K, nstate) policy in 0..4, beta and choosable in {0, 1} -> (nset, nstate, W) int32:
+    word k // 8 bits 4 (k % 8).. = pi_k(s); word pw + k // 32 bit k % 32 = beta_k(s); word
+    pw + bw + k // 32 bit k % 32 = choosable_k(s)."""
+    nset, K, nstate = policy.shape
+    pw, bw, W = option_words(K)
+    words = np.zeros((nset, nstate, W), np.uint32)
+    for k in range(K):
+        words[:, :, k // 8] |= policy[:, k, :].astype(np.uint32) << np.uint32(POLICY_BITS * (k % 8))
+        words[:, :, pw + k // 32] |= beta[:, k, :].astype(np.uint32) << np.uint32(k % 32)
+        words[:, :, pw + bw + k // 32] |= choosable[:, k, :].astype(np.uint32) << np.uint32(k % 32)
+    return words.view(np.int32)
 
 
 @wp.struct
@@ -67,7 +94,7 @@ class Params:
     max_option_steps: int  # an option is cut after this many steps
 
 
-# Greedy tie rules and option-choice rules: the kernels are specialised on them (see smdp_kernels).
+# Greedy tie rules (the kernels are specialised on them) and option-choice rules (see smdp_kernels).
 TIE_RULES = ("lowest", "random", "lowest-move")
 OPTION_CHOICES = ("initiation", "no-immediate")
 
@@ -76,14 +103,14 @@ EVAL_STREAM = wp.constant(0x6576616C)
 
 
 @functools.cache
-def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "lowest",
-                 option_choice: str = "initiation"):
+def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "lowest"):
     """The SMDP kernels specialised for option sets of K options: the loops over the 5 + K choices
     are unrolled at compile time (on a GPU their loads then overlap instead of queueing).
 
-    The greedy tie rules of training and evaluation (``TIE_RULES``) and the option-choice rule
-    (``OPTION_CHOICES``) are compile-time choices too (``wp.static``); the defaults (lowest, lowest,
-    initiation) compute what the kernels did before these rules existed, bit for bit.
+    The greedy tie rules of training and evaluation (``TIE_RULES``) are compile-time choices too
+    (``wp.static``); the defaults (lowest, lowest) compute what the kernels did before these rules
+    existed, bit for bit. The option-choice rule (``OPTION_CHOICES``) is data: the host's mask of
+    where each option may be chosen (``warp_sro.smdp.choosable``), packed with the sets.
 
     Tie rules, among the available choices c with Q(s, c) = max_c' Q(s, c'):
       lowest       the lowest choice index (the no-op, action 0, when all Q are 0);
@@ -100,39 +127,19 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
     An option executes (and takes intra-option updates) wherever beta_o(s) = 0 either way."""
     if tie_rule_train not in TIE_RULES or tie_rule_eval not in TIE_RULES:
         raise ValueError(f"tie rules are {', '.join(TIE_RULES)}, got {tie_rule_train!r}, {tie_rule_eval!r}")
-    if option_choice not in OPTION_CHOICES:
-        raise ValueError(f"option choices are {', '.join(OPTION_CHOICES)}, got {option_choice!r}")
     NCHOICE = NUM_ACTIONS + K
-    NO_IMMEDIATE = option_choice == "no-immediate"
 
-    @wp.func
-    def running(sets: OptionSets, set_id: int, o: int, s: int):
-        # Option o goes on at s (an executing option stops where beta_o = 1).
-        return sets.beta[set_id, o, s] == 0
-
-
-    @wp.func
-    def available(sets: OptionSets, set_id: int, o: int, s: int):
-        # Option o may be chosen at s: initiation, beta_o(s) = 0; no-immediate, the host's mask of
-        # beta_o(s) = 0, s' = next_state[s, pi_o(s)] != s and beta_o(s') = 0 (one load either way).
-        if wp.static(NO_IMMEDIATE):
-            return sets.choosable[set_id, o, s] == 1
-        return sets.beta[set_id, o, s] == 0
-
-
-    @wp.func
-    def selectable(c: int, nopt: int, sets: OptionSets, set_id: int, s: int):
-        # Choice c at s: a primitive action always, option c - 5 where it exists and is available.
-        ok = True
-        if c >= NUM_ACTIONS:
-            ok = c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s)
-        return ok
-
-
-    # Q(s, .) of one learner, held in registers: the 5 + K loads of a row are issued together
-    # (no store between them), and the kernel keeps the row of its current state from step to
-    # step instead of reading it again.
-    ROW = wp.types.vector(length=NCHOICE, dtype=wp.float32)
+    # What the kernels need of one state s, held in registers: Q(s, .) of the learner, its option
+    # set's packed words (pi_k(s), beta_k(s), whether option k may be chosen at s) and
+    # next_state[s, .]. All of a state's loads are issued together, as soon as the state is known,
+    # so that on a GPU a step waits on one round of memory latency instead of a chain of dependent
+    # loads (the choice, the step and the updates then read registers only).
+    ROW = wp.types.vector(length=NCHOICE, dtype=wp.float32)  # Q(s, c), c < 5 + K
+    OPTS = wp.types.vector(length=K, dtype=wp.int32)  # one int per option k < K
+    PW, BW, W = option_words(K)
+    WORDS = wp.types.vector(length=W, dtype=wp.int32)  # the option sets' packed words of one state
+    MOVES = wp.types.vector(length=NUM_ACTIONS, dtype=wp.int32)  # next_state[s, a], a < 5
+    CHOICES = wp.types.vector(length=NCHOICE, dtype=wp.int32)  # 1 where choice c may be taken at s
 
     @wp.func
     def load_row(q: wp.array3d(dtype=float), l: int, s: int):
@@ -143,12 +150,95 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
 
 
     @wp.func
-    def max_value(row: ROW, s: int, nopt: int, sets: OptionSets, set_id: int):
-        # max_c Q(s, c) over actions and available options; row = Q(s, .).
+    def load_words(packed: wp.array3d(dtype=wp.int32), set_id: int, s: int):
+        v = WORDS()
+        for w in range(wp.static(W)):
+            v[w] = packed[set_id, s, w]
+        return v
+
+
+    @wp.func
+    def policies(words: WORDS):
+        # pi_k(s) of every option k
+        v = OPTS()
+        for k in range(wp.static(K)):
+            v[k] = (words[k // 8] >> (POLICY_BITS * (k % 8))) & 15
+        return v
+
+
+    @wp.func
+    def terminations(words: WORDS):
+        # beta_k(s) of every option k
+        v = OPTS()
+        for k in range(wp.static(K)):
+            v[k] = (words[PW + k // 32] >> (k % 32)) & 1
+        return v
+
+
+    @wp.func
+    def load_moves(next_state: wp.array2d(dtype=wp.int32), s: int):
+        v = MOVES()
+        for a in range(wp.static(NUM_ACTIONS)):
+            v[a] = next_state[s, a]
+        return v
+
+
+    @wp.func
+    def availability(words: WORDS, nopt: int):
+        # 1 where choice c may be taken at s: every action (c < 5); option k = c - 5 where it exists
+        # (k < nopt) and may be chosen at s (the host's mask of the option-choice rule: initiation,
+        # beta_k(s) = 0; no-immediate, also s' = next_state[s, pi_k(s)] != s and beta_k(s') = 0).
+        v = CHOICES()
+        for c in range(wp.static(NUM_ACTIONS)):
+            v[c] = 1
+        for k in range(wp.static(K)):
+            v[NUM_ACTIONS + k] = wp.where(k < nopt, (words[PW + BW + k // 32] >> (k % 32)) & 1, 0)
+        return v
+
+
+    @wp.func
+    def load_state(q: wp.array3d(dtype=float), l: int, sets: OptionSets, set_id: int,
+                   next_state: wp.array2d(dtype=wp.int32), s: int, nopt: int):
+        # Everything of state s at once: (Q(s, .), beta_k(s), pi_k(s), availability, next_state[s, .]).
+        words = load_words(sets.packed, set_id, s)
+        return (load_row(q, l, s), terminations(words), policies(words), availability(words, nopt),
+                load_moves(next_state, s))
+
+
+    @wp.func
+    def pick_opt(v: OPTS, o: int):
+        # v[o] by selects over the unrolled options (a dynamic index would put v in local memory)
+        x = int(0)
+        for k in range(wp.static(K)):
+            if k == o:
+                x = v[k]
+        return x
+
+
+    @wp.func
+    def pick_move(v: MOVES, a: int):
+        x = int(0)
+        for c in range(wp.static(NUM_ACTIONS)):
+            if c == a:
+                x = v[c]
+        return x
+
+
+    @wp.func
+    def pick_value(row: ROW, c: int):
+        x = float(0.0)
+        for i in range(wp.static(NCHOICE)):
+            if i == c:
+                x = row[i]
+        return x
+
+
+    @wp.func
+    def max_value(row: ROW, avail: CHOICES):
+        # max_c Q(s, c) over actions and available options; row = Q(s, .), avail at s.
         best = row[0]
         for c in range(1, wp.static(NCHOICE)):
-            ok = selectable(c, nopt, sets, set_id, s)
-            if ok:
+            if avail[c] == 1:
                 v = row[c]
                 if v > best:
                     best = v
@@ -160,15 +250,14 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         LOWEST_MOVE = rule == "lowest-move"
 
         @wp.func
-        def greedy_choice(row: ROW, s: int, nopt: int, sets: OptionSets, set_id: int, r: wp.uint32):
-            # argmax_c Q(s, c) over actions and available options (row = Q(s, .)), ties by the rule;
-            # returns (choice, max, RNG state after the draws of the rule).
+        def greedy_choice(row: ROW, avail: CHOICES, r: wp.uint32):
+            # argmax_c Q(s, c) over actions and available options (row = Q(s, .), avail at s), ties
+            # by the rule; returns (choice, max, RNG state after the draws of the rule).
             best_c = int(0)
             best = row[0]
             ntie = int(1)
             for c in range(1, wp.static(NCHOICE)):
-                ok = selectable(c, nopt, sets, set_id, s)
-                if ok:
+                if avail[c] == 1:
                     v = row[c]
                     if v > best:
                         best = v
@@ -187,8 +276,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                     k = wp.randi(r, 0, ntie)
                     seen = int(0)
                     for c in range(wp.static(NCHOICE)):
-                        ok = selectable(c, nopt, sets, set_id, s)
-                        if ok and row[c] == best:
+                        if avail[c] == 1 and row[c] == best:
                             if seen == k:
                                 best_c = c
                             seen += 1
@@ -202,11 +290,11 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
 
 
     @wp.func
-    def explore_choice(u: float, action_weight: float, nopt: int, sets: OptionSets, set_id: int, s: int):
+    def explore_choice(u: float, action_weight: float, avail: CHOICES):
         # Sample a choice with weight e per action and 1 per available option (options : actions = 1 : e).
         total = float(NUM_ACTIONS) * action_weight
-        for o in range(wp.static(K)):
-            if o < nopt and available(sets, set_id, o, s):
+        for k in range(wp.static(K)):
+            if avail[NUM_ACTIONS + k] == 1:
                 total += 1.0
         target = u * total
         acc = float(0.0)
@@ -215,7 +303,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         for c in range(wp.static(NCHOICE)):
             w = action_weight
             if c >= NUM_ACTIONS:
-                w = wp.where(c - NUM_ACTIONS < nopt and available(sets, set_id, c - NUM_ACTIONS, s), 1.0, 0.0)
+                w = wp.where(avail[c] == 1, 1.0, 0.0)
             acc += w
             if found == 0 and w > 0.0 and acc > target:
                 pick = c
@@ -257,7 +345,13 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         last = ln.last_option[l]
         decisions = ln.decisions[l]
         picks = ln.option_picks[l]
-        row = load_row(ln.q, l, s)  # Q(s, .), kept equal to ln.q[l, s] at the top of every step
+        # Q(s0, o) of the executing option, kept equal to ln.q[l, s0, 5 + o]: only the intra-option
+        # update at s0 and the option's own SMDP update write it.
+        q_s0 = float(0.0)
+        if o >= 0:
+            q_s0 = ln.q[l, s0, NUM_ACTIONS + o]
+        # The current state's registers, kept equal to memory at the top of every step.
+        row, beta, pol, avail, moves = load_state(ln.q, l, sets, set_id, next_state, s, nopt)
         for t in range(nstep):
             # --- choose, when no option is executing: epsilon-greedy over actions + options
             a = int(0)
@@ -275,9 +369,9 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                         weight = tasks.ratio[l]
                         if last >= 0:
                             weight = tasks.ratio[l] * sets.size_ratio[set_id, last]
-                    c = explore_choice(wp.randf(r), weight, nopt, sets, set_id, s)
+                    c = explore_choice(wp.randf(r), weight, avail)
                 else:
-                    c, _v, r = greedy_train(row, s, nopt, sets, set_id, r)
+                    c, _v, r = greedy_train(row, avail, r)
                 decisions += 1
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
@@ -291,14 +385,15 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                 else:
                     a = c
             if o >= 0:
-                a = sets.policy[set_id, o, s]
-            # --- one primitive step
-            s_next = next_state[s, a]
-            nrow = load_row(ln.q, l, s_next)  # Q(s', .) before this step's updates
+                a = pick_opt(pol, o)
+            # --- one primitive step; then every load of s' at once
+            s_next = pick_move(moves, a)
+            # (Q(s', .) as before this step's updates)
+            nrow, nbeta, npol, navail, nmoves = load_state(ln.q, l, sets, set_id, next_state, s_next, nopt)
+            wp.atomic_add(ln.visits, l, s_next, 1)  # no value read back: the step does not wait on it
             done = s_next == goal
             reward = wp.where(done, params.goal_reward, 0.0)
-            ln.visits[l, s_next] = ln.visits[l, s_next] + 1
-            v_next = max_value(nrow, s_next, nopt, sets, set_id)
+            v_next = max_value(nrow, navail)
             v_next = wp.where(done, 0.0, v_next)
             # Q(s, a) += lr * (r + gamma * max_c Q(s', c) - Q(s, a))   (a < 5: selected, not indexed,
             # so that the row stays in registers)
@@ -311,12 +406,14 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
             # U(s', k) = (1 - beta_k(s')) Q(s', k) + beta_k(s') max_c Q(s', c).
             # The executing option's own first step is left to its SMDP update below.
             for k in range(wp.static(K)):
-                if k < nopt and running(sets, set_id, k, s) and sets.policy[set_id, k, s] == a and not (first_step and k == o):
+                if k < nopt and beta[k] == 0 and pol[k] == a and not (first_step and k == o):
                     u = v_next
-                    if not done and sets.beta[set_id, k, s_next] == 0:
+                    if not done and nbeta[k] == 0:
                         u = nrow[NUM_ACTIONS + k]
                     row[NUM_ACTIONS + k] = row[NUM_ACTIONS + k] + lr * (reward + gamma * u - row[NUM_ACTIONS + k])
                     ln.q[l, s, NUM_ACTIONS + k] = row[NUM_ACTIONS + k]
+            if o >= 0 and s == s0:
+                q_s0 = pick_value(row, NUM_ACTIONS + o)  # Q(s0, o) after this step's updates
             if s_next == s:
                 nrow = row  # a step that stays put: Q(s', .) is the row just updated
             # --- the executing option: accumulate, and at termination the SMDP update
@@ -326,24 +423,26 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
                 ret = ret + disc * reward
                 disc = disc * gamma
                 tau += 1
-                if done or cut or sets.beta[set_id, o, s_next] == 1 or tau >= params.max_option_steps:
-                    # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))   (read after this
-                    # step's stores: s0 may be s)
-                    q0 = ln.q[l, s0, NUM_ACTIONS + o]
-                    q0 = q0 + lr * (ret + disc * v_next - q0)
-                    ln.q[l, s0, NUM_ACTIONS + o] = q0
+                if done or cut or pick_opt(nbeta, o) == 1 or tau >= params.max_option_steps:
+                    # Q(s0, o) += lr * (R + gamma^tau max_c Q(s', c) - Q(s0, o))
+                    q_s0 = q_s0 + lr * (ret + disc * v_next - q_s0)
+                    ln.q[l, s0, NUM_ACTIONS + o] = q_s0
                     if s0 == s_next:
                         for k in range(wp.static(K)):
                             if k == o:
-                                nrow[NUM_ACTIONS + k] = q0
+                                nrow[NUM_ACTIONS + k] = q_s0
                     o = -1
             s = s_next
             row = nrow
+            beta = nbeta
+            pol = npol
+            avail = navail
+            moves = nmoves
             if done or cut:
                 s = tasks.start[l]
                 ep = 0
                 o = -1
-                row = load_row(ln.q, l, s)
+                row, beta, pol, avail, moves = load_state(ln.q, l, sets, set_id, next_state, s, nopt)
         ln.state[l] = s
         ln.option[l] = o
         ln.rng[l] = r
@@ -373,7 +472,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
     ):
         # Greedy policy from the start; options run to termination or to the cap; return = R gamma^(t - 1)
         # at the goal. The random tie rule draws from its own stream, rand_init(rng[l], EVAL_STREAM):
-        # the training stream is not advanced.
+        # the training stream is not advanced. Each state's loads are issued together, as in training.
         l = wp.tid()
         nopt = tasks.nopt[l]
         set_id = tasks.optset[l]
@@ -387,24 +486,27 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         discount = float(1.0)
         taken = horizon
         tau = int(0)
+        row, beta, pol, avail, moves = load_state(q, l, sets, set_id, next_state, s, nopt)
         for t in range(horizon):
+            a = int(0)
             if o < 0:
-                c, _v, r = greedy_eval(load_row(q, l, s), s, nopt, sets, set_id, r)
+                c, _v, r = greedy_eval(row, avail, r)
                 if c >= NUM_ACTIONS:
                     o = c - NUM_ACTIONS
                     tau = 0
                 a = c
             if o >= 0:
-                a = sets.policy[set_id, o, s]
-            s = next_state[s, a]
+                a = pick_opt(pol, o)
+            s = pick_move(moves, a)
             tau += 1
             if s == goal:
                 g = params.goal_reward * discount
                 taken = t + 1
                 break
+            row, beta, pol, avail, moves = load_state(q, l, sets, set_id, next_state, s, nopt)
             discount *= params.gamma
             if o >= 0:
-                if sets.beta[set_id, o, s] == 1 or tau >= params.max_option_steps:
+                if pick_opt(beta, o) == 1 or tau >= params.max_option_steps:
                     o = -1
         return_out[l] = g
         steps_out[l] = taken

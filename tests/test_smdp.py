@@ -133,6 +133,27 @@ def test_learner_errors():
         smdp.SMDPLearners(w, _spec([3], [3]), empty, empty, np.ones((1, 1)), smdp.SMDPConfig(), 10)
     with pytest.raises(ValueError, match="more options"):
         smdp.SMDPLearners(w, _spec([3], [4], nopt=2), empty, empty, np.ones((1, 1)), smdp.SMDPConfig(), 10)
+    with pytest.raises(ValueError, match="actions 0..4"):
+        smdp.SMDPLearners(w, _spec([3], [4]), empty + 5, empty, np.ones((1, 1)), smdp.SMDPConfig(), 10)
+    with pytest.raises(ValueError, match="terminations must be 0"):
+        smdp.SMDPLearners(w, _spec([3], [4]), empty, empty + 2, np.ones((1, 1)), smdp.SMDPConfig(), 10)
+
+
+@pytest.mark.parametrize("K", [1, 9, 33])
+def test_option_sets_pack_into_words_as_documented(rng, K):
+    from warp_sro.kernels.smdp import option_words, pack_options
+
+    policy = rng.integers(0, 5, (2, K, 7))
+    beta, choosable = rng.integers(0, 2, (2, 2, K, 7))
+    beta[:, min(K, 32) - 1] = choosable[:, min(K, 32) - 1] = 1  # K = 33: bit 31 of the word, the int32's sign
+    words = pack_options(policy, beta, choosable)
+    pw, bw, W = option_words(K)
+    assert words.shape == (2, 7, W) and words.dtype == np.int32 and pw == -(-K // 8) and bw == -(-K // 32)
+    u = words.view(np.uint32)
+    for k in range(K):
+        np.testing.assert_array_equal((u[:, :, k // 8] >> (4 * (k % 8))) & 15, policy[:, k])
+        np.testing.assert_array_equal((u[:, :, pw + k // 32] >> (k % 32)) & 1, beta[:, k])
+        np.testing.assert_array_equal((u[:, :, pw + bw + k // 32] >> (k % 32)) & 1, choosable[:, k])
 
 
 @pytest.mark.parametrize("env", ["grid-1", "grid-2"])
@@ -178,11 +199,12 @@ def _random_learners(rng, w, L, nset, K):
     return spec, policy, beta, size_ratio
 
 
-@pytest.mark.parametrize("option_choice", ["initiation", "no-immediate"])
-@pytest.mark.parametrize("tie_rule", ["lowest", "random", "lowest-move"])
-def test_smdp_with_options_matches_the_reference(device, rng, tie_rule, option_choice):
+@pytest.mark.parametrize("tie_rule, option_choice, K",
+                         [(r, c, 3) for r in ("lowest", "random", "lowest-move") for c in ("initiation", "no-immediate")]
+                         + [("lowest", "initiation", 9), ("random", "no-immediate", 9)])  # K = 9: two words of policies
+def test_smdp_with_options_matches_the_reference(device, rng, tie_rule, option_choice, K):
     w = gridworld.load("grid-2")
-    L, nset, K, seed, total = 12, 2, 3, 5, 300
+    L, nset, seed, total = 12, 2, 5, 300
     spec, policy, beta, size_ratio = _random_learners(rng, w, L, nset, K)
     # gamma and lr powers of 2: products are exact, so fused multiply-adds (CUDA) round as NumPy does.
     cfg = smdp.SMDPConfig(lr=0.5, gamma=0.5, eps_start=1.0, eps_end=0.25, eps_steps=200, train_horizon=40,

@@ -141,7 +141,7 @@ class SMDPLearners:
         if (spec.start == spec.goal).any():
             raise ValueError("every learner needs start != goal")
         self.K = K
-        self.kernels = _k.smdp_kernels(K, config.tie_rule_train, config.tie_rule_eval, config.option_choice)
+        self.kernels = _k.smdp_kernels(K, config.tie_rule_train, config.tie_rule_eval)
         self.table = world.device_table(dev)
         t = _k.Tasks()
         t.start = wp.array(spec.start, dtype=wp.int32, device=dev)
@@ -151,14 +151,17 @@ class SMDPLearners:
         t.scheme = wp.array(spec.scheme, dtype=wp.int32, device=dev)
         t.ratio = wp.array(spec.ratio, dtype=float, device=dev)
         self.tasks = t
-        o = _k.OptionSets()
-        o.policy = wp.array(policy, dtype=wp.int32, device=dev)
         beta = np.asarray(option_beta, dtype=np.int32)
         if beta.shape != policy.shape:
             raise ValueError(f"option terminations must be {policy.shape} like the policies, got {beta.shape}")
-        o.beta = wp.array(beta, dtype=wp.int32, device=dev)
-        o.choosable = wp.array(choosable(world.next_state, policy, beta, config.option_choice), dtype=wp.int32,
-                               device=dev)
+        if ((policy < 0) | (policy >= NUM_ACTIONS)).any():
+            raise ValueError(f"option policies must be actions 0..{NUM_ACTIONS - 1}, got {policy.min()}..{policy.max()}")
+        if ((beta != 0) & (beta != 1)).any():
+            raise ValueError("option terminations must be 0 (the option goes on) or 1 (it stops)")
+        o = _k.OptionSets()
+        o.packed = wp.array(_k.pack_options(policy, beta, choosable(world.next_state, policy, beta,
+                                                                    config.option_choice)),
+                            dtype=wp.int32, device=dev)
         o.size_ratio = wp.array(np.asarray(size_ratio, dtype=np.float32).reshape(policy.shape[:2]), dtype=float,
                                 device=dev)
         self.sets = o
