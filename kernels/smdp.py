@@ -10,7 +10,6 @@ ties follow ``tie_rule_train`` / ``tie_rule_eval`` (``smdp_kernels`` defines the
 import functools
 import types
 
-import numpy as np
 import warp as wp
 
 from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU, SCHEME_UNIFORM
@@ -33,7 +32,7 @@ class Tasks:
 
 @wp.struct
 class OptionSets:
-    packed: wp.array3d(dtype=wp.int32)  # (nset, nstate, option_words(K)) pi_k(s), beta_k(s), choosable: pack_options
+    packed: wp.array3d(dtype=wp.int32)  # (nset, nstate, option_words(K)[2]): warp_sro.smdp.pack_options
     size_ratio: wp.array2d(dtype=float)  # (nset, K) cluster size / mean cluster size (AE)
 
 
@@ -42,6 +41,8 @@ class OptionSets:
 # whether it may be chosen at s (1 bit, by the option-choice rule), so that a state's option data
 # is one short contiguous read instead of 3 K loads strided by nstate.
 POLICY_BITS = 4
+POLICIES_PER_WORD = 32 // POLICY_BITS
+POLICY_MASK = (1 << POLICY_BITS) - 1
 
 
 def option_words(K: int) -> tuple[int, int, int]:
@@ -49,20 +50,6 @@ def option_words(K: int) -> tuple[int, int, int]:
     pw = -(-K * POLICY_BITS // 32)
     bw = -(-K // 32)
     return pw, bw, pw + 2 * bw
-
-
-def pack_options(policy: np.ndarray, beta: np.ndarray, choosable: np.ndarray) -> np.ndarray:
-    """(nset, K, nstate) policy in 0..4, beta and choosable in {0, 1} -> (nset, nstate, W) int32:
-    word k // 8 bits 4 (k % 8).. = pi_k(s); word pw + k // 32 bit k % 32 = beta_k(s); word
-    pw + bw + k // 32 bit k % 32 = choosable_k(s)."""
-    nset, K, nstate = policy.shape
-    pw, bw, W = option_words(K)
-    words = np.zeros((nset, nstate, W), np.uint32)
-    for k in range(K):
-        words[:, :, k // 8] |= policy[:, k, :].astype(np.uint32) << np.uint32(POLICY_BITS * (k % 8))
-        words[:, :, pw + k // 32] |= beta[:, k, :].astype(np.uint32) << np.uint32(k % 32)
-        words[:, :, pw + bw + k // 32] |= choosable[:, k, :].astype(np.uint32) << np.uint32(k % 32)
-    return words.view(np.int32)
 
 
 @wp.struct
@@ -162,7 +149,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
         # pi_k(s) of every option k
         v = OPTS()
         for k in range(wp.static(K)):
-            v[k] = (words[k // 8] >> (POLICY_BITS * (k % 8))) & 15
+            v[k] = (words[k // POLICIES_PER_WORD] >> (POLICY_BITS * (k % POLICIES_PER_WORD))) & POLICY_MASK
         return v
 
 

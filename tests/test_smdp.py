@@ -141,12 +141,12 @@ def test_learner_errors():
 
 @pytest.mark.parametrize("K", [1, 9, 33])
 def test_option_sets_pack_into_words_as_documented(rng, K):
-    from warp_sro.kernels.smdp import option_words, pack_options
+    from warp_sro.kernels.smdp import option_words
 
     policy = rng.integers(0, 5, (2, K, 7))
     beta, choosable = rng.integers(0, 2, (2, 2, K, 7))
     beta[:, min(K, 32) - 1] = choosable[:, min(K, 32) - 1] = 1  # K = 33: bit 31 of the word, the int32's sign
-    words = pack_options(policy, beta, choosable)
+    words = smdp.pack_options(policy, beta, choosable)
     pw, bw, W = option_words(K)
     assert words.shape == (2, 7, W) and words.dtype == np.int32 and pw == -(-K // 8) and bw == -(-K // 32)
     u = words.view(np.uint32)

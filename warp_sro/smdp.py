@@ -102,6 +102,22 @@ def choosable(next_state: np.ndarray, policy: np.ndarray, beta: np.ndarray, opti
     return ok.astype(np.int32)
 
 
+def pack_options(policy: np.ndarray, beta: np.ndarray, choosable: np.ndarray) -> np.ndarray:
+    """The option sets as the SMDP kernels read them (``kernels/smdp.py``: ``option_words``):
+    (nset, K, nstate) policy in 0..4, beta and choosable in {0, 1} -> (nset, nstate, W) int32:
+    word k // 8 bits 4 (k % 8).. = pi_k(s) (``POLICY_BITS`` = 4); word pw + k // 32 bit k % 32 = beta_k(s); word
+    pw + bw + k // 32 bit k % 32 = choosable_k(s)."""
+    nset, K, nstate = policy.shape
+    pw, bw, W = _k.option_words(K)
+    words = np.zeros((nset, nstate, W), np.uint32)
+    for k in range(K):
+        p, b = divmod(k, _k.POLICIES_PER_WORD)
+        words[:, :, p] |= policy[:, k, :].astype(np.uint32) << np.uint32(_k.POLICY_BITS * b)
+        words[:, :, pw + k // 32] |= beta[:, k, :].astype(np.uint32) << np.uint32(k % 32)
+        words[:, :, pw + bw + k // 32] |= choosable[:, k, :].astype(np.uint32) << np.uint32(k % 32)
+    return words.view(np.int32)
+
+
 @dataclasses.dataclass
 class Snapshot:
     """The learners' state at one point, in host buffers (``SMDPLearners.snapshot``)."""
@@ -159,7 +175,7 @@ class SMDPLearners:
         if ((beta != 0) & (beta != 1)).any():
             raise ValueError("option terminations must be 0 (the option goes on) or 1 (it stops)")
         o = _k.OptionSets()
-        o.packed = wp.array(_k.pack_options(policy, beta, choosable(world.next_state, policy, beta,
+        o.packed = wp.array(pack_options(policy, beta, choosable(world.next_state, policy, beta,
                                                                     config.option_choice)),
                             dtype=wp.int32, device=dev)
         o.size_ratio = wp.array(np.asarray(size_ratio, dtype=np.float32).reshape(policy.shape[:2]), dtype=float,
