@@ -42,7 +42,7 @@ def wrap(owner, name, before=False):
     setattr(owner, name, wrapped)
 
 
-from warp_sro import cli, evaluate, figures, options, runio, smdp, sr  # noqa: E402
+from warp_sro import cli, evaluate, figures, files, options, smdp, sr  # noqa: E402
 
 if POINT == "sr":
     wrap(sr.SRLearner, "_body")
@@ -66,11 +66,11 @@ elif POINT == "save":
     original_replace = os.replace
 
     def replace(src, dst):
-        if "/." in str(src) and ".tmp" in str(src):  # runio's atomic writes
+        if "/." in str(src) and ".tmp" in str(src):  # files.atomic's temporary files
             hit()
         return original_replace(src, dst)
 
-    runio.os.replace = replace
+    files.os.replace = replace
 elif POINT == "figure":
     wrap(figures, "curve", before=True)
 else:

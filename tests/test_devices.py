@@ -1,9 +1,8 @@
 """The device goes everywhere: a run on one device allocates nothing on another. Needs a CUDA
 GPU (two for the cuda:1 case); on a machine without one these tests are skipped."""
 
-import warp as wp
-
 import pytest
+import warp as wp
 
 from warp_sro import cli
 

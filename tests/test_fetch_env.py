@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-
 from reference.fetch_reference import FetchReachReference
 from reference.rng import Stream, rand_init
 

@@ -8,9 +8,10 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from reference import fetch_reference as ref
-from warp_sro.fetch import ppo, sf as sfm
+
+from warp_sro.fetch import ppo
+from warp_sro.fetch import sf as sfm
 from warp_sro.fetch.subgoals import find_subgoals
 
 torch.set_num_threads(1)  # tiny networks: extra threads only contend on shared CPUs
@@ -361,14 +362,14 @@ def test_fetch_interrupt_stops_at_a_safe_point(tmp_path, monkeypatch, capsys):
     """SIGINT during the random-policy transitions stops the run after them: status.json says
     interrupted, nothing of the later phases is written, and the message says to rerun with --force."""
     pytest.importorskip("mujoco_warp")
-    from warp_sro import runio
+    from warp_sro import interrupts
     from warp_sro.cli import main
 
     collect = sfm.collect_random
 
     def collect_then_interrupt(*a, **k):
         result = collect(*a, **k)
-        runio._stop.update(requested=True, signal="SIGINT")  # as the SIGINT handler does
+        interrupts.STOP.request("SIGINT")  # as the SIGINT handler does
         return result
 
     monkeypatch.setattr(sfm, "collect_random", collect_then_interrupt)

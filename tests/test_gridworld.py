@@ -1,12 +1,10 @@
 import numpy as np
 import pytest
 import warp as wp
-
-from warp_sro import gridworld
-from warp_sro.kernels import grid as kgrid
-
 from conftest import poison
 from reference import tabular as ref
+
+from warp_sro import gridworld
 
 
 @pytest.mark.parametrize("name,shape,nfree", [("grid-1", (15, 12), 121), ("grid-2", (12, 12), 85),

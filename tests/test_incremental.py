@@ -4,18 +4,17 @@ import json
 import numpy as np
 import pytest
 import warp as wp
+from conftest import poison
+from reference import incremental as ref
+from reference import tabular as tref
+from warp_sro.kernels import incremental as kinc
 
-from warp_sro import cli, gridworld, runio, sr
+from warp_sro import cli, gridworld, interrupts, sr
 from warp_sro import incremental as inc
 from warp_sro.config import ConfigError
 from warp_sro.gridworld import init_rng
 from warp_sro.jobs import incremental as job
-from warp_sro.kernels import incremental as kinc
 from warp_sro.options import OptionConfig, Options
-
-from conftest import poison
-from reference import incremental as ref
-from reference import tabular as tref
 
 
 def _random_options(rng, nworld, nopt, nstate, p_stop=0.3):
@@ -298,7 +297,7 @@ def test_an_interrupt_stops_between_iterations_and_keeps_them(tmp_path, capsys, 
     def stop_after_two(log, world, i, it):
         original(log, world, i, it)
         if i == 1:  # as SIGINT's handler does
-            runio._stop["requested"], runio._stop["signal"] = True, "SIGINT"
+            interrupts.STOP.request("SIGINT")
 
     monkeypatch.setattr(job, "log_iteration", stop_after_two)
     out = tmp_path / "x"

@@ -1,13 +1,12 @@
 import numpy as np
 import pytest
 import warp as wp
-
-from warp_sro import gridworld, kmeans, sr
-from warp_sro.kernels import kmeans as kk
-
 from conftest import poison
 from reference import subgoals as sref
 from reference import tabular as ref
+from warp_sro.kernels import kmeans as kk
+
+from warp_sro import gridworld, kmeans, sr
 
 
 def _arr(a, d, dtype=float):

@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 import warp as wp
-
-from warp_sro import gridworld, kmeans, options, sr
-from warp_sro.kernels import options as ko
-
 from conftest import poison
 from reference import tabular as ref
+from warp_sro.kernels import options as ko
+
+from warp_sro import gridworld, kmeans, options, sr
 
 
 def test_q_learning_kernel_matches_reference(device, rng):

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-
-from warp_sro import eigen, gridworld, smdp
-
 from reference.smdp import QLearning
 from reference.tabular import init_rng
+
+from warp_sro import eigen, gridworld, smdp
 
 
 def _spec(start, goal, nopt=0, scheme="uniform", ratio=1.0, optset=0):
@@ -178,10 +177,10 @@ def test_every_method_improves_with_training(env):
 
 # ---------------------------------------------------------------- choices the paper leaves open
 
-from warp_sro.config import ConfigError  # noqa: E402
-
 from conftest import poison  # noqa: E402
 from reference.smdp import SMDP  # noqa: E402
+
+from warp_sro.config import ConfigError  # noqa: E402
 
 
 def _random_learners(rng, w, L, nset, K):

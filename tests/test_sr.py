@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 import warp as wp
-
-from warp_sro import gridworld, sr
+from reference import tabular as ref
 from warp_sro.kernels import schedule as ks
 from warp_sro.kernels import sr as ksr
 
-from reference import tabular as ref
+from warp_sro import gridworld, sr
 
 
 def _td_walk(device, world, state, rngs, psi, t0, nstep, wpt, gamma=0.9, a0=0.3, a1=0.05, ntotal=40):
@@ -95,9 +94,8 @@ def test_sr_config_errors(bad):
 
 
 def test_random_walk_record_kernel(device, rng):
-    from warp_sro.kernels import grid as kgrid
-
     from conftest import poison
+    from warp_sro.kernels import grid as kgrid
 
     world = gridworld.load("grid-2")
     s0 = rng.integers(0, world.nstate, (2, 3)).astype(np.int32)

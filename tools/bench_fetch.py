@@ -21,7 +21,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from warp_sro.fetch import ppo, sf as sfm
+from warp_sro.fetch import ppo
+from warp_sro.fetch import sf as sfm
 from warp_sro.fetch.env import FetchReachVec
 
 GYM_PEER = """

@@ -117,9 +117,9 @@ def args_class(job: str):
 
 def flags(job: str) -> set[str]:
     """Every flag of a job's command line (for the test that flags and fields match)."""
-    import tyro
-
     import warnings
+
+    import tyro
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -140,7 +140,7 @@ def flags(job: str) -> set[str]:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from warp_sro import jobs
-    from warp_sro.runio import Interrupted
+    from warp_sro.stop import Interrupted
 
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())

@@ -1,5 +1,4 @@
-"""Settings as data: checks that name the field, configs to and from dicts and files, and the
-provenance every run folder records (versions, git commit).
+"""Settings as data: checks that name the field, and configs to and from dicts and files.
 
 Each setting is defined once, as a field of its stage's config dataclass (``SRConfig``,
 ``KMeansConfig``, ``OptionConfig``, ``SMDPConfig``, ``IncrementalConfig``, the SF/PPO configs);
@@ -12,11 +11,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import platform
-import subprocess
 import types
 import typing
 from pathlib import Path
+
+import numpy as np
 
 SEED_MAX = 2**31 - 1  # Warp's per-thread RNG takes a 32-bit signed seed: larger seeds are refused, not cut
 INT32_MAX = 2**31 - 1
@@ -77,10 +76,25 @@ def check_seed(field: str, value):
 # ---------------------------------------------------------------- dicts and files
 
 
+def to_jsonable(obj):
+    """Dataclasses, dicts, sequences, NumPy values and paths as plain JSON types."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
 def to_dict(cfg) -> dict:
     """A config dataclass as plain JSON types (tuples become lists)."""
-    from warp_sro.runio import to_jsonable
-
     return to_jsonable(cfg)
 
 
@@ -186,40 +200,3 @@ def with_overrides(cfg, overrides: dict):
             raise ConfigError(name, value, f"unknown setting of {type(cfg).__name__}")
         node[parts[-1]] = list(value) if isinstance(value, tuple) else value
     return from_dict(type(cfg), d)
-
-
-# ---------------------------------------------------------------- provenance
-
-
-VERSIONED = ("warp-sro", "warp-lang", "mujoco", "mujoco-warp", "torch", "numpy", "rerun-sdk", "ray", "tyro")
-
-
-def versions() -> dict:
-    """Installed versions of the packages a run depends on (None where absent) and Python's;
-    read from package metadata, so nothing heavy is imported."""
-    from importlib import metadata
-
-    out = {}
-    for name in VERSIONED:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    out["python"] = platform.python_version()
-    return out
-
-
-def git_commit() -> str | None:
-    """The checkout's commit when the package runs from a git checkout (with "+dirty" if it has
-    uncommitted changes), else None."""
-    root = Path(__file__).resolve().parent.parent
-    if not (root / ".git").exists():
-        return None
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=5).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return (head + ("+dirty" if dirty else "")) or None

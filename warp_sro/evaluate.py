@@ -20,12 +20,20 @@ import numpy as np
 import warp as wp
 
 from warp_sro import gridworld
-from warp_sro.config import INT32_MAX, ConfigError, check_choice, check_float, check_int, check_seed
+from warp_sro.config import (
+    INT32_MAX,
+    ConfigError,
+    check_choice,
+    check_float,
+    check_int,
+    check_seed,
+)
 from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig, Options
 from warp_sro.paper import protocol
 from warp_sro.smdp import SCHEMES, LearnerSpec, SMDPConfig, SMDPLearners
 from warp_sro.sr import SRConfig
+from warp_sro.stats import mean_se
 
 
 @dataclasses.dataclass(frozen=True)
@@ -236,14 +244,6 @@ def visitation_metrics(world, visits: np.ndarray, subgoals: np.ndarray) -> dict:
     p = visits / np.maximum(visits.sum(axis=-1, keepdims=True), 1)
     entropy = -(np.where(p > 0, p * np.log(np.where(p > 0, p, 1)), 0)).sum(-1) / np.log(world.nstate)
     return {"near_subgoal_share": (p[:, near].sum(-1)).tolist(), "entropy": entropy.tolist()}
-
-
-def mean_se(x: np.ndarray) -> dict:
-    """Mean and standard error over seeds (axis 0), with the per-seed values."""
-    x = np.asarray(x, dtype=np.float64)
-    n = len(x)
-    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
-            "per_seed": x.tolist()}
 
 
 def summarise(curves: np.ndarray, methods, table: dict | None = None) -> dict:

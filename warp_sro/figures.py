@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from warp_sro.recording import PALETTE, label_rgb  # noqa: E402
+from warp_sro.palette import PALETTE, colour, label_rgb  # noqa: E402
 
 
 def _map_axes(ax, world, title, fontsize=10):
@@ -213,8 +213,6 @@ def fetch_clusters(goals, path):
     """Figure 7: the sampled end-effector positions coloured by their psi cluster, each cluster's
     mean position (stars) and where each option's reward potential psi_g . phi peaks (crosses).
     ``goals``: a ``warp_sro.fetch.subgoals.FetchSubgoals``."""
-    from warp_sro.recording import colour
-
     fig = plt.figure(figsize=(6, 5))
     ax = _workspace_axes(fig, 111)
     cols = colour(goals.labels) / 255.0
@@ -235,8 +233,6 @@ def fetch_clusters(goals, path):
 def fetch_trajectories(goals, option, traj, path, max_worlds: int = 200):
     """Option roll-outs: the end-effector path of (up to ``max_worlds``) worlds, coloured by the
     world's option (option (n,), traj (steps + 1, n, 3)), with the cluster centres as stars."""
-    from warp_sro.recording import colour
-
     fig = plt.figure(figsize=(6, 5))
     ax = _workspace_axes(fig, 111)
     n = traj.shape[1]

@@ -17,9 +17,8 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
-from warp_sro.kernels import grid as _k
-
 from warp_sro.kernels import constants as _kc
+from warp_sro.kernels import grid as _k
 
 # Actions (paper Section 4.1): no-op, left, right, up, down (their count lives in kernels/constants.py).
 ACTIONS = ("noop", "left", "right", "up", "down")

@@ -37,14 +37,20 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
-from warp_sro import runio
+from warp_sro import stop as _stop
 from warp_sro.config import INT32_MAX, ConfigError, check_choice, check_float, check_int
 from warp_sro.gridworld import GridWorld, init_rng
 from warp_sro.kernels import incremental as _k
 from warp_sro.kmeans import KMeansConfig, Subgoals, find_subgoals
-from warp_sro.options import OptionConfig, OptionLearner, Options, rollout, subgoal_potential
+from warp_sro.options import (
+    OptionConfig,
+    OptionLearner,
+    Options,
+    rollout,
+    subgoal_potential,
+)
 from warp_sro.sr import sr_td_transitions
-
+from warp_sro.stats import mean_sd
 
 # Q-learning transitions per option of the incremental runs (the job's ``options.steps`` default):
 # Algorithm 1 learns k options every iteration, so far fewer than the plain pipeline's 2,000 per state.
@@ -340,10 +346,10 @@ def _setup(world: GridWorld, config, option_config, nworld: int, device, start):
 def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = None, nworld: int = 5,
                            seed: int = 0, device=None, start: int | None = None,
                            kmeans_config: KMeansConfig | None = None, option_config: OptionConfig | None = None,
-                           learn_final: bool = True, on_iteration=None) -> Result:
+                           learn_final: bool = True, on_iteration=None, stop: _stop.Stop = None) -> Result:
     """Algorithm 1 for ``nworld`` independent worlds at once; ``on_iteration(i, Iteration)``
-    after each round. Between rounds (a safe point) a requested stop (SIGINT/SIGTERM under
-    ``runio.interrupts()``) raises ``runio.Interrupted``."""
+    after each round. Between rounds (a safe point) ``stop`` (``warp_sro.stop``) is polled and
+    raises ``Interrupted``."""
     config, dev, opt_cfg, start, table, start_d, sr = _setup(world, config, option_config, nworld, device, start)
     rng = init_rng(seed, (nworld, config.episodes), dev)
     options = None
@@ -374,14 +380,14 @@ def incremental_sr_options(world: GridWorld, config: IncrementalConfig | None = 
         iterations.append(it)
         if on_iteration is not None:
             on_iteration(i, it)
-        runio.check_stop(f"after iteration {i + 1} of {config.iterations}")
+        _stop.check(stop, f"after iteration {i + 1} of {config.iterations}")
     return _final(world, sr, config, kmeans_config, opt_cfg, seed, dev, learn_final, steps, iterations)
 
 
 def plain_sr_options(world: GridWorld, budget: int, config: IncrementalConfig | None = None, nworld: int = 5,
                      seed: int = 0, device=None, start: int | None = None, kmeans_config: KMeansConfig | None = None,
                      option_config: OptionConfig | None = None, learn_final: bool = True,
-                     chunk: int = 512) -> Result:
+                     chunk: int = 512, stop: _stop.Stop = None) -> Result:
     """Plain SR-options in the finite-horizon task: the uniform random walk from ``start`` in
     episodes of ``config.horizon`` steps, ceil(budget / horizon) episodes per world, the SR by TD(0)
     on every step; then k-means++ on the reached states and k options."""
@@ -396,16 +402,11 @@ def plain_sr_options(world: GridWorld, budget: int, config: IncrementalConfig | 
         update_sr(sr, run_episodes(world, table, start_d, rng, config.horizon, None, dev), config.gamma, config.alpha)
         done += m
         c += 1
-        runio.check_stop(f"during the plain SR-options baseline ({done:,} of {total:,} episodes)")
+        _stop.check(stop, f"during the plain SR-options baseline ({done:,} of {total:,} episodes)")
     return _final(world, sr, config, kmeans_config, opt_cfg, seed, dev, learn_final, total * config.horizon, [])
 
 
 # ---------------------------------------------------------------- the comparison
-
-
-def _stats(x) -> dict:
-    x = np.asarray(x, dtype=np.float64)
-    return {"per_seed": x.tolist(), "mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0}
 
 
 @dataclasses.dataclass
@@ -422,22 +423,24 @@ class Comparison:
 
 def compare(world: GridWorld, config: IncrementalConfig | None = None, nworld: int = 5, seed: int = 0, device=None,
             start: int | None = None, kmeans_config: KMeansConfig | None = None,
-            option_config: OptionConfig | None = None, on_iteration=None) -> Comparison:
-    """Algorithm 1 and the plain SR-options baselines, ``nworld`` seeds at once."""
+            option_config: OptionConfig | None = None, on_iteration=None, stop: _stop.Stop = None) -> Comparison:
+    """Algorithm 1 and the plain SR-options baselines, ``nworld`` seeds at once; ``stop`` as in
+    ``incremental_sr_options``."""
     config = config or IncrementalConfig()
     seconds = {}
     t = time.perf_counter()
     inc = incremental_sr_options(world, config, nworld, seed, device, start, kmeans_config, option_config,
-                                 on_iteration=on_iteration)
+                                 on_iteration=on_iteration, stop=stop)
     seconds["incremental"] = time.perf_counter() - t
     t = time.perf_counter()
     # Same budget: the incremental run's exploration and per-iteration option learning, as
     # random-walk episodes; both methods then learn their k final options alike.
-    plain = plain_sr_options(world, inc.steps, config, nworld, seed, device, start, kmeans_config, option_config)
+    plain = plain_sr_options(world, inc.steps, config, nworld, seed, device, start, kmeans_config, option_config,
+                             stop=stop)
     seconds["plain"] = time.perf_counter() - t
     t = time.perf_counter()
     plain_explore = plain_sr_options(world, config.iterations * config.exploration_steps, config, nworld, seed,
-                                     device, start, kmeans_config, option_config, learn_final=False)
+                                     device, start, kmeans_config, option_config, learn_final=False, stop=stop)
     seconds["plain_explore"] = time.perf_counter() - t
     return Comparison(inc, plain, plain_explore, seconds)
 
@@ -446,11 +449,11 @@ def method_summary(world, r: Result, dist: np.ndarray, start: int, goal: int, th
     reached = r.l1 > threshold
     far = np.array([dist[start][m].max() if m.any() else 0 for m in reached])
     out = {
-        "states_reached": _stats(reached.sum(axis=1)),
-        "states_visited": _stats((r.l1 > 0).sum(axis=1)),
-        "subgoal_spread": _stats(subgoal_spread(world, r.subgoals.states, dist)),
-        "subgoal_distance_from_start": _stats(dist[start][r.subgoals.states].mean(axis=1)),
-        "farthest_reached_from_start": _stats(far),
+        "states_reached": mean_sd(reached.sum(axis=1)),
+        "states_visited": mean_sd((r.l1 > 0).sum(axis=1)),
+        "subgoal_spread": mean_sd(subgoal_spread(world, r.subgoals.states, dist)),
+        "subgoal_distance_from_start": mean_sd(dist[start][r.subgoals.states].mean(axis=1)),
+        "farthest_reached_from_start": mean_sd(far),
         "goal_reached": reached[:, goal].tolist(),
         "subgoals": [world.cells[g].tolist() for g in r.subgoals.states],
         "sr_steps": int(r.steps),
@@ -458,6 +461,6 @@ def method_summary(world, r: Result, dist: np.ndarray, start: int, goal: int, th
         "total_steps": int(r.total_steps),
     }
     if r.options is not None:
-        out["final_options_reach_subgoal_from_start"] = _stats(
+        out["final_options_reach_subgoal_from_start"] = mean_sd(
             options_reach_subgoals(world, r.options, r.subgoals.states, start))
     return out

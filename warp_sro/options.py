@@ -14,11 +14,11 @@ import warp as wp
 
 from warp_sro import device as _device
 from warp_sro.config import check_float, check_int
-from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
 from warp_sro.kernels import options as _k
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kmeans import gather_rows
+from warp_sro.loops import Progress, Repeater
 
 
 @dataclasses.dataclass
@@ -131,8 +131,10 @@ class OptionLearner:
         )
         wp.launch(_ks.advance_counter, dim=1, inputs=[nstep], outputs=[self.step], device=self.device)
 
-    def run(self, nsteps: int | None = None, on_chunk=None, progress: bool | None = None, log_every: int = 0):
-        """Run ``nsteps`` steps of every walker (default: the configured budget)."""
+    def run(self, nsteps: int | None = None, on_chunk=None, progress: bool | None = None, log_every: int = 0,
+            stop=None):
+        """Run ``nsteps`` steps of every walker (default: the configured budget); ``stop``
+        (``warp_sro.stop``) is polled between chunks and raises ``Interrupted``."""
         nsteps = self.nstep_total if nsteps is None else int(nsteps)
         nbody, rest = divmod(nsteps, self.steps_per_launch)
         if log_every > 0:
@@ -146,7 +148,7 @@ class OptionLearner:
             if on_chunk is not None:
                 on_chunk(done * self.steps_per_launch)
 
-        self._repeat.run(nbody, on_chunk=hook)
+        self._repeat.run(nbody, on_chunk=hook, stop=stop)
         if rest:
             self._body(rest)
         if bar is not None:
@@ -162,12 +164,12 @@ class OptionLearner:
 
 
 def learn_options(world: GridWorld, potential, config: OptionConfig | None = None, seed: int = 0, device=None,
-                  progress: bool | None = None, on_log=None, log_every: int = 0) -> Options:
+                  progress: bool | None = None, on_log=None, log_every: int = 0, stop=None) -> Options:
     """Learn one option per potential row (nworld, nopt, nstate) by Q-learning on Eq. 3. The potential
     is a NumPy array or a Warp array (used on its device without a host round trip)."""
     learner = OptionLearner(world, potential, config, seed, device)
     hook = (lambda step: on_log(step, learner)) if on_log is not None else None
-    learner.run(on_chunk=hook, progress=progress, log_every=log_every)
+    learner.run(on_chunk=hook, progress=progress, log_every=log_every, stop=stop)
     return learner.result()
 
 

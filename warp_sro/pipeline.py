@@ -16,7 +16,6 @@ import warp as wp
 
 from warp_sro import device as _device
 from warp_sro import eigen, gridworld
-from warp_sro import recording as rec
 from warp_sro.kmeans import KMeansConfig, Subgoals, check_k, find_subgoals
 from warp_sro.options import OptionConfig, Options, learn_options, subgoal_potential
 from warp_sro.sr import SRConfig, exact_sr, learn_sr, sr_error
@@ -48,15 +47,18 @@ def discover(
     seed: int = 0,
     device=None,
     eigen_options: bool = True,
-    log: rec.RunLog | None = None,
-    sr_state: int = 0,
+    on_sr=None,
+    on_options=None,
     progress: bool | None = None,
+    stop=None,
 ) -> Discovery:
     """Run the pipeline for ``nworld`` independent worlds (seeds) at once, on ``device``.
 
-    log (optional): receives the SR error and the SR heat map of ``sr_state`` while the SR is
-    learnt, and each option's mean value while the options are learnt."""
-    recording = log
+    on_sr(step, sr, error) (optional), about 50 times while the SR is learnt: the SR (nworld,
+    nstate, nstate) on the host and world 0's relative error to the exact SR. on_options(step, v),
+    as often while the options are learnt: world 0's mean V of every option (SR-options, then
+    Eigen-options). stop: a ``warp_sro.stop.StopToken`` (or callable) polled by the SR and option
+    loops, which raise ``Interrupted``."""
     sr_config = sr_config or SRConfig()
     option_config = option_config or OptionConfig()
     dev = _device.get(device)
@@ -72,14 +74,12 @@ def discover(
 
     def log_sr(step, sr):
         psi = sr.numpy()
-        recording.time(step, "sr_step")
-        recording.scalar(rec.SR_ERROR, float(sr_error(psi[0], exact.result())))
-        recording.heatmap(rec.SR_HEATMAP, world.to_grid(psi[0, sr_state]))
+        on_sr(step, psi, float(sr_error(psi[0], exact.result())))
 
     t = time.perf_counter()
-    log_every = max(sr_config.steps // 50, 1) if recording is not None else 0
+    log_every = max(sr_config.steps // 50, 1) if on_sr is not None else 0
     sr_d = learn_sr(world, sr_config, nworld, seed, dev, log_every=log_every,
-                    on_log=log_sr if recording is not None else None, progress=progress)
+                    on_log=log_sr if on_sr is not None else None, progress=progress, stop=stop)
     seconds["sr"] = time.perf_counter() - t
     sr = sr_d.numpy().copy()  # an output (sr.npy, the error): the SR's one trip to the host
     err = sr_error(sr, exact.result())
@@ -101,19 +101,13 @@ def discover(
         potential = psi_g
 
     def log_opt(step, learner):
-        q = learner.q.numpy()
-        recording.time(step, "option_step")
-        v = q.max(axis=-1).mean(axis=-1)[0]  # mean V per option
-        for o in range(k):
-            recording.scalar(f"{rec.OPTION_RETURN}/sr_{o}", float(v[o]))
-        for o in range(k, potential.shape[1]):
-            recording.scalar(f"{rec.OPTION_RETURN}/eigen_{o - k}", float(v[o]))
+        on_options(step, learner.q.numpy().max(axis=-1).mean(axis=-1)[0])  # V(s) = max_a Q(s, a), mean over s
 
     t = time.perf_counter()
     nsteps = -(-option_config.steps_for(world.nstate) // option_config.walkers)
     opts = learn_options(world, potential, option_config, seed, dev, progress=progress,
-                         on_log=log_opt if recording is not None else None,
-                         log_every=max(nsteps // 50, 1) if recording is not None else 0)
+                         on_log=log_opt if on_options is not None else None,
+                         log_every=max(nsteps // 50, 1) if on_options is not None else 0, stop=stop)
     seconds["options"] = time.perf_counter() - t
     sr_opts = _slice(opts, 0, k)
     eig_opts = _slice(opts, k, potential.shape[1]) if eigen_options else None

@@ -11,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_sro.files import in_background, write_text
+from warp_sro.palette import heat_rgb
+
 # Entity paths, all in one place.
 MAP = "map"  # the grid's walls as an image
 SR_HEATMAP = "sr/heatmap"  # SR row of the example state, drawn on the grid
@@ -33,21 +36,6 @@ SUBGOAL_SPREAD = "curves/subgoal_spread"  # final sub-goal spread per method: ..
 FETCH_LOSS = "fetch/loss"  # successor-feature and PPO losses (fetch)
 FETCH_CLUSTERS = "fetch/clusters"  # end-effector positions coloured by cluster (fetch)
 FETCH_TRAJECTORIES = "fetch/trajectories"  # option roll-outs (fetch)
-
-# A fixed palette, so that cluster c has the same colour in figures and recordings.
-PALETTE = np.array(
-    [
-        [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
-        [140, 86, 75], [227, 119, 194], [0, 0, 128], [188, 189, 34], [23, 190, 207],
-        [174, 199, 232], [255, 187, 120], [152, 223, 138], [255, 152, 150], [197, 176, 213],
-    ],
-    dtype=np.uint8,
-)
-
-
-def colour(i) -> np.ndarray:
-    return PALETTE[np.asarray(i) % len(PALETTE)]
-
 
 class Recording:
     """A recording saved to ``path`` with a default blueprint (a list of view specs).
@@ -147,8 +135,6 @@ class RunLog:
         self._file.close()
         rows = list(csv.reader(self.path.open()))
         keep = [rows[0]] + [r for r in rows[1:] if len(r) == 4 and not (r[0] == phase and int(r[1]) > step)]
-        from warp_sro.runio import write_text
-
         write_text(self.path, "".join(",".join(r) + "\n" for r in keep))
         self._file = self.path.open("a", buffering=1)
 
@@ -165,13 +151,11 @@ class RunLog:
 
     def flush(self):
         """Write what was logged to the files now (at a checkpoint), and queue the fsync that makes
-        metrics.csv durable on the background writer (``runio.in_background``, in order, so the
+        metrics.csv durable on the background writer (``files.in_background``, in order, so the
         training does not wait for it). Returns its Future (None without a file): a checkpoint
         written after ``result()`` has its rows on disk before it."""
         synced = None
         if self._file is not None:
-            from warp_sro.runio import in_background
-
             self._file.flush()
             synced = in_background(_fsync_and_close, os.dup(self._file.fileno()))  # its own fd: the file may close first
         if self.recording is not None:
@@ -191,31 +175,3 @@ class RunLog:
         if self.recording is not None:
             rec, self.recording = self.recording, None
             rec.close()
-
-
-def heat_rgb(values: np.ndarray) -> np.ndarray:
-    """(H, W) floats with NaN on walls -> (H, W, 3) uint8: viridis on free cells, dark grey walls."""
-    from matplotlib import colormaps
-
-    v = np.asarray(values, dtype=np.float64)
-    free = np.isfinite(v)
-    lo, hi = (np.nanmin(v), np.nanmax(v)) if free.any() else (0.0, 1.0)
-    norm = (np.where(free, v, lo) - lo) / max(hi - lo, 1e-12)
-    rgb = (colormaps["viridis"](norm)[..., :3] * 255).astype(np.uint8)
-    rgb[~free] = 40
-    return rgb
-
-
-def label_rgb(world, labels: np.ndarray) -> np.ndarray:
-    """Cluster label per state (-1: none) -> (H, W, 3) uint8 image of the map."""
-    img = np.full(world.shape + (3,), 40, dtype=np.uint8)
-    lab = np.asarray(labels)
-    rgb = np.where(lab[:, None] >= 0, colour(np.maximum(lab, 0)), 200)
-    img[world.cells[:, 0], world.cells[:, 1]] = rgb
-    return img
-
-
-def cell_xy(cells: np.ndarray) -> np.ndarray:
-    """[row, col] cells -> image (x, y) pixel centres."""
-    cells = np.asarray(cells)
-    return np.stack([cells[..., 1] + 0.5, cells[..., 0] + 0.5], axis=-1)

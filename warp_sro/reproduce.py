@@ -4,16 +4,15 @@ evaluation summaries (the ``warp-sro reproduce`` job that produces them is
 
 from __future__ import annotations
 
-import numpy as np
+from warp_sro import stats
 
 CLAIM = "SR-AE has the best training curve in all four grids (area under the curve and performance at t = 0)."
 
 
 def paired_margin(methods: dict, a: str, b: str, key: str = "auc") -> dict:
     """a - b per seed (same seeds and pairs for every method): mean and standard error."""
-    d = np.asarray(methods[a][key]["per_seed"]) - np.asarray(methods[b][key]["per_seed"])
-    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
-    return {"vs": b, "mean": float(d.mean()), "se": se, "clear": bool(abs(d.mean()) > 2 * se)}
+    d = stats.paired(methods[a][key]["per_seed"], methods[b][key]["per_seed"])
+    return {"vs": b, "mean": d["mean"], "se": d["se"], "clear": stats.clear(d["mean"], d["se"])}
 
 
 def verdicts(results: dict) -> dict:

@@ -16,10 +16,9 @@ import warp as wp
 from warp_sro import device as _device
 from warp_sro.config import INT32_MAX, check_choice, check_float, check_int
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
+from warp_sro.kernels import constants as _kc
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kernels import smdp as _k
-
-from warp_sro.kernels import constants as _kc
 
 # Exploration schemes by name (the values are the kernels' constants).
 SCHEMES = {"uniform": int(_kc.SCHEME_UNIFORM), "nu": int(_kc.SCHEME_NU), "ae": int(_kc.SCHEME_AE)}

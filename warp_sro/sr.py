@@ -11,11 +11,11 @@ import warp as wp
 
 from warp_sro import device as _device
 from warp_sro.config import check_float, check_int
-from warp_sro._launch import Progress, Repeater
 from warp_sro.gridworld import GridWorld, RandomWalkers
 from warp_sro.kernels import grid as _kg
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kernels import sr as _k
+from warp_sro.loops import Progress, Repeater
 
 
 @dataclasses.dataclass
@@ -201,8 +201,9 @@ class SRLearner:
         self._launch(self.steps_per_launch, 0)
         self._launch(self.steps_per_launch, 1)
 
-    def run(self, nsteps: int, on_chunk=None, progress: bool | None = None, log_every: int = 0):
-        """Advance ``nsteps`` walker steps; ``on_chunk(steps_done)`` every ~``log_every`` steps."""
+    def run(self, nsteps: int, on_chunk=None, progress: bool | None = None, log_every: int = 0, stop=None):
+        """Advance ``nsteps`` walker steps; ``on_chunk(steps_done)`` every ~``log_every`` steps;
+        ``stop`` (``warp_sro.stop``) is polled between chunks and raises ``Interrupted``."""
         per_body = 2 * self.steps_per_launch
         nbody, rest = divmod(int(nsteps), per_body)
         if log_every > 0:
@@ -218,7 +219,7 @@ class SRLearner:
             if on_chunk is not None:
                 on_chunk(self.steps_done)
 
-        self._repeat.run(nbody, on_chunk=hook)
+        self._repeat.run(nbody, on_chunk=hook, stop=stop)
         if rest:
             self._launch(rest, 0)
             if self.layout == "walk":
@@ -241,16 +242,18 @@ def learn_sr(
     log_every: int = 0,
     on_log=None,
     progress: bool | None = None,
+    stop=None,
 ) -> wp.array:
     """Learn the SR of the uniform random policy by TD(0) (Eq. 1).
 
     Returns the (nworld, nstate, nstate) float32 Warp array psi. If ``log_every`` > 0,
     ``on_log(step, sr)`` is called every ``log_every`` walker steps (this copies to the host).
+    ``stop``: a ``warp_sro.stop.StopToken`` (or callable) that ends the loop with ``Interrupted``.
     """
     config = config or SRConfig()
     learner = SRLearner(world, config, nworld, seed, device)
     hook = (lambda step: on_log(step, learner.sr)) if (log_every > 0 and on_log is not None) else None
-    learner.run(config.steps, on_chunk=hook, progress=progress, log_every=log_every)
+    learner.run(config.steps, on_chunk=hook, progress=progress, log_every=log_every, stop=stop)
     return learner.sr
 
 

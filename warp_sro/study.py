@@ -20,7 +20,9 @@ import math
 
 import numpy as np
 
-from warp_sro.reproduce import paired_margin, verdicts as reproduce_verdicts
+from warp_sro.reproduce import paired_margin
+from warp_sro.reproduce import verdicts as reproduce_verdicts
+from warp_sro.stats import clear, paired
 
 HOLDS, FAILS, TIE, NA = "holds", "fails", "tie", "n/a"
 ORDER = (HOLDS, FAILS, TIE, NA)
@@ -55,26 +57,12 @@ INCREMENTAL_CLAIMS = {
 # ---------------------------------------------------------------- the rule
 
 
-def paired(a, b) -> dict:
-    """a - b per seed: mean, standard error (sd ddof=1 / sqrt n) and n."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
-        raise ValueError(f"paired differences need the same seeds on both sides (got {a.shape} and {b.shape})")
-    d = a - b
-    return {"mean": float(d.mean()), "se": float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else 0.0,
-            "n": int(d.size), "per_seed": d.tolist()}
-
-
-def verdict(mean: float, se: float, n: int = 2) -> str:
+def verdict(mean: float, se: float | None, n: int = 2) -> str:
     """holds: more than 2 s.e. in the claimed (positive) direction; fails: more than 2 s.e. the
     other way; tie otherwise (and with fewer than 2 seeds)."""
-    if n < 2 or not (math.isfinite(mean) and math.isfinite(se)):
+    if n < 2 or not clear(mean, se):
         return TIE
-    if mean > 2 * se:
-        return HOLDS
-    if mean < -2 * se:
-        return FAILS
-    return TIE
+    return HOLDS if mean > 0 else FAILS
 
 
 def combine(verdicts) -> str:

@@ -168,7 +168,8 @@ def sketch(grip, goal, centre, threshold: float, height: int = 480, width: int =
 
 
 try:  # a gymnasium VectorEnv when gymnasium is present (it comes with gymnasium-robotics)
-    from gymnasium.vector import AutoresetMode, VectorEnv as _Base
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.vector import VectorEnv as _Base
 
     _AUTORESET = AutoresetMode.SAME_STEP
 except ImportError:  # pragma: no cover

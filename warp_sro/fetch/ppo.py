@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from warp_sro._launch import Progress
+from warp_sro.loops import Progress
 
 
 @dataclasses.dataclass

@@ -40,8 +40,7 @@ import time
 import torch
 from torch import nn
 
-from warp_sro._launch import Progress
-
+from warp_sro.loops import Progress
 
 INPUTS = {"position": 3, "all": None}  # how many leading observation entries phi reads (None: all)
 

@@ -14,7 +14,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from warp_sro import runio
+from warp_sro import interrupts, runfolder
 
 # command -> (module, help)
 JOBS = {
@@ -56,12 +56,12 @@ def load_saved(job: str, out: Path):
 
         saved = json.loads(path.read_text())
     except FileNotFoundError:
-        raise runio.RunFolderError(f"--resume {out}: no run there (no config.json); start one with --out {out}") \
+        raise runfolder.RunFolderError(f"--resume {out}: no run there (no config.json); start one with --out {out}") \
             from None
     except ValueError as err:
-        raise runio.RunFolderError(f"{path} is damaged ({err}); rerun with --force --out {out}") from None
+        raise runfolder.RunFolderError(f"{path} is damaged ({err}); rerun with --force --out {out}") from None
     if saved.get("job", job) != job:
-        raise runio.RunFolderError(f"--resume {out}: that folder holds a {saved.get('job')} run, not {job}; "
+        raise runfolder.RunFolderError(f"--resume {out}: that folder holds a {saved.get('job')} run, not {job}; "
                                    f"continue it with: warp-sro {saved.get('job')} --resume --out {out}")
     return from_dict(mod.Config, saved.get("config", {}))
 
@@ -94,9 +94,9 @@ def launch(job: str, cfg, opts: RunOptions | None = None, saved=None):
                          "evaluate and reproduce (use warp-sro sweep for many runs)")
     prepared = mod.prepare(cfg)  # validation and resolution: nothing is written before it passes
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
-    with runio.interrupts(), runio.RunFolder(out, job, mode) as folder:
+    with interrupts.interrupts(), runfolder.RunFolder(out, job, mode) as folder:
         if not opts.resume or not (out / "config.json").exists():
-            folder.start(runio.config_record(job, prepared.cfg, prepared.device, dataclasses.asdict(opts)))
+            folder.start(runfolder.config_record(job, prepared.cfg, prepared.device, dataclasses.asdict(opts)))
         else:
             folder.set_status("running")
         return mod.execute(prepared, folder, opts)

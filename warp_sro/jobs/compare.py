@@ -47,7 +47,8 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from warp_sro import runio
+from warp_sro import files, results, runfolder
+from warp_sro.painter import Painter
 
 OUT = "runs/compare"
 # Not grouped by default: seed tells replicates apart; checkpoint_every changes no result; a
@@ -138,7 +139,7 @@ class Unit:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    from warp_sro.runio import read_json
+    from warp_sro.files import read_json
 
     return read_json(path, what, CompareError)
 
@@ -174,14 +175,13 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 def _run_units(p: Path, name: str, notes: list) -> list[Unit]:
     """The units of the run folder ``p`` (one; a reproduce run: one per finished grid)."""
-    from warp_sro import runio
 
     rec = _read_json(p / "config.json", "a run's settings")
     job, cfg = rec.get("job"), rec.get("config")
     if not isinstance(job, str) or not isinstance(cfg, dict):
         raise CompareError(f"{p}/config.json is not a warp-sro run's config.json (it has no \"job\" and \"config\")")
     flat = _flatten(cfg)
-    state = (runio.read_status(p) or {}).get("state", "unknown")
+    state = (runfolder.read_status(p) or {}).get("state", "unknown")
     unfinished = (f"the run is {state}" + (f"; continue it with warp-sro {job} --resume --out {p}, or leave it out"
                                            if state in ("interrupted", "running") else ""))
     if job == "reproduce":
@@ -575,7 +575,6 @@ def _mixed(c: Comparison) -> list[str]:
 
 def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
     """Read the runs, group and pool them, write compare.md, compare.csv and compare.png in ``out``."""
-    from warp_sro import runio
 
     units, notes = collect(paths)
     job = units[0].job if len({u.job for u in units}) == 1 else KIND.get(units[0].job, units[0].job)
@@ -608,7 +607,7 @@ def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
     md += ["## Runs", "", _runs_md(c), ""]
     if c.notes:
         md += ["## Notes", "", *(f"- {n}" for n in c.notes), ""]
-    c.files = [runio.write_text(out / "compare.md", "\n".join(md)), runio.write_text(out / "compare.csv", _csv(c))]
+    c.files = [files.write_text(out / "compare.md", "\n".join(md)), files.write_text(out / "compare.csv", _csv(c))]
     if figure:
         c.files.append(out / "compare.png")
     return c
@@ -625,7 +624,7 @@ def _pooled_curves(units: list[Unit]) -> dict:
         path = u.folder / "curves.csv"
         if not path.is_file():
             continue
-        for m, (x, y) in runio.read_curves(path).items():
+        for m, (x, y) in results.read_curves(path).items():
             lines = out.setdefault(m, [])
             same = next((i for i, (x0, _) in enumerate(lines) if np.array_equal(x0, x)), None)
             if same is None:
@@ -762,7 +761,7 @@ def _plot_evaluate(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
     c = _config(EvaluateConfig, rec, p)
     _need(p, "curves.csv")
     world = _world(c.env, p)
-    data = runio.read_curves(p / "curves.csv")
+    data = results.read_curves(p / "curves.csv")
     missing = [m for m in c.methods if m not in data]
     if missing:
         raise CompareError(f"{p}/curves.csv has no rows of {', '.join(missing)} (config.json's methods)")
@@ -801,7 +800,7 @@ def _plot_reproduce(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
         raise CompareError(f"{p}: no grid folder with curves.csv, nothing to redraw from")
     from warp_sro.jobs import reproduce as rp_job
 
-    with runio.Painter() as painter:
+    with Painter() as painter:
         rp_job.draw_figure4c(painter, p, done)
     return files + [p / "figure4c.png"], notes
 
@@ -828,7 +827,7 @@ def _plot_subgoals(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
 
 
 def _plot_incremental(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
-    from warp_sro import figures, runio
+    from warp_sro import figures
     from warp_sro.incremental import parse_start
     from warp_sro.jobs import incremental as inc_job
 
@@ -840,7 +839,7 @@ def _plot_incremental(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
         raise CompareError(f"{p}: no iteration_NN.npz, nothing to redraw from")
     its = []
     for f in names:
-        d = runio.load_npz(f, "the iteration", "rerun the job")
+        d = files.load_npz(f, "the iteration", "rerun the job")
         its.append(SimpleNamespace(l1=d["l1"], reached=d["reached"], candidates=d["candidates"],
                                    subgoals=d["subgoals"]))
     if not (p / "final.npz").is_file() or not (p / "summary.json").is_file():
@@ -849,7 +848,7 @@ def _plot_incremental(p: Path, rec: dict) -> tuple[list[Path], list[str]]:
                          [it.candidates[w] for it in its], [it.subgoals[w] for it in its], p / "l1_norms.png", start)
         return [p / "l1_norms.png"], [f"{p}: final_subgoals.png not redrawn: no final.npz or summary.json "
                                       "(the run is unfinished)"]
-    final = runio.load_npz(p / "final.npz", "the final SR-options", "rerun the job")
+    final = files.load_npz(p / "final.npz", "the final SR-options", "rerun the job")
     summary = _read_json(p / "summary.json", "results")
     thr = float(summary.get("reach_threshold", c.incremental.reach_threshold))
 

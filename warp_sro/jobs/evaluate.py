@@ -22,12 +22,25 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import gridworld, runio
+from warp_sro import figures, files, gridworld, interrupts, results, runfolder
 from warp_sro import recording as rec
-from warp_sro.evaluate import (METHODS, EvaluateConfig, Evaluator, OptionSet, boundaries, curve_point,
-                               exploration_visits, learner_cost, option_share, shards, summarise,
-                               visitation_metrics)
+from warp_sro.config import to_jsonable
+from warp_sro.evaluate import (
+    METHODS,
+    EvaluateConfig,
+    Evaluator,
+    OptionSet,
+    boundaries,
+    curve_point,
+    exploration_visits,
+    learner_cost,
+    option_share,
+    shards,
+    summarise,
+    visitation_metrics,
+)
 from warp_sro.jobs import RunOptions, progress_flag, say
+from warp_sro.painter import Painter
 from warp_sro.pipeline import Discovery, discover, eigen_subgoals
 from warp_sro.sr import exact_sr, sr_error
 
@@ -96,19 +109,19 @@ def _sets_from_arrays(d: dict) -> dict[str, OptionSet]:
             "eigen": OptionSet(d["eigen_policy"], d["eigen_beta"], np.ones(d["eigen_policy"].shape[:2], np.float32))}
 
 
-def discover_sets(p: Prepared, progress=None, with_sr: bool = False) -> dict:
+def discover_sets(p: Prepared, progress=None, with_sr: bool = False, stop=None) -> dict:
     """Option discovery for every seed (SR-options and Eigen-options) as the arrays the
     evaluation needs (and the SR itself with ``with_sr``)."""
     c = p.cfg
     found = discover(p.world, c.k, c.sr, c.kmeans, c.options, nworld=c.seeds, seed=c.seed, device=p.device,
-                     eigen_options=True, progress=progress)
+                     eigen_options=True, progress=progress, stop=stop)
     return {**_discovery_arrays(found), **({"sr": found.sr} if with_sr else {})}
 
 
 class Run:
     """One evaluate run in a folder: discovery (cached), the evaluator, checkpoints, outputs."""
 
-    def __init__(self, p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runio.Painter,
+    def __init__(self, p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter,
                  label: str = "evaluate"):
         """painter: where the figures are drawn (the caller waits for them)."""
         self.p, self.folder, self.opts, self.label = p, folder, opts, label
@@ -119,7 +132,7 @@ class Run:
 
     # -- checkpoint
     def _fingerprint(self) -> str:
-        return json.dumps(runio.to_jsonable(self.p.cfg), sort_keys=True)
+        return json.dumps(to_jsonable(self.p.cfg), sort_keys=True)
 
     def save_checkpoint(self, ev: Evaluator, recording_id: str, wait: bool = False, after=None, state=None):
         """Write a checkpoint in the background (off the training's critical path; atomically, so a
@@ -136,9 +149,9 @@ class Run:
             if after is not None:
                 after.result()  # done (the writer runs in order); a failed fsync fails this write
             arrays = snap.arrays()  # waits for the snapshot's copy (on a GPU), here, not on the training's thread
-            runio.save_npz(self.out / CHECKPOINT, compressed=False, **arrays, **d)
+            files.save_npz(self.out / CHECKPOINT, compressed=False, **arrays, **d)
 
-        self._write = runio.in_background(write)
+        self._write = files.in_background(write)
         if wait:
             self.wait_writes()
 
@@ -150,21 +163,21 @@ class Run:
     def load_checkpoint(self, ev: Evaluator) -> str:
         fix = (f"delete it to restart the training from the beginning (warp-sro evaluate --resume --out "
                f"{self.out}), or start again with --force")
-        d = runio.load_npz(self.out / CHECKPOINT, "the checkpoint", fix)
+        d = files.load_npz(self.out / CHECKPOINT, "the checkpoint", fix)
         if "config" not in d or str(d["config"]) != self._fingerprint():
             from warp_sro.config import differences
 
             try:
                 then = json.loads(str(d.get("config", "{}")))
-                diff = ", ".join(k for k, _, _ in differences(then, runio.to_jsonable(self.p.cfg)))
+                diff = ", ".join(k for k, _, _ in differences(then, to_jsonable(self.p.cfg)))
             except ValueError:
                 diff = "unknown"
-            raise runio.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} was written with other settings than "
+            raise runfolder.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} was written with other settings than "
                                        f"config.json ({diff}); restore config.json, or {fix}")
         try:
             ev.load_state_dict(d)
         except (KeyError, ValueError) as err:
-            raise runio.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} does not fit this run ({err}); {fix}") \
+            raise runfolder.RunFolderError(f"the checkpoint {self.out / CHECKPOINT} does not fit this run ({err}); {fix}") \
                 from None
         return str(d["recording_id"])
 
@@ -178,21 +191,21 @@ class Run:
     def discovery(self) -> dict:
         path = self.out / DISCOVERY
         if path.exists():  # found earlier, or by discover_many (which keeps its time in self.seconds)
-            return runio.load_npz(path, "the option discovery", "delete it and resume to rediscover the options")
+            return files.load_npz(path, "the option discovery", "delete it and resume to rediscover the options")
         say(self.opts, f"{self.p.cfg.env}: option discovery for {self.p.cfg.seeds} seeds")
         try:
-            d = discover_sets(self.p, progress_flag(self.opts))
-        except runio.Interrupted as err:
-            raise runio.Interrupted(f"{err.message} during option discovery: nothing to keep yet; "
+            d = discover_sets(self.p, progress_flag(self.opts), stop=interrupts.STOP)
+        except interrupts.Interrupted as err:
+            raise interrupts.Interrupted(f"{err.message} during option discovery: nothing to keep yet; "
                                     f"{self.resume_command()} starts it again") from None
-        runio.save_npz(path, **d)
+        files.save_npz(path, **d)
         return d
 
     def execute(self) -> dict:
         if self.opts.workers > 1:
             return self.execute_sharded()
         self.begin()
-        return self.end(self.ev.run(self.on_eval, stop=runio.stop_requested))
+        return self.end(self.ev.run(self.on_eval, stop=interrupts.STOP))
 
     def start_figures(self, found: dict):
         """Figure 4b (the exploration visits: option discovery's result, so before the training)
@@ -219,7 +232,7 @@ class Run:
             say(self.opts, f"resuming {self.out} after evaluation {ev.evals_done}/{c.evals}")
         self.log = self._log(self.recording_id, ev.evals_done if resumed else 0)
         self.steps0 = ev.learners.steps_done
-        from warp_sro._launch import Progress
+        from warp_sro.loops import Progress
 
         self.bar = Progress(c.evals, f"{c.env} {self.label}", progress_flag(self.opts), unit="evals")
         self.bar.update(ev.evals_done)
@@ -243,7 +256,7 @@ class Run:
             self.save_checkpoint(ev, self.recording_id, wait=True)
             self.write_curves(ev.curves, ev.evals_done)
             self.log.close()
-            raise runio.Interrupted(
+            raise interrupts.Interrupted(
                 f"stopped after evaluation {ev.evals_done}/{c.evals} at training step {ev.learners.steps_done:,}; "
                 f"the checkpoint is saved; continue with: {self.resume_command()}")
         self.seconds["training"] = ev.train_seconds
@@ -273,7 +286,7 @@ class Run:
         parts = shards(total, n, learner_cost(c))
         stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
         if stale or (self.out / CHECKPOINT).exists():
-            raise runio.RunFolderError(f"{self.out} holds checkpoints of another number of workers "
+            raise runfolder.RunFolderError(f"{self.out} holds checkpoints of another number of workers "
                                        f"({', '.join(stale) or CHECKPOINT}); resume with the --workers it ran with")
         recording_id = str(uuid.uuid4())
         stop_file = self.out / ".stop"
@@ -285,7 +298,7 @@ class Run:
             per_task = {"num_cpus": 1, "num_gpus": (1 if ngpu >= len(parts) else 1 / len(parts)) if gpu else 0}
             task = ray.remote(**per_task)(_run_shard)
             found_ref = ray.put(found)
-            cfg_d = runio.to_jsonable(c)
+            cfg_d = to_jsonable(c)
             t0 = time.perf_counter()
             refs = [task.remote(cfg_d, found_ref, part, str(self.out / f"checkpoint.shard-{i}-of-{len(parts)}.npz"),
                                 str(stop_file), "cuda:0" if gpu else "cpu")
@@ -293,7 +306,7 @@ class Run:
             pending = list(refs)
             while pending:
                 _, pending = ray.wait(pending, timeout=0.2)
-                if runio.stop_requested() and not stop_file.exists():
+                if interrupts.STOP() and not stop_file.exists():
                     stop_file.touch()  # the shards poll it at their safe points
             results = ray.get(refs)
             wall = time.perf_counter() - t0
@@ -303,7 +316,7 @@ class Run:
                 ray.shutdown()
         done = min(r["evals_done"] for r in results)
         if any(not r["finished"] for r in results):
-            raise runio.Interrupted(f"stopped with every shard checkpointed (evaluation {done}/{c.evals} or later); "
+            raise interrupts.Interrupted(f"stopped with every shard checkpointed (evaluation {done}/{c.evals} or later); "
                                     f"continue with: {self.resume_command(f'--workers {len(parts)}')}")
         merged = merge_returns([r["returns"] for r in results], c)
         dec = np.concatenate([r["decisions"] for r in results])
@@ -319,7 +332,7 @@ class Run:
         self.write_curves(merged, c.evals)
         summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total), found, log, rate)
         summary["workers"] = len(parts)
-        runio.write_json(self.out / "summary.json", summary)
+        files.write_json(self.out / "summary.json", summary)
         for f in self.out.glob("checkpoint.shard-*.npz"):
             f.unlink()
         return summary
@@ -358,13 +371,13 @@ class Run:
         return buf.getvalue()
 
     def write_curves(self, curves: np.ndarray, evals_done: int):
-        runio.write_text(self.out / "curves.csv", self.curves_csv(curves, evals_done))
+        files.write_text(self.out / "curves.csv", self.curves_csv(curves, evals_done))
 
     def finish(self, outcome: Outcome, found: dict, log: rec.RunLog, rate: float) -> dict:
         c, world = self.p.cfg, self.p.world
         visits, vis, e_vis = self.visited
         summary = summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device)
-        runio.write_json(self.out / "summary.json", summary)
+        files.write_json(self.out / "summary.json", summary)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
@@ -412,11 +425,11 @@ def _run_shard(cfg_d: dict, found: dict, shard: tuple[int, int], checkpoint: str
     ev = Evaluator(world, cfg, _sets_from_arrays(found), device, shard=shard)
     path, stop = Path(checkpoint), Path(stop_file)
     if path.exists():
-        ev.load_state_dict(runio.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
+        ev.load_state_dict(files.load_npz(path, "the shard checkpoint", "delete it to restart that shard"))
 
     def checkpoint(state=None):
         snap, own = state if state is not None else ev.snapshot()
-        runio.save_npz(path, compressed=False, **snap.arrays(), **own)
+        files.save_npz(path, compressed=False, **snap.arrays(), **own)
 
     ev.keep_snapshots(cfg.checkpoint_every)  # each written (synchronously) before the next is taken
 
@@ -456,7 +469,7 @@ def discover_many(runs: list[Run]) -> None:
     t0 = time.perf_counter()
     for r in todo:
         say(r.opts, f"{r.p.cfg.env}: option discovery for {r.p.cfg.seeds} seeds (a Ray task)")
-    pending = {task.remote(runio.to_jsonable(r.p.cfg), "cuda:0" if gpu else "cpu"): r for r in todo}
+    pending = {task.remote(to_jsonable(r.p.cfg), "cuda:0" if gpu else "cpu"): r for r in todo}
     while pending:
         done, _ = ray.wait(list(pending), timeout=0.2)
         for ref in done:
@@ -465,12 +478,12 @@ def discover_many(runs: list[Run]) -> None:
             # The SR error again, here: its float64 sums (the inverse, the norms) follow BLAS's thread
             # count, which Ray sets to 1 in a worker; computed here they have a one-process run's bits.
             d["sr_error"] = sr_error(d.pop("sr"), exact_sr(r.p.world, r.p.cfg.sr.gamma))
-            runio.save_npz(r.out / DISCOVERY, **d)
+            files.save_npz(r.out / DISCOVERY, **d)
             r.seconds["discovery"] = time.perf_counter() - t0  # from the start: the wall time it cost the run
-        if pending and runio.stop_requested():
+        if pending and interrupts.STOP():
             for ref in pending:
                 ray.cancel(ref, force=True)
-            raise runio.Interrupted(f"stopped during option discovery ({', '.join(r.p.cfg.env for r in pending.values())}"
+            raise interrupts.Interrupted(f"stopped during option discovery ({', '.join(r.p.cfg.env for r in pending.values())}"
                                     " not found yet; the rest is kept); continue with --resume")
 
 
@@ -505,28 +518,28 @@ FIGURES = 2  # an evaluate run's figures: visitation.png and curves.png
 
 def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits, subgoals, e_vis):
     """Both figures of an evaluate run, here (``warp-sro plot``)."""
-    with runio.Painter() as painter:
+    with Painter() as painter:
         draw_visitation(painter, out, world, visits, subgoals, e_vis)
         draw_curves(painter, out, c, curves, bounds)
 
 
-def draw_visitation(painter: runio.Painter, out: Path, world, visits, subgoals, e_vis):
-    painter.draw("visitation", world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
+def draw_visitation(painter: Painter, out: Path, world, visits, subgoals, e_vis):
+    painter.draw(figures.visitation, world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
                  out / "visitation.png")
 
 
-def draw_curves(painter: runio.Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
+def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
     labels = [METHODS[m].label for m in c.methods]
     mean = curves.mean(axis=1)
     se = curves.std(axis=1, ddof=1) / np.sqrt(c.seeds) if c.seeds > 1 else np.zeros_like(mean)
-    painter.draw("curve", bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
+    painter.draw(figures.curve, bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",
                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
                  bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
 
 
-def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
-    with runio.Painter(runio.Painter.workers_for(p.device, FIGURES)) as painter:
+def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
+    with Painter(Painter.workers_for(p.device, FIGURES)) as painter:
         summary = Run(p, folder, opts, painter).execute()
     print_summary(summary, p.cfg, folder.out, opts)
     return summary
@@ -567,7 +580,7 @@ class Evaluation:
         if self.out is not None:
             opts = RunOptions(out=str(self.out), force=force, rrd=self.record, quiet=self.progress is False)
             self.summary = jobs.launch("evaluate", self.cfg, opts)
-            self.curves = runio.read_curves(self.out / "curves.csv")
+            self.curves = results.read_curves(self.out / "curves.csv")
             return self.summary
         p = prepare(self.cfg)
         found = discover_sets(p, self.progress)

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_sro import files, interrupts, palette, runfolder
 from warp_sro import recording as rec
-from warp_sro import runio
 from warp_sro.config import SEED_MAX, ConfigError, check_int
 from warp_sro.fetch.ppo import PPOConfig
 from warp_sro.fetch.sf import SFConfig
@@ -116,15 +116,17 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(resolved, dev)
 
 
-def _stop(where: str, folder: runio.RunFolder):
-    runio.check_stop(f"{where}; a fetch run cannot resume: rerun it with --force --out {folder.out}")
+def _stop(where: str, folder: runfolder.RunFolder):
+    interrupts.STOP.check(f"{where}; a fetch run cannot resume: rerun it with --force --out {folder.out}")
 
 
-def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     import torch
 
     from warp_sro import figures
-    from warp_sro.fetch import ppo, sf as sfm, subgoals as sg
+    from warp_sro.fetch import ppo
+    from warp_sro.fetch import sf as sfm
+    from warp_sro.fetch import subgoals as sg
     from warp_sro.fetch.env import FetchReachVec
 
     cfg, out = p.cfg, folder.out
@@ -165,11 +167,11 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
         # 2. sub-goals: k-means on psi
         goals = sg.find_subgoals(sf, data["obs"], cfg.k, cfg.psi_samples, cfg.seed)
         figures.fetch_clusters(goals, out / "clusters.png")
-        log.points3d(rec.FETCH_CLUSTERS, goals.ee, colors=rec.colour(goals.labels), static=True)
-        log.points3d(f"{rec.FETCH_CLUSTERS}/centres", goals.ee_centres, colors=rec.colour(np.arange(cfg.k)),
+        log.points3d(rec.FETCH_CLUSTERS, goals.ee, colors=palette.colour(goals.labels), static=True)
+        log.points3d(f"{rec.FETCH_CLUSTERS}/centres", goals.ee_centres, colors=palette.colour(np.arange(cfg.k)),
                      radii=0.02, static=True)
         log.points3d(f"{rec.FETCH_CLUSTERS}/reward_peaks", goals.reward_peak_ee,
-                     colors=rec.colour(np.arange(cfg.k)), radii=0.012, static=True)
+                     colors=palette.colour(np.arange(cfg.k)), radii=0.012, static=True)
         _stop("after the sub-goals", folder)
 
         # 3. option policies by PPO from random start states (states of the random-policy data)
@@ -205,13 +207,13 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
             end_cluster = sg.assign(sf.psi(final).cpu().numpy(), goals.psi_centres)
         summary = summarise(cfg, goals, option, traj, end_cluster, sf_hist, hist, env_sps, ppo_s)
         summary["wall_time_s"] = time.perf_counter() - t_start
-        runio.write_json(out / "summary.json", summary)
+        files.write_json(out / "summary.json", summary)
         figures.fetch_trajectories(goals, option, traj, out / "option_trajectories.png")
         if recording is not None:
             for t in range(traj.shape[0]):
                 log.time(t, "rollout_step")
                 log.lines3d(rec.FETCH_TRAJECTORIES, [traj[: t + 1, w] for w in range(traj.shape[1])],
-                            colors=rec.colour(option))
+                            colors=palette.colour(option))
     finally:
         log.close()
     if not opts.quiet:
@@ -231,14 +233,14 @@ def _cpu_state(module) -> dict:
 def save_sf(path, sf, sfc: SFConfig):
     import torch
 
-    runio._atomic(Path(path), lambda tmp: torch.save({"state_dict": _cpu_state(sf), "config": dataclasses.asdict(sfc)},
+    files.atomic(Path(path), lambda tmp: torch.save({"state_dict": _cpu_state(sf), "config": dataclasses.asdict(sfc)},
                                                      tmp))
 
 
 def save_options(path, policy, pc: PPOConfig, reward):
     import torch
 
-    runio._atomic(Path(path), lambda tmp: torch.save(
+    files.atomic(Path(path), lambda tmp: torch.save(
         {"state_dict": _cpu_state(policy), "config": dataclasses.asdict(pc), "k": policy.k,
          "psi_centres": reward.centres.cpu().numpy(), "reward_scale": reward.scale.cpu().numpy()}, tmp))
 
@@ -250,7 +252,8 @@ def load_run(run_dir, device="cpu"):
     "calibrated"; the scales used are stored beside it either way)."""
     import torch
 
-    from warp_sro.fetch import ppo, sf as sfm
+    from warp_sro.fetch import ppo
+    from warp_sro.fetch import sf as sfm
 
     run_dir = Path(run_dir)
     for name in ("sf.pt", "options.pt"):

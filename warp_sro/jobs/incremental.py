@@ -17,15 +17,30 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import gridworld, runio
+from warp_sro import files, gridworld, interrupts, palette, runfolder
 from warp_sro import recording as rec
-from warp_sro.recording import CANDIDATES, ENV_STEPS, OPTION_FRACTION, OPTIONS_REACH, SUBGOAL_SPREAD
 from warp_sro.config import ConfigError, check_int, check_seed
-from warp_sro.incremental import (Comparison, IncrementalConfig, Iteration, _stats, compare, default_option_config,
-                                  method_summary, parse_start, subgoal_spread)
+from warp_sro.incremental import (
+    Comparison,
+    IncrementalConfig,
+    Iteration,
+    compare,
+    default_option_config,
+    method_summary,
+    parse_start,
+    subgoal_spread,
+)
 from warp_sro.jobs import RunOptions
 from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig
+from warp_sro.recording import (
+    CANDIDATES,
+    ENV_STEPS,
+    OPTION_FRACTION,
+    OPTIONS_REACH,
+    SUBGOAL_SPREAD,
+)
+from warp_sro.stats import mean_sd
 
 OUT = "runs/incremental"
 RESUMABLE = False
@@ -93,7 +108,7 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(resolved, world, str(dev), start, world.top_right())
 
 
-def _recording(folder: runio.RunFolder, opts: RunOptions) -> rec.Recording | None:
+def _recording(folder: runfolder.RunFolder, opts: RunOptions) -> rec.Recording | None:
     if not opts.rrd:
         return None
     return rec.Recording(folder.out / "run.rrd", "warp_sro_incremental", views=[
@@ -109,9 +124,9 @@ def log_iteration(log: rec.RunLog, world, i: int, it: Iteration):
     "iteration". The maps and sub-goals are of seed 0."""
     log.time(i + 1, "iteration")
     log.heatmap(rec.L1_NORM, world.to_grid(it.l1[0]))
-    log.points2d(rec.L1_CANDIDATES, rec.cell_xy(world.cells[np.flatnonzero(it.candidates[0])]),
+    log.points2d(rec.L1_CANDIDATES, palette.cell_xy(world.cells[np.flatnonzero(it.candidates[0])]),
                  colors=[255, 255, 255], radii=0.15)
-    log.points2d(rec.L1_SUBGOALS, rec.cell_xy(world.cells[it.subgoals[0]]), colors=[230, 30, 30],
+    log.points2d(rec.L1_SUBGOALS, palette.cell_xy(world.cells[it.subgoals[0]]), colors=[230, 30, 30],
                  radii=0.45, labels=[f"g{j}" for j in range(it.subgoals.shape[1])])
     log.scalar(f"{rec.STATES_REACHED}/incremental", float(it.reached.mean()))
     for s, v in enumerate(it.reached):
@@ -132,17 +147,17 @@ def summary_of(p: Prepared, cmp: Comparison, total: float) -> dict:
     per_iter = []
     for i, it in enumerate(inc.iterations):
         per_iter.append({
-            "iteration": i + 1, "steps": int(it.steps), "states_reached": _stats(it.reached),
+            "iteration": i + 1, "steps": int(it.steps), "states_reached": mean_sd(it.reached),
             "candidates": it.candidates.sum(axis=1).tolist(), "sr_min_l1": it.lo.tolist(), "sr_max_l1": it.hi.tolist(),
             "subgoals": [world.cells[g].tolist() for g in it.subgoals],
-            "option_step_fraction": _stats(it.option_fraction),
+            "option_step_fraction": mean_sd(it.option_fraction),
             "options_reach_subgoal_from_start": it.options_reach.tolist(), "seconds": it.seconds,
         })
     ms = {name: method_summary(world, r, dist, start, goal, thr) for name, r in
           (("incremental", inc), ("plain", plain), ("plain_exploration_only", cmp.plain_explore))}
 
     def diff(key, other):
-        return _stats(np.array(ms["incremental"][key]["per_seed"]) - np.array(ms[other][key]["per_seed"]))
+        return mean_sd(np.array(ms["incremental"][key]["per_seed"]) - np.array(ms[other][key]["per_seed"]))
 
     explore = c.iterations * c.exploration_steps
     return {
@@ -167,23 +182,23 @@ def summary_of(p: Prepared, cmp: Comparison, total: float) -> dict:
     }
 
 
-def _interrupted(err: runio.Interrupted, folder: runio.RunFolder, done: int, iterations: int) -> runio.Interrupted:
+def _interrupted(err: interrupts.Interrupted, folder: runfolder.RunFolder, done: int, iterations: int) -> interrupts.Interrupted:
     kept = (f"iteration_01.npz .. iteration_{done:02d}.npz are kept" if done else "no iteration had finished")
     phase = "" if "iteration" in err.message or "baseline" in err.message else (
         f" during iteration {done + 1} of {iterations}" if done < iterations
         else " after the last iteration (final options or the plain baselines)")
-    return runio.Interrupted(f"{err.message}{phase}; {kept} in {folder.out}; incremental runs do not resume: "
+    return interrupts.Interrupted(f"{err.message}{phase}; {kept} in {folder.out}; incremental runs do not resume: "
                              f"start again with --force --out {folder.out}")
 
 
-def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     cfg, world, out = p.cfg, p.world, folder.out
     c = cfg.incremental
     log = rec.RunLog(out / "metrics.csv", _recording(folder, opts))
     done = [0]
 
     def on_iteration(i, it: Iteration):
-        runio.save_npz(out / f"iteration_{i + 1:02d}.npz", l1=it.l1, candidates=it.candidates, subgoals=it.subgoals,
+        files.save_npz(out / f"iteration_{i + 1:02d}.npz", l1=it.l1, candidates=it.candidates, subgoals=it.subgoals,
                        subgoal_cells=world.cells[it.subgoals], sr_min=it.lo, sr_max=it.hi, reached=it.reached,
                        option_fraction=it.option_fraction, options_reach=it.options_reach, steps=it.steps,
                        cells=world.cells)
@@ -197,8 +212,8 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     t0 = time.perf_counter()
     try:
         cmp = compare(world, c, cfg.seeds, cfg.seed, p.device, p.start, cfg.kmeans, cfg.options,
-                      on_iteration=on_iteration)
-    except runio.Interrupted as err:
+                      on_iteration=on_iteration, stop=interrupts.STOP)
+    except interrupts.Interrupted as err:
         log.close()
         raise _interrupted(err, folder, done[0], c.iterations) from None
     except BaseException:
@@ -206,9 +221,9 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
         raise
     total = time.perf_counter() - t0
     summary = summary_of(p, cmp, total)
-    runio.write_json(out / "summary.json", summary)
+    files.write_json(out / "summary.json", summary)
     inc, plain = cmp.incremental, cmp.plain
-    runio.save_npz(out / "final.npz", incremental_l1=inc.l1, plain_l1=plain.l1, plain_explore_l1=cmp.plain_explore.l1,
+    files.save_npz(out / "final.npz", incremental_l1=inc.l1, plain_l1=plain.l1, plain_explore_l1=cmp.plain_explore.l1,
                    incremental_subgoals=inc.subgoals.states, plain_subgoals=plain.subgoals.states,
                    incremental_policy=inc.options.policy, incremental_beta=inc.options.beta,
                    incremental_potential=inc.options.potential, plain_policy=plain.options.policy,
@@ -222,7 +237,9 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
 
 def draw(out, p: Prepared, cmp: Comparison, w: int = 0):
     """l1_norms.png (Figure 5) and final_subgoals.png (Figure 6), of seed ``w``."""
-    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+    from warp_sro import (
+        figures,  # matplotlib: imported where drawn (a sweep's driver never draws)
+    )
 
     world = p.world
     its = cmp.incremental.iterations
@@ -242,7 +259,7 @@ def log_final(log: rec.RunLog, p: Prepared, cmp: Comparison, summary: dict):
     world = p.world
     for name, r in (("plain", cmp.plain), ("incremental", cmp.incremental)):
         log.heatmap(f"{rec.FINAL_SUBGOALS}/{name}", world.to_grid(r.l1[0]), static=True)
-        log.points2d(f"{rec.FINAL_SUBGOALS}/{name}/subgoals", rec.cell_xy(world.cells[r.subgoals.states[0]]),
+        log.points2d(f"{rec.FINAL_SUBGOALS}/{name}/subgoals", palette.cell_xy(world.cells[r.subgoals.states[0]]),
                      colors=[230, 30, 30], radii=0.45, static=True)
     log.time(p.cfg.incremental.iterations, "final")
     methods = {"incremental": summary["equal_budget"]["incremental"], "plain": summary["equal_budget"]["plain"],

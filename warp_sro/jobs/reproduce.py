@@ -13,10 +13,12 @@ import json
 import time
 from pathlib import Path
 
-from warp_sro import runio
+from warp_sro import figures, files, interrupts, results, runfolder
+from warp_sro.config import to_jsonable
 from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig
 from warp_sro.jobs import RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
+from warp_sro.painter import Painter
 from warp_sro.paper import PAPER
 from warp_sro.reproduce import CLAIM, verdicts
 
@@ -74,22 +76,22 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(cfg, grids, next(iter(grids.values())).device)
 
 
-def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter: runio.Painter) -> ev_job.Run | dict:
+def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter: Painter) -> ev_job.Run | dict:
     """One grid's evaluate run folder inside the reproduce folder: its finished summary (kept on
     --resume), or an open Run."""
     from warp_sro.config import differences
 
-    status = runio.read_status(gdir) or {}
+    status = runfolder.read_status(gdir) or {}
     if opts.resume and status.get("state") == "complete" and (gdir / "summary.json").exists():
         say(opts, f"{gp.cfg.env}: finished earlier, kept")
         return json.loads((gdir / "summary.json").read_text())
     mode = "resume" if opts.resume and (gdir / "config.json").exists() else "new"
-    folder = stack.enter_context(runio.RunFolder(gdir, "reproduce", mode))
+    folder = stack.enter_context(runfolder.RunFolder(gdir, "reproduce", mode))
     if mode == "new":
-        folder.start(runio.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
+        folder.start(runfolder.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
     else:
         saved = json.loads((gdir / "config.json").read_text())["config"]
-        diff = differences(saved, runio.to_jsonable(gp.cfg))
+        diff = differences(saved, to_jsonable(gp.cfg))
         if diff:
             raise ValueError(f"{gdir}/config.json differs from this reproduce run ({', '.join(k for k, *_ in diff)}); "
                              f"start again with --force")
@@ -97,7 +99,7 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter:
     return ev_job.Run(gp, folder, opts, painter, label="reproduce")
 
 
-def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     """The grids train together (``_train_together``): the costliest grid's option discovery
     first, its training launched at once; on one GPU each grid's kernels run on a CUDA stream of
     their own with evaluations queued ahead (``Evaluator.window``), so the next grids' discovery,
@@ -106,17 +108,17 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
     discovery at once, then the grids' training one after another)."""
     out = folder.out
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
-    with runio.Painter(runio.Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
+    with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
         results, total = _train(p, folder, opts, painter)
         v = verdicts(results)
-        runio.write_text(out / "report.md", report(results, v, total))
-        runio.write_json(out / "verdicts.json", v)
+        files.write_text(out / "report.md", report(results, v, total))
+        files.write_json(out / "verdicts.json", v)
         draw_figure4c(painter, out, list(results))
     say(opts, f"wrote {out / 'report.md'}")
     return {"grids": results, "verdicts": v, "seconds": total}
 
 
-def _train(p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runio.Painter) -> tuple[dict, float]:
+def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter) -> tuple[dict, float]:
     """Every grid's discovery, training and evaluation: (the grids' summaries, seconds)."""
     import contextlib
 
@@ -139,7 +141,7 @@ def _train(p: Prepared, folder: runio.RunFolder, opts: RunOptions, painter: runi
             ev_job.discover_many(list(runs.values()))  # every grid's discovery at once, a worker each
             for g, r in runs.items():
                 results[g] = r.execute()
-                runio.check_stop(f"after {g}")
+                interrupts.STOP.check(f"after {g}")
         elif runs:
             results.update(_train_together(runs, out))
     for g in p.grids:
@@ -155,7 +157,7 @@ def _train_together(runs: dict, out: Path) -> dict:
     Returns the grids' summaries; on a stop, every started grid is checkpointed at a safe point."""
     from warp_sro.evaluate import Together, learner_cost
 
-    together = Together(stop=runio.stop_requested)
+    together = Together(stop=interrupts.STOP)
     results, stopped = {}, []
     order = sorted(runs, key=lambda g: -float(learner_cost(runs[g].p.cfg).sum()) * runs[g].p.cfg.steps)
     started = []
@@ -163,7 +165,7 @@ def _train_together(runs: dict, out: Path) -> dict:
         r = runs[g]
         try:
             r.begin()
-        except runio.Interrupted as err:
+        except interrupts.Interrupted as err:
             stopped.append(f"{g}: {err.message.split(';')[0]}")
             break
         started.append(g)
@@ -174,17 +176,17 @@ def _train_together(runs: dict, out: Path) -> dict:
         if g not in results:
             try:
                 results[g] = runs[g].end(finished)
-            except runio.Interrupted as err:
+            except interrupts.Interrupted as err:
                 stopped.append(f"{g}: {err.message.split(';')[0]}")
     if stopped:
-        raise runio.Interrupted("; ".join(stopped) + f"; the checkpoints are saved; continue with: warp-sro "
+        raise interrupts.Interrupted("; ".join(stopped) + f"; the checkpoints are saved; continue with: warp-sro "
                                 f"reproduce --resume --out {out}")
     return results
 
 
-def draw_figure4c(painter: runio.Painter, out: Path, grids: list[str]):
+def draw_figure4c(painter: Painter, out: Path, grids: list[str]):
     """figure4c.png: a panel per grid, from the grids' curves.csv."""
-    painter.draw("curve_panels", {g: {METHODS[m].label: xy for m, xy in runio.read_curves(out / g / "curves.csv").items()}
+    painter.draw(figures.curve_panels, {g: {METHODS[m].label: xy for m, xy in results.read_curves(out / g / "curves.csv").items()}
                                   for g in grids}, out / "figure4c.png")
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import tyro
 
 from warp_sro import study
+from warp_sro.files import write_json, write_text
 
 OUT = "runs/study"
 JOBS = ("reproduce", "incremental", "fetch")
@@ -78,7 +79,7 @@ def main(name: str, argv: list[str]) -> int:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    from warp_sro.runio import read_json
+    from warp_sro.files import read_json
 
     return read_json(path, what, StudyError)
 
@@ -244,15 +245,13 @@ def run(paths, out=OUT) -> dict:
     if (out / "sweep.json").is_file() or (out / "config.json").is_file():
         raise StudyError(f"--out {out} holds a run or a sweep; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    from warp_sro import runio
-
     files = []
     for sw in sweeps:
         sw["study"] = analyse(sw)
         sw["figures"] = draw(sw, out)
         files += [out / f for f in sw["figures"]]
-    runio.write_text(out / "report.md", report(sweeps))
-    runio.write_json(out / "verdicts.json", {"rule": RULE, "sweeps": [
+    write_text(out / "report.md", report(sweeps))
+    write_json(out / "verdicts.json", {"rule": RULE, "sweeps": [
         {k: sw[k] for k in ("name", "folder", "job", "seconds", "device", "trials", "notes", "figures")}
         | {"study": sw["study"]} for sw in sweeps]})
     return {"sweeps": sweeps, "files": [out / "report.md", out / "verdicts.json", *files]}

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import gridworld, runio
+from warp_sro import files, gridworld, interrupts, palette, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.jobs import RunOptions, progress_flag, say
@@ -82,7 +82,7 @@ def prepare(cfg: Config) -> Prepared:
     return Prepared(c, world, sr_state, str(dev))
 
 
-def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
+def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     c, world, out = p.cfg, p.world, folder.out
     recording = None
     if opts.rrd:
@@ -90,15 +90,17 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
             ("2d", rec.MAP, "sub-goals and clusters"), ("2d", rec.SR_HEATMAP, "SR of one state"),
             ("series", rec.SR_ERROR, "SR error"), ("series", rec.OPTION_RETURN, "option values"),
         ])
-        recording.image(rec.MAP, rec.label_rgb(world, np.full(world.nstate, -1)), static=True)
+        recording.image(rec.MAP, palette.label_rgb(world, np.full(world.nstate, -1)), static=True)
     log = rec.RunLog(out / "metrics.csv", recording)
     t0 = time.perf_counter()
     try:
-        found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device, c.eigen, log, p.sr_state,
-                         progress=progress_flag(opts))
-    except runio.Interrupted as err:
+        found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device, c.eigen,
+                         on_sr=lambda step, sr, err: log_sr(log, world, step, sr[0, p.sr_state], err),
+                         on_options=lambda step, v: log_options(log, c.k, step, v),
+                         progress=progress_flag(opts), stop=interrupts.STOP)
+    except interrupts.Interrupted as err:
         log.close()
-        raise runio.Interrupted(f"{err.message}: a subgoals run has no checkpoint; rerun it with --force") from None
+        raise interrupts.Interrupted(f"{err.message}: a subgoals run has no checkpoint; rerun it with --force") from None
     total = time.perf_counter() - t0
     summary = summary_of(world, found)
     terminates = summary.pop("options_terminate_from_every_state")
@@ -115,6 +117,22 @@ def execute(p: Prepared, folder: runio.RunFolder, opts: RunOptions) -> dict:
               f"options {found.seconds['options']:.1f} s, total {total:.1f} s")
     say(opts, f"wrote {out}/")
     return summary
+
+
+def log_sr(log: rec.RunLog, world, step: int, sr_row, error: float):
+    """The SR's error and the SR row of the drawn state, while the SR is learnt."""
+    log.time(step, "sr_step")
+    log.scalar(rec.SR_ERROR, error)
+    log.heatmap(rec.SR_HEATMAP, world.to_grid(sr_row))
+
+
+def log_options(log: rec.RunLog, k: int, step: int, v):
+    """Each option's mean value while the options are learnt: SR-options, then Eigen-options."""
+    log.time(step, "option_step")
+    for o in range(k):
+        log.scalar(f"{rec.OPTION_RETURN}/sr_{o}", float(v[o]))
+    for o in range(k, len(v)):
+        log.scalar(f"{rec.OPTION_RETURN}/eigen_{o - k}", float(v[o]))
 
 
 def summary_of(world, found: Discovery, w: int = 0) -> dict:
@@ -136,12 +154,14 @@ def summary_of(world, found: Discovery, w: int = 0) -> dict:
 
 
 def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, log: rec.RunLog, w: int = 0):
-    from warp_sro import figures  # matplotlib: imported where drawn (a sweep's driver never draws)
+    from warp_sro import (
+        figures,  # matplotlib: imported where drawn (a sweep's driver never draws)
+    )
 
     sg = found.subgoals
     cells = world.cells[sg.states[w]]
-    runio.write_json(out / "subgoals.json", summary)
-    runio.save_npy(out / "sr.npy", found.sr[w])
+    files.write_json(out / "subgoals.json", summary)
+    files.save_npy(out / "sr.npy", found.sr[w])
     arrays = dict(q=found.options.q[w], policy=found.options.policy[w], beta=found.options.beta[w],
                   potential=found.options.potential[w], subgoal_states=sg.states[w], cells=world.cells)
     panels = [("SR-options (clusters, sub-goals)", sg.labels[w], sg.states[w])]
@@ -149,9 +169,9 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
         e = found.eigen_options
         arrays.update(eigen_q=e.q[w], eigen_policy=e.policy[w], eigen_beta=e.beta[w], eigen_potential=e.potential[w])
         panels.append(("Eigen-options (sub-goals)", None, eigen_subgoals(e)[w]))
-    runio.save_npz(out / "options.npz", **arrays)
+    files.save_npz(out / "options.npz", **arrays)
     figures.sr_of_state(world, found.sr[w, sr_state], sr_state, out / "sr_state.png")
     figures.subgoal_panels(world, panels, out / "subgoals.png", suptitle=f"{world.name}: k = {len(cells)}")
-    log.image(rec.CLUSTERS, rec.label_rgb(world, sg.labels[w]), static=True)
-    log.points2d(rec.SUBGOALS, rec.cell_xy(cells), colors=rec.colour(np.arange(len(cells))), radii=0.45,
+    log.image(rec.CLUSTERS, palette.label_rgb(world, sg.labels[w]), static=True)
+    log.points2d(rec.SUBGOALS, palette.cell_xy(cells), colors=palette.colour(np.arange(len(cells))), radii=0.45,
                  labels=[f"g{i}" for i in range(len(cells))], static=True)

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import runio
+from warp_sro import files, interrupts, runfolder
 from warp_sro.config import ConfigError, from_dict, load_file, to_dict, with_overrides
 
 SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources"}
@@ -110,6 +110,7 @@ def with_settings(spec: dict, settings) -> dict:
     """The spec with KEY=VALUE changes to its base config (``--set pairs=100 --set sr.gamma=0.9``;
     a value is read as TOML, else kept as a string); the changed spec is what sweep.json records."""
     import copy
+
     import tomllib
 
     spec = copy.deepcopy(spec)
@@ -227,11 +228,11 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     from warp_sro import jobs
 
     t = trials[config["trial"]]
-    runio.COMMAND_LINE = t["command"]  # the trial's config.json names the sweep, not the Ray worker's argv
+    runfolder.COMMAND_LINE = t["command"]  # the trial's config.json names the sweep, not the Ray worker's argv
     folder = Path(root) / t["folder"]
     mod = jobs.module(job)
     cfg = from_dict(mod.Config, t["config"])
-    status = runio.read_status(folder) or {}
+    status = runfolder.read_status(folder) or {}
     resume = mod.RESUMABLE and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
     opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True)
     summary = jobs.launch(job, cfg, opts)
@@ -251,7 +252,7 @@ def main(name: str, argv: list[str]) -> int:
         return int(err.code or 0)
     try:
         results = sweep(opts)
-    except runio.Interrupted as err:
+    except interrupts.Interrupted as err:
         print(f"warp-sro sweep: {err.message}", file=sys.stderr)
         return 130
     except (ValueError, FileNotFoundError, OSError) as err:
@@ -280,16 +281,16 @@ def sweep(opts: SweepOptions) -> list[dict]:
         if then.get("spec") == spec and then.get("device") == opts.device:
             mode = "resume"
         elif not opts.force:
-            raise runio.RunFolderError(f"{out} holds a sweep of another spec; pass --force to move it aside, or "
+            raise runfolder.RunFolderError(f"{out} holds a sweep of another spec; pass --force to move it aside, or "
                                        "choose another --out")
         else:
             mode = "force"
     t0 = time.perf_counter()
-    with runio.RunFolder(out, "sweep", mode) as folder:
+    with runfolder.RunFolder(out, "sweep", mode) as folder:
         if mode != "resume":
             folder.start({**record, "trials": [dataclasses.asdict(t) for t in trials]})
-        runio.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
-        todo = [t for t in trials if (runio.read_status(out / t.folder) or {}).get("state") != "complete"]
+        files.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
+        todo = [t for t in trials if (runfolder.read_status(out / t.folder) or {}).get("state") != "complete"]
         kept = len(trials) - len(todo)
         if not opts.quiet:
             print(f"sweep {name}: {len(trials)} trials of {job}; {kept} finished earlier, {len(todo)} to run")
@@ -297,8 +298,8 @@ def sweep(opts: SweepOptions) -> list[dict]:
         if todo:
             errors = _tune(job, todo, prepared, out, spec, opts)
         rows = _results(job, trials, out, errors)
-        runio.write_text(out / "results.csv", _csv(rows))
-        runio.write_json(out / "sweep.json", {**record, "trials": [{**dataclasses.asdict(t), "status": r["status"],
+        files.write_text(out / "results.csv", _csv(rows))
+        files.write_json(out / "sweep.json", {**record, "trials": [{**dataclasses.asdict(t), "status": r["status"],
                                                                     "error": r["error"]}
                                                                    for t, r in zip(trials, rows)],
                                               "seconds": time.perf_counter() - t0, "address": opts.address})
@@ -337,7 +338,7 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
         res = resources(spec, device)
         check_fits(res, ray.cluster_resources())
         table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
-                          "command": f"{runio.command_line()}  # trial {t.name}"} for t in todo}
+                          "command": f"{runfolder.command_line()}  # trial {t.name}"} for t in todo}
         trainable = tune.with_resources(
             tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
         tuner = tune.Tuner(
@@ -353,7 +354,7 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
             if r.error is not None:
                 errors[r.config["trial"]] = f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
             elif r.metrics:
-                runio.write_json(out / table[r.config["trial"]]["folder"] / "ray_node.json",
+                files.write_json(out / table[r.config["trial"]]["folder"] / "ray_node.json",
                                  {"node_id": r.metrics.get("node_id")})
         return errors
     finally:
@@ -365,7 +366,7 @@ def _results(job, trials, out: Path, errors: dict) -> list[dict]:
     rows = []
     for t in trials:
         folder = out / t.folder
-        status = runio.read_status(folder) or {}
+        status = runfolder.read_status(folder) or {}
         state = status.get("state", "not run")
         summary = _trial_summary(job, folder) if state == "complete" else None
         error = errors.get(t.name) or (status.get("reason") if state != "complete" else "") or ""

@@ -1,10 +1,11 @@
-"""Running a block of identical launches many times: a CUDA graph on GPUs, a loop on the CPU."""
+"""Long loops: a block of identical launches run many times (a CUDA graph on GPUs, a loop on the
+CPU), polling a stop token at its safe points, and the progress bar they show."""
 
 from __future__ import annotations
 
 import warp as wp
 
-from warp_sro.runio import check_stop
+from warp_sro import stop as _stop
 
 
 class Repeater:
@@ -26,7 +27,9 @@ class Repeater:
                 self.body()
         self._graph = capture.graph
 
-    def run(self, n: int, on_chunk=None, progress: "Progress | None" = None):
+    def run(self, n: int, on_chunk=None, progress: "Progress | None" = None, stop: _stop.Stop = None):
+        """``n`` calls of ``body``; ``stop`` (a ``StopToken`` or callable) is polled after each chunk,
+        where every launch so far has completed its state updates, and raises ``Interrupted``."""
         done = 0
         use_graph = self.device.is_cuda
         while done < n:
@@ -40,7 +43,7 @@ class Repeater:
                     for _ in range(m):
                         self.body()
             done += m
-            check_stop()  # a safe point: every launch so far has completed its state updates
+            _stop.check(stop)
             if progress is not None:
                 progress.update(done)
             if on_chunk is not None:

@@ -10,7 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from warp_sro import cli, runio
+from warp_sro import cli, figures, files, runfolder
+from warp_sro.painter import Painter
 
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet"]
 EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4",
@@ -19,7 +20,7 @@ EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", 
 
 def test_a_folder_in_use_is_refused_naming_the_holder(tmp_path, capsys):
     out = tmp_path / "x"
-    with runio.RunFolder(out, "subgoals"):
+    with runfolder.RunFolder(out, "subgoals"):
         assert cli.main([*SG, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "in use by another run" in err and f"pid {os.getpid()}" in err
@@ -28,9 +29,9 @@ def test_a_folder_in_use_is_refused_naming_the_holder(tmp_path, capsys):
 def test_a_dead_runs_lock_does_not_block(tmp_path):
     out = tmp_path / "x"
     # A process takes the lock and is killed: the kernel releases an flock with its holder.
-    code = f"from warp_sro import runio; f = runio.RunFolder({str(out)!r}, 'subgoals'); f.open(); import os; os.kill(os.getpid(), 9)"
+    code = f"from warp_sro import runfolder; f = runfolder.RunFolder({str(out)!r}, 'subgoals'); f.open(); import os; os.kill(os.getpid(), 9)"
     subprocess.run([sys.executable, "-c", code], timeout=60)
-    assert (out / runio.LOCK).exists()
+    assert (out / runfolder.LOCK).exists()
     assert cli.main([*SG, "--out", str(out)]) == 0
 
 
@@ -40,7 +41,7 @@ def test_force_moves_every_old_file_aside(tmp_path):
     assert (out / "run.rrd").exists()
     assert cli.main([*SG, "--out", str(out), "--force", "--no-rrd", "--seed", "3"]) == 0
     assert not (out / "run.rrd").exists()  # the old run's recording is not left beside the new run
-    assert (out / runio.PREVIOUS / "run.rrd").exists()  # nor destroyed
+    assert (out / runfolder.PREVIOUS / "run.rrd").exists()  # nor destroyed
     assert json.loads((out / "config.json").read_text())["config"]["seed"] == 3
 
 
@@ -189,31 +190,31 @@ def _curve_args(path):
 
 
 def test_figures_drawn_in_painter_processes_are_the_bytes_drawn_here(tmp_path):
-    here = runio.Painter(0)
-    here.draw("curve", *_curve_args(tmp_path / "here.png"))
+    here = Painter(0)
+    here.draw(figures.curve, *_curve_args(tmp_path / "here.png"))
     here.close()
-    away = runio.Painter(2)
-    away.draw("curve", *_curve_args(tmp_path / "away.png"))
-    away.draw("curve", *_curve_args(tmp_path / "away2.png"))
+    away = Painter(2)
+    away.draw(figures.curve, *_curve_args(tmp_path / "away.png"))
+    away.draw(figures.curve, *_curve_args(tmp_path / "away2.png"))
     away.close()
     assert (tmp_path / "here.png").read_bytes() == (tmp_path / "away.png").read_bytes() \
         == (tmp_path / "away2.png").read_bytes()
 
 
 def test_a_failed_figure_is_raised_by_close_not_lost(tmp_path):
-    p = runio.Painter(1)
-    p.draw("curve", *_curve_args(tmp_path / "no such folder" / "x.png"))
+    p = Painter(1)
+    p.draw(figures.curve, *_curve_args(tmp_path / "no such folder" / "x.png"))
     with pytest.raises(FileNotFoundError):
         p.close()
-    quiet = runio.Painter(1)  # a job that is stopping anyway keeps its own error
-    quiet.draw("curve", *_curve_args(tmp_path / "no such folder" / "x.png"))
+    quiet = Painter(1)  # a job that is stopping anyway keeps its own error
+    quiet.draw(figures.curve, *_curve_args(tmp_path / "no such folder" / "x.png"))
     quiet.close(errors=False)
 
 
 def test_a_job_drawing_in_painter_processes_writes_the_same_files(tmp_path, monkeypatch):
     """What a GPU run does (its figures in processes of their own), here on the CPU."""
     assert cli.main([*EV, "--out", str(tmp_path / "here")]) == 0
-    monkeypatch.setattr(runio.Painter, "workers_for", staticmethod(lambda device, figures: 2))
+    monkeypatch.setattr(Painter, "workers_for", staticmethod(lambda device, figures: 2))
     assert cli.main([*EV, "--out", str(tmp_path / "away")]) == 0
     for f in ("curves.csv", "curves.png", "visitation.png"):
         assert (tmp_path / "here" / f).read_bytes() == (tmp_path / "away" / f).read_bytes(), f
@@ -233,14 +234,14 @@ def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monk
     monkeypatch.setattr(os, "fsync", lambda fd: (events.append(("fsync", threading.current_thread().name)),
                                                  real_fsync(fd)))
     out = tmp_path / "run"
-    with runio.RunFolder(out, "evaluate") as folder:
+    with runfolder.RunFolder(out, "evaluate") as folder:
         folder.set_status("running")
         log = recording.RunLog(out / "metrics.csv")
         log.time(1, "train_step")
         log.scalar("x", 1.0)
-        runio.in_background(time.sleep, 0.3)  # the writer is busy: the fsync must queue behind it
+        files.in_background(time.sleep, 0.3)  # the writer is busy: the fsync must queue behind it
         log.flush()
-        runio.in_background(lambda: (events.append(("checkpoint", threading.current_thread().name)),
+        files.in_background(lambda: (events.append(("checkpoint", threading.current_thread().name)),
                                      (out / "late.txt").write_text("written")))
         log.close()  # the file may close before the writer reaches the fsync (it syncs its own fd)
         assert events == []  # nothing synced yet on this thread

@@ -1,0 +1,105 @@
+"""Files written so that nothing is half-written: every write goes to a temporary file that is
+renamed into place (a kill or a full disk leaves the old file, never a torn one), and reads of a
+run's files that say what to do when one is damaged. One background writer thread takes writes
+off a training loop's path, in order."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from warp_sro.config import to_jsonable
+
+
+class DamagedFile(ValueError):
+    """A file of a run that cannot be read as what it should be; the message says what to do."""
+
+
+def atomic(path: Path, write):
+    """write(tmp_path), then rename into place; the temporary file is removed on failure
+    (a full disk leaves the old file, never a half-written one)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    return path
+
+
+def write_json(path: str | Path, obj) -> Path:
+    text = json.dumps(to_jsonable(obj), indent=2) + "\n"
+    return atomic(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    return atomic(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def save_npz(path: str | Path, compressed: bool = True, **arrays) -> Path:
+    save = np.savez_compressed if compressed else np.savez
+    return atomic(Path(path), lambda tmp: save(tmp, **arrays))
+
+
+def save_npy(path: str | Path, array) -> Path:
+    return atomic(Path(path), lambda tmp: np.save(tmp, array))
+
+
+def save_figure(fig, path: str | Path, **kwargs) -> Path:
+    """A matplotlib figure saved atomically (the format from the suffix, which the temporary
+    file keeps)."""
+    return atomic(Path(path), lambda tmp: fig.savefig(tmp, **kwargs))
+
+
+def read_json(path: Path, what: str, error=DamagedFile) -> dict:
+    """A JSON object from a run's file; a missing, damaged or non-object file raises ``error``
+    with a message that names the file and what it should have been."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path.parent}: no {path.name} ({what})") from None
+    except (ValueError, UnicodeDecodeError) as err:
+        raise error(f"{path} is damaged ({err})") from None
+    if not isinstance(d, dict):
+        raise error(f"{path} is not a JSON object ({what})")
+    return d
+
+
+def load_npz(path: str | Path, what: str, fix: str) -> dict:
+    """An npz file as a dict, with a message saying what to do when it is damaged."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except Exception as err:  # BadZipFile, EOFError, ValueError (pickled or random bytes), OSError
+        raise DamagedFile(f"{what} {path} is damaged ({type(err).__name__}: {err}); {fix}") from None
+
+
+_writer = None
+
+
+def in_background(fn, *args, **kwargs):
+    """Run a file write on the one background writer thread (in order); returns its Future."""
+    global _writer
+    if _writer is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warp_sro_writer")
+    return _writer.submit(fn, *args, **kwargs)
+
+
+def wait_background():
+    """Wait until every write queued so far on the background writer has run (each write's own
+    Future reports its failure)."""
+    if _writer is not None:
+        _writer.submit(lambda: None).result()

@@ -1,0 +1,89 @@
+"""Every statistic the project reports, defined once: means over seeds, standard errors, paired
+differences, the "clear difference" rule, and how a mean and its error are written.
+
+One convention for a single seed: a standard error (or deviation) needs at least two seeds, so
+with one it is ``None`` (JSON null; written "1 seed" in tables), never 0 and never NaN.
+A NumPy-only module below the algorithms, so that every layer may use it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _values(x) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64).ravel()
+    return x
+
+
+def se(x) -> float | None:
+    """Standard error of the mean: s.d. (ddof = 1) / sqrt(n); None for fewer than two values."""
+    x = _values(x)
+    return float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else None
+
+
+def sd(x) -> float | None:
+    """Sample standard deviation (ddof = 1); None for fewer than two values."""
+    x = _values(x)
+    return float(x.std(ddof=1)) if x.size > 1 else None
+
+
+def mean_se(x) -> dict:
+    """Over seeds: {"mean", "se", "per_seed"}."""
+    x = _values(x)
+    return {"mean": float(x.mean()), "se": se(x), "per_seed": x.tolist()}
+
+
+def mean_sd(x) -> dict:
+    """Over seeds: {"per_seed", "mean", "sd"} (the spread of seeds, not the error of the mean)."""
+    x = _values(x)
+    return {"per_seed": x.tolist(), "mean": float(x.mean()), "sd": sd(x)}
+
+
+def summary(x) -> tuple[float, float | None, int]:
+    """(mean, standard error, n) of the finite values; (NaN, None, 0) when there are none."""
+    x = _values(x)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), None, 0
+    return float(x.mean()), se(x), int(x.size)
+
+
+def paired(a, b) -> dict:
+    """a - b per seed (the same seeds and pairs on both sides): {"mean", "se", "n", "per_seed"}."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"paired differences need the same seeds on both sides (got {a.shape} and {b.shape})")
+    d = a - b
+    return {"mean": float(d.mean()), "se": se(d), "n": int(d.size), "per_seed": d.tolist()}
+
+
+def clear(mean: float, err: float | None) -> bool:
+    """A clear difference: |mean| > 2 standard errors (never with one seed)."""
+    return err is not None and math.isfinite(mean) and abs(mean) > 2 * err
+
+
+def decimals(err: float | None, mean: float | None = None) -> int:
+    """Decimals that show a standard error to about two significant digits (without one: three
+    significant digits of the mean, or 3)."""
+    if err is not None and math.isfinite(err) and err > 0:
+        return int(min(6, max(0, 1 - math.floor(math.log10(err)))))
+    a = abs(mean) if mean is not None else 0.0
+    return 3 if a == 0 or not math.isfinite(a) else int(min(6, max(0, 2 - math.floor(math.log10(a)))))
+
+
+def fmt(mean: float, err: float | None, n: int | None = None, sign: bool = False, digits: int | None = None) -> str:
+    """``0.812 ± 0.034`` (decimals from the error unless ``digits``); one seed: ``0.812 (1 seed)``;
+    no value: ``-``. ``sign``: ``+0.812``."""
+    if n == 0 or mean is None or (isinstance(mean, float) and math.isnan(mean)):
+        return "-"
+    plus = "+" if sign else ""
+    if err is None or (n is not None and n < 2):
+        d = decimals(None, mean) if digits is None else digits
+        return f"{mean:{plus}.{d}f} (1 seed)"
+    if err == 0:
+        return f"{mean:{plus}.4g} ± 0"
+    d = decimals(err, mean) if digits is None else digits
+    return f"{mean:{plus}.{d}f} ± {err:.{d}f}"
