@@ -2,6 +2,7 @@
 reported with what to do. Each test here failed before the run-folder layer existed."""
 
 import contextlib
+import errno
 import json
 import os
 import subprocess
@@ -41,7 +42,7 @@ def test_force_moves_every_old_file_aside(tmp_path):
     assert (out / "run.rrd").exists()
     assert cli.main([*SG, "--out", str(out), "--force", "--no-rrd", "--seed", "3"]) == 0
     assert not (out / "run.rrd").exists()  # the old run's recording is not left beside the new run
-    assert (out / runfolder.PREVIOUS / "run.rrd").exists()  # nor destroyed
+    assert (out / runfolder.PREVIOUS / "1" / "run.rrd").exists()  # nor destroyed
     assert json.loads((out / "config.json").read_text())["config"]["seed"] == 3
 
 
@@ -76,6 +77,104 @@ def test_a_failed_run_does_not_block_the_corrected_retry(tmp_path, monkeypatch):
     assert cli.main([*SG, "--out", str(out)]) == 0  # no --force needed
 
 
+def _seed(folder):
+    return json.loads((folder / "config.json").read_text())["config"]["seed"]
+
+
+def test_every_earlier_run_and_file_survives(tmp_path, capsys, monkeypatch):
+    """--force twice, then a failed run moved aside without --force: every earlier run and the
+    folder's own files are kept in .previous/1, 2, 3 (never overwritten), and each move is named."""
+    from warp_sro.jobs import subgoals
+
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / "notes.txt").write_text("notes")
+    (out / "main.py").write_text("print('mine')")
+    assert cli.main([*SG, "--out", str(out)]) == 2  # files of no run: never moved without --force
+    assert sorted(os.listdir(out)) == ["main.py", "notes.txt"]
+    capsys.readouterr()
+    prev = out / runfolder.PREVIOUS
+    assert cli.main([*SG, "--out", str(out), "--force", "--seed", "1", "--no-rrd"]) == 0
+    assert f"{out}: --force moved 2 file(s) of no run (main.py, notes.txt) into {prev / '1'}\n" \
+        in capsys.readouterr().err
+    assert cli.main([*SG, "--out", str(out), "--force", "--seed", "2", "--no-rrd"]) == 0
+    assert f"{out}: the previous run (complete) moved into {prev / '2'}\n" in capsys.readouterr().err
+
+    monkeypatch.setattr(subgoals, "write_outputs", lambda *a, **k: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        cli.main([*SG, "--out", str(out), "--force", "--seed", "3", "--no-rrd"])
+    monkeypatch.undo()
+    assert json.loads((out / "status.json").read_text())["state"] == "failed"
+    assert cli.main([*SG, "--out", str(out), "--seed", "4", "--no-rrd"]) == 0  # the failed run moves aside
+    assert f"{out}: the previous run (failed) moved into {prev / '4'}\n" in capsys.readouterr().err
+    assert sorted(os.listdir(prev)) == ["1", "2", "3", "4"]
+    assert (prev / "1" / "notes.txt").read_text() == "notes" and sorted(os.listdir(prev / "1")) == ["main.py", "notes.txt"]
+    assert [_seed(prev / n) for n in "234"] == [1, 2, 3] and _seed(out) == 4
+
+
+def test_a_refused_run_leaves_the_folder_as_it_found_it(tmp_path, capsys):
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "thesis.tex").write_text("mine")
+    assert cli.main([*SG, "--out", str(other)]) == 2
+    assert os.listdir(other) == ["thesis.tex"]  # no .lock
+    new = tmp_path / "a" / "b"
+    with pytest.raises(runfolder.RunFolderError, match="no run there"):
+        runfolder.RunFolder(new, "evaluate", "resume").open()
+    assert not (tmp_path / "a").exists()  # no folder it created
+
+
+def _no_space(monkeypatch, spare=()):
+    """os.replace (the last step of every write of warp_sro.files) fails as on a full disk, but for
+    the file names in ``spare``."""
+    real = os.replace
+
+    def replace(src, dst):
+        if os.path.basename(dst) not in spare:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+
+
+def test_a_full_disk_at_the_start_names_the_folder_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "new" / "run"
+    _no_space(monkeypatch)
+    assert cli.main([*SG, "--out", str(out)]) == 2
+    assert capsys.readouterr().err == (
+        f"warp-sro subgoals: error: --out {out}: no space left on the device that holds it (No space left on "
+        f"device); nothing was written; free space there (df -h {out}), or choose another --out\n")
+    assert not (tmp_path / "new").exists()
+    kept = tmp_path / "kept"  # --force on a full disk: the moved files go back
+    kept.mkdir()
+    (kept / "notes.txt").write_text("notes")
+    assert cli.main([*SG, "--out", str(kept), "--force"]) == 2
+    assert os.listdir(kept) == ["notes.txt"]
+    assert "moved" not in capsys.readouterr().err
+
+
+def test_a_full_disk_during_a_run_names_the_folder(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "run"
+    _no_space(monkeypatch, spare=("config.json", "status.json"))
+    assert cli.main([*SG, "--out", str(out), "--no-rrd"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1] == (f"warp-sro subgoals: error: --out {out}: no space left on the device that holds it (No space "
+                       f"left on device); the run is marked failed; free space there (df -h {out}), or choose another "
+                       "--out"), err
+    monkeypatch.undo()
+    assert json.loads((out / "status.json").read_text())["state"] == "failed"
+
+
+def test_a_dangling_symlink_as_out_names_its_target(tmp_path, capsys):
+    link = tmp_path / "link"
+    os.symlink(tmp_path / "gone", link)
+    assert cli.main([*SG, "--out", str(link)]) == 2
+    assert capsys.readouterr().err == (
+        f"warp-sro subgoals: error: --out {link}: {link} is a symbolic link to {tmp_path / 'gone'}, which does not "
+        f"exist; create {tmp_path / 'gone'} (or remove the link), or choose another --out\n")
+    assert not (tmp_path / "gone").exists() and os.listdir(tmp_path) == ["link"]
+
+
 def test_out_under_a_file_is_a_clear_error(tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")
@@ -107,6 +206,8 @@ def test_a_full_disk_fails_clearly_and_does_not_hang(tmp_path):
                            capture_output=True, text=True, timeout=240)
     assert r.returncode != 0
     assert "No space left" in r.stderr or "no space left" in r.stderr, r.stderr[-2000:]
+    assert f"--out {full / 'run'}: no space left on the device that holds it" in r.stderr
+    assert "free space there" in r.stderr
     assert "Traceback" not in r.stderr
 
 

@@ -6,9 +6,15 @@ A run folder holds ``config.json`` (the resolved config, the command line, versi
 - A folder is locked while a run uses it (``.lock``, an ``flock``: the kernel releases it when the
   process dies, so a killed run's leftover never blocks); a second run is refused, naming the pid.
 - A folder holding a complete or interrupted run is refused without ``--force`` (``--resume``
-  continues an interrupted one); a failed run's folder is reused, since nothing in it is final.
-- ``--force`` moves the previous run's files into ``.previous/`` before anything is written, so
-  no file of the old run is left beside the new ones, and none is destroyed.
+  continues an interrupted one); a failed run's folder is reused: its files move aside first.
+- A folder holding files of no run (no ``config.json``) is refused without ``--force``.
+- Moving aside (``--force``, or a failed run) puts every file of the folder (but dot-files) into a
+  new numbered folder ``.previous/1``, ``.previous/2``, ...: never one that exists, so every
+  earlier run and file survives; the message on stderr says what moved where.
+- A refused run leaves the folder as it found it: no ``.lock``, no folder it created, nothing
+  moved (a full disk at the start, when config.json cannot be written, is a refusal too).
+- A full disk, and an ``--out`` that is a symbolic link to nothing, are errors that name the
+  path and what to do.
 - Every file is written atomically (``warp_sro.files``); interrupts are ``warp_sro.interrupts``.
 """
 
@@ -19,7 +25,6 @@ import errno
 import json
 import os
 import platform
-import shutil
 import socket
 import subprocess
 import sys
@@ -42,8 +47,27 @@ class RunFolderError(ValueError):
 # ---------------------------------------------------------------- the folder
 
 
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+def no_space(err: BaseException) -> bool:
+    """Whether an error is a full disk (or an exceeded quota)."""
+    return isinstance(err, OSError) and err.errno in NO_SPACE
+
+
+def no_space_message(out: Path, err: OSError, after: str) -> str:
+    """One line for a full disk: the folder, the file being written where known, what to do."""
+    what = f"writing {err.filename}" if err.filename else (err.strerror or "No space left on device")
+    return (f"--out {out}: no space left on the device that holds it ({what}); {after}free space there "
+            f"(df -h {out}), or choose another --out")
+
+
 def _check_writable(out: Path):
     for parent in [out, *out.parents]:
+        if parent.is_symlink() and not parent.exists():
+            target = os.readlink(parent)
+            raise RunFolderError(f"--out {out}: {parent} is a symbolic link to {target}, which does not exist; "
+                                 f"create {target} (or remove the link), or choose another --out")
         if parent.exists():
             if not parent.is_dir():
                 raise RunFolderError(f"--out {out}: {parent} is a file, not a folder; choose another --out")
@@ -71,21 +95,42 @@ class RunFolder:
         self.job = job
         self.mode = mode
         self._lock_fd = None
+        self._created: list[Path] = []  # folders this run created, outermost first
+        self._created_lock = False  # the .lock file is this run's
+        self._moved: tuple[Path, list[str]] | None = None  # (.previous/N, names) moved aside by this run
+        self._created_previous = False  # .previous is this run's
+        self._notice: str | None = None  # what moved where, said once the run starts
+        self._refused = False  # the run was refused after open(): __exit__ leaves no trace
+        self.moved_to: Path | None = None  # the .previous/N this run moved the folder's files into
 
     def __enter__(self) -> "RunFolder":
         self.open()
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            wait_background()  # nothing queued on the writer is outstanding in a complete run
-            self.set_status("complete")
-        elif issubclass(exc_type, (Interrupted, KeyboardInterrupt)):
-            self.set_status("interrupted", reason=str(exc) or exc_type.__name__)
-        else:
-            with contextlib.suppress(OSError):
-                self.set_status("failed", reason=f"{exc_type.__name__}: {exc}")
-        self.release()
+        if self._refused:
+            self._undo()
+            return False
+        self._announce()
+        try:
+            if exc_type is None:
+                wait_background()  # nothing queued on the writer is outstanding in a complete run
+                self.set_status("complete")
+            elif issubclass(exc_type, (Interrupted, KeyboardInterrupt)):
+                self.set_status("interrupted", reason=str(exc) or exc_type.__name__)
+            else:
+                with contextlib.suppress(OSError):
+                    self.set_status("failed", reason=f"{exc_type.__name__}: {exc}")
+        except OSError as err:
+            if not no_space(err):
+                raise
+            exc = err
+        finally:
+            self.release()
+        if no_space(exc):
+            state = (read_status(self.out) or {}).get("state")
+            after = "the run is marked failed; " if state == "failed" else ""
+            raise RunFolderError(no_space_message(self.out, exc, after)) from None
         return False
 
     # -- lock
@@ -104,10 +149,11 @@ class RunFolder:
             os.close(fd)
             raise RunFolderError(f"{self.out} is in use by another run ({holder}); wait for it to finish, "
                                  "stop it, or choose another --out") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%H:%M:%S')}"
-                      .encode(), 0)
         self._lock_fd = fd
+        with contextlib.suppress(OSError):  # the holder's name is for messages: a full disk loses only it
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%H:%M:%S')}"
+                          .encode(), 0)
 
     def release(self):
         if self._lock_fd is not None:
@@ -119,19 +165,53 @@ class RunFolder:
                 os.close(self._lock_fd)
             self._lock_fd = None
 
+    def _undo(self):
+        """Leave the folder as open() found it: files moved aside go back, the lock file and the
+        folders this run created go (each only where it is this run's)."""
+        if self._moved is not None:
+            dest, names = self._moved
+            with contextlib.suppress(OSError):
+                for name in names:
+                    os.replace(dest / name, self.out / name)
+                dest.rmdir()
+                if self._created_previous:
+                    (self.out / PREVIOUS).rmdir()
+            self._moved = None
+            self.moved_to = None
+            self._notice = None
+        if self._created_lock:
+            with contextlib.suppress(OSError):
+                (self.out / LOCK).unlink()
+            self._created_lock = False
+        self.release()
+        for d in reversed(self._created):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self._created = []
+
     # -- opening
     def open(self):
         out = self.out
         _check_writable(out)
+        missing = [p for p in [out, *out.parents] if not p.exists() and not p.is_symlink()]
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
+            for d in missing:
+                with contextlib.suppress(OSError):
+                    d.rmdir()
+            if no_space(err):
+                raise RunFolderError(no_space_message(out, err, "")) from None
             raise RunFolderError(f"--out {out}: cannot create it ({err.strerror}); choose another --out") from None
-        self._acquire()
+        self._created = list(reversed(missing))
+        self._created_lock = not (out / LOCK).exists()
         try:
+            self._acquire()
             self._check_contents()
-        except BaseException:
-            self.release()
+        except BaseException as err:
+            self._undo()
+            if no_space(err):
+                raise RunFolderError(no_space_message(out, err, "")) from None
             raise
 
     def _entries(self) -> list[Path]:
@@ -154,28 +234,55 @@ class RunFolder:
         if not entries:
             return
         if self.mode == "force":
-            self.move_aside()
+            self.move_aside(run=holds_run)
             return
         if not holds_run:
             raise RunFolderError(f"--out {out}: the folder is not empty and holds no run ({entries[0].name}, ...); "
                                  "choose an empty or new folder, or pass --force to move its files into "
                                  f"{out / PREVIOUS}")
         if state == "failed":
-            self.move_aside()  # nothing of a failed run is final
+            self.move_aside()  # nothing of a failed run is final; it is kept all the same
             return
         what = {"complete": "a finished run", "interrupted": "an interrupted run", "running": "an interrupted run"}
         hint = f" (continue it with --resume --out {out})" if state in ("interrupted", "running") else ""
         raise RunFolderError(f"{out} already holds {what.get(state, 'a run')}{hint}; pass --force to move it into "
                              f"{out / PREVIOUS} and start again, or choose another --out")
 
-    def move_aside(self):
-        """Move every file of the folder (but the lock) into ``.previous/`` (replacing an older one)."""
+    def move_aside(self, run: bool = True) -> Path:
+        """Move every file of the folder (but dot-files) into a new ``.previous/N``, N one more than
+        the largest number there (entries of ``.previous`` that are not numbers stay as they are);
+        no existing folder is reused, so nothing earlier is replaced. What moved where (the files'
+        names when they are not a run's) is said on stderr once the run starts; returns
+        ``.previous/N``."""
         prev = self.out / PREVIOUS
-        if prev.exists():
-            shutil.rmtree(prev)
-        prev.mkdir()
-        for p in self._entries():
-            os.replace(p, prev / p.name)
+        self._created_previous = not prev.exists()
+        prev.mkdir(exist_ok=True)
+        n = 1 + max((int(p.name) for p in prev.iterdir() if p.name.isascii() and p.name.isdigit()), default=0)
+        while True:
+            dest = prev / str(n)
+            try:
+                dest.mkdir()
+                break
+            except FileExistsError:
+                n += 1
+        names = sorted(p.name for p in self._entries())
+        self._moved = (dest, [])
+        for name in names:
+            os.replace(self.out / name, dest / name)  # dest is new: nothing there is replaced
+            self._moved[1].append(name)
+        self.moved_to = dest
+        if run:
+            state = (read_status(dest) or {}).get("state") or "of unknown state"
+            self._notice = f"{self.out}: the previous run ({state}) moved into {dest}"
+        else:
+            shown = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+            self._notice = f"{self.out}: --force moved {len(names)} file(s) of no run ({shown}) into {dest}"
+        return dest
+
+    def _announce(self):
+        if self._notice:
+            print(self._notice, file=sys.stderr, flush=True)
+            self._notice = None
 
     # -- status
     def set_status(self, state: str, **extra):
@@ -183,9 +290,26 @@ class RunFolder:
                                        "time": time.strftime("%Y-%m-%dT%H:%M:%S"), **extra})
 
     def start(self, config: dict):
-        """Write config.json and mark the run as running (after validation, before any work)."""
-        write_json(self.out / "config.json", config)
-        self.set_status("running")
+        """Write config.json and mark the run as running (after validation, before any work).
+        Where the disk is full, the run is refused: the folder is left as open() found it."""
+        written = []
+        try:
+            for name, write in (("config.json", lambda: write_json(self.out / "config.json", config)),
+                                (STATUS, lambda: self.set_status("running"))):
+                existed = (self.out / name).exists()
+                write()
+                if not existed:
+                    written.append(name)
+        except OSError as err:
+            if not no_space(err):
+                raise
+            for name in written:
+                with contextlib.suppress(OSError):
+                    (self.out / name).unlink()
+            self._refused = True
+            raise RunFolderError(no_space_message(self.out, err, "nothing was written; ")) from None
+        self._moved = None  # the run has started: what moved aside stays there
+        self._announce()
 
 
 def config_record(job: str, cfg, device: str, run: dict | None = None) -> dict:
