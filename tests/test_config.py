@@ -4,6 +4,7 @@ from a run's config.json, and the same layout of config.json for every job."""
 import dataclasses
 import json
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,38 @@ def test_python_api_example_in_the_readme_runs():
     res = scope["result"]
     assert set(res["methods"]) == {"q", "sr-nu", "corners-nu"}
     assert res["curves"].shape == (3, 2, 8) and np.isfinite(res["curves"]).all()
+
+
+@pytest.mark.parametrize("field, value", [("e", 1e308), ("e", float("inf")), ("e", 3.5e38), ("e", 1e-50),
+                                          ("smdp.gamma", 0.99999999999), ("smdp.goal_reward", 1e39),
+                                          ("sr.alpha", 1e-46), ("smdp.lr", -1e300)])
+def test_float_settings_are_checked_in_float32(field, value):
+    """The kernels compute in float32: a value that is inf there, or that rounds onto an open end
+    of its range (0 for a value that must be > 0, 1 for a gamma < 1), is refused like inf."""
+    from warp_sro.evaluate import EvaluateConfig
+
+    cfg = config.with_overrides(EvaluateConfig(), {field: value})
+    with pytest.raises(config.ConfigError, match=rf"^{re.escape(field)} = {re.escape(repr(value))}: must be a finite "
+                       r"number in .* in float32, the kernels' precision"):
+        cfg.validate()
+
+
+@pytest.mark.parametrize("field, value", [("e", 3.4e38), ("e", 1e-45), ("smdp.gamma", 0.9999999),
+                                          ("smdp.goal_reward", 1e30)])
+def test_float_settings_that_float32_holds_pass(field, value):
+    from warp_sro.evaluate import EvaluateConfig
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning from the check itself
+        config.with_overrides(EvaluateConfig(), {field: value}).validate()
+
+
+def test_e_1e308_is_refused_on_the_command_line(tmp_path, capsys):
+    out = tmp_path / "x"
+    assert cli.main(["evaluate", "--env", "grid-1", "--pairs", "4", "--seeds", "1", "--steps", "40", "--evals", "2",
+                     "--sr-updates", "2000", "--option-steps", "1000", "--e", "1e308", "--quiet", "--no-rrd",
+                     "--out", str(out)]) == 2
+    assert capsys.readouterr().err == ("warp-sro evaluate: error: e = 1e+308: must be a finite number in "
+                                       "(0.0, 3.4028235e+38] in float32, the kernels' precision (or None for the "
+                                       "paper's value)\n")
+    assert not out.exists()

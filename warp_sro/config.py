@@ -47,20 +47,29 @@ def check_int(field: str, value, lo: int | None = None, hi: int | None = None, n
         raise ConfigError(field, value, allowed + hint)
 
 
+FLOAT32_MAX = float(np.finfo(np.float32).max)  # 3.4028235e38: the largest finite float32
+
+
 def check_float(field: str, value, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
                 hi_open: bool = False, none_ok: bool = False, hint: str = ""):
-    """A finite number in the interval (open or closed at each end)."""
+    """A finite number in the interval (open or closed at each end), checked in float32, the
+    precision of the kernels: |value| <= FLOAT32_MAX (a larger one is inf there), and at an open
+    end float32(value) is still inside (a value > 0 that rounds to 0 in float32, or a gamma < 1
+    that rounds to 1, is refused)."""
     if value is None and none_ok:
         return
     left = "(" if lo_open else "["
     right = ")" if hi_open else "]"
-    rng = f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
-    allowed = f"must be a finite number in {rng}" + (" (or None for the paper's value)" if none_ok else "")
-    if not _is_number(value) or not math.isfinite(value):
+    lo_s = f"-{FLOAT32_MAX:.8g}" if lo is None else lo
+    hi_s = f"{FLOAT32_MAX:.8g}" if hi is None else hi
+    allowed = (f"must be a finite number in {left}{lo_s}, {hi_s}{right} in float32, the kernels' precision"
+               + (" (or None for the paper's value)" if none_ok else ""))
+    if not _is_number(value) or not math.isfinite(value) or abs(value) > FLOAT32_MAX:
         raise ConfigError(field, value, allowed + hint)
-    if lo is not None and (value < lo or (lo_open and value == lo)):
+    v32 = float(np.float32(value))  # |value| <= FLOAT32_MAX: no overflow
+    if lo is not None and (value < lo or (lo_open and (value == lo or v32 <= float(np.float32(lo))))):
         raise ConfigError(field, value, allowed + hint)
-    if hi is not None and (value > hi or (hi_open and value == hi)):
+    if hi is not None and (value > hi or (hi_open and (value == hi or v32 >= float(np.float32(hi))))):
         raise ConfigError(field, value, allowed + hint)
 
 
