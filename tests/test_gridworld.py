@@ -89,3 +89,48 @@ def test_random_walk_kernel(device, rng):
     st = ref.Stream(ref.init_rng(3, 20000))
     counts += np.bincount(st.randi(0, 5), minlength=5)
     assert np.all(np.abs(counts / counts.sum() - 0.2) < 0.01)
+
+
+def _not_built(*a, **k):
+    raise AssertionError("the map was built")
+
+
+@pytest.mark.parametrize("name, text", [("open-2000", "open-2000x2000: 2,000 x 2,000 = 4,000,000"),
+                                        ("open-1x1048577", "open-1x1048577: 1 x 1,048,577 = 1,048,577"),
+                                        ("open-100000", "open-100000x100000: 100,000 x 100,000 = 10,000,000,000")])
+def test_an_open_map_above_the_limit_is_refused_before_it_is_built(monkeypatch, name, text):
+    monkeypatch.setattr(gridworld, "parse_map", _not_built)
+    with pytest.raises(gridworld.MapError) as err:
+        gridworld.load(name)
+    assert str(err.value) == (f"{text} free cells; a map has at most 1,048,576 free cells (gridworld.MAX_CELLS: the "
+                              "SR of that many states, nstate^2 float32, is 4 TiB); choose a smaller map")
+
+
+def test_the_largest_open_map_is_allowed(monkeypatch):
+    assert gridworld.MAX_CELLS == 2**20
+    monkeypatch.setattr(gridworld, "parse_map", _not_built)
+    with pytest.raises(AssertionError, match="the map was built"):  # 1 x 2^20 cells: within the limit
+        gridworld.load("open-1x1048576")
+
+
+def test_a_map_file_above_the_limit_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    big = tmp_path / "big.txt"
+    with big.open("wb") as f:  # a sparse file: its size, not its bytes
+        f.truncate(gridworld.MAX_MAP_BYTES + 1)
+    monkeypatch.setattr(type(big), "read_text", lambda self, *a, **k: pytest.fail("the file was read"))
+    with pytest.raises(gridworld.MapError, match=r"big.txt: 16,777,217 bytes; a map file is 16,777,216 bytes at most"):
+        gridworld.load(str(big))
+    monkeypatch.undo()
+    many = "\n".join(["#" * 1026] + ["#" + "." * 1024 + "#"] * 1025 + ["#" * 1026])  # 1,049,600 free cells
+    monkeypatch.setattr(gridworld.np, "array", _not_built)
+    with pytest.raises(gridworld.MapError, match=r"^<map>: 1,049,600 free cells; a map has at most 1,048,576"):
+        gridworld.parse_map(many)
+
+
+def test_open_100000_on_the_command_line_is_refused_at_once(tmp_path, capsys):
+    from warp_sro import cli
+
+    out = tmp_path / "x"
+    assert cli.main(["evaluate", "--env", "open-100000", "--quiet", "--out", str(out)]) == 2
+    assert "10,000,000,000 free cells; a map has at most 1,048,576 free cells" in capsys.readouterr().err
+    assert not out.exists()

@@ -31,6 +31,12 @@ BUILTIN_MAPS = ("grid-1", "grid-2", "grid-3", "grid-4", "corridor")  # corridor:
 
 WALL, FREE = "#", "."
 
+# The largest map: 2^20 free cells. Its SR (nstate^2 float32) alone is 4 TiB, more than any one
+# device holds, so nothing is lost by refusing more; the refusal comes before the map is built
+# (open-N / open-RxC: from the numbers; a map file: from its size and its count of free cells).
+MAX_CELLS = 2**20
+MAX_MAP_BYTES = 16 * MAX_CELLS  # a map file's size (walls and line ends included) 16 MiB at most
+
 
 class MapError(ValueError):
     """A map text that is not a valid grid world; the message names the line and column."""
@@ -123,6 +129,9 @@ class GridWorld:
 
 def parse_map(text: str, name: str = "<map>") -> GridWorld:
     """Parse and validate a map text; raise MapError naming the line and column of a fault."""
+    nfree = text.count(FREE)
+    if nfree > MAX_CELLS:
+        raise MapError(f"{name}: {nfree:,} free cells; {_limit()}")
     lines = text.splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
@@ -194,6 +203,10 @@ def load(name_or_path: str | Path) -> GridWorld:
         raise FileNotFoundError(
             f"no map named {key!r}: use one of {', '.join(BUILTIN_MAPS)}, open-N / open-RxC, or a path to a map file"
         )
+    size = path.stat().st_size
+    if size > MAX_MAP_BYTES:
+        raise MapError(f"map file {path}: {size:,} bytes; a map file is {MAX_MAP_BYTES:,} bytes at most "
+                       f"(MAX_MAP_BYTES) and holds at most {MAX_CELLS:,} free cells (MAX_CELLS)")
     try:
         text = path.read_text()
     except UnicodeDecodeError:
@@ -215,8 +228,16 @@ def _parse_size(text: str, key: str) -> tuple[int, int]:
     return (parts[0], parts[-1])
 
 
+def _limit() -> str:
+    return (f"a map has at most {MAX_CELLS:,} free cells (gridworld.MAX_CELLS: the SR of that many states, "
+            f"nstate^2 float32, is {4 * MAX_CELLS**2 / 2**40:.0f} TiB); choose a smaller map")
+
+
 def open_grid(rows: int, cols: int) -> GridWorld:
-    """An open room of rows x cols free cells surrounded by one wall."""
+    """An open room of rows x cols free cells surrounded by one wall; more than ``MAX_CELLS``
+    cells are refused before anything is built."""
+    if rows * cols > MAX_CELLS:
+        raise MapError(f"open-{rows}x{cols}: {rows:,} x {cols:,} = {rows * cols:,} free cells; {_limit()}")
     lines = [WALL * (cols + 2)] + [WALL + FREE * cols + WALL for _ in range(rows)] + [WALL * (cols + 2)]
     return parse_map("\n".join(lines), name=f"open-{rows}x{cols}")
 
