@@ -12,7 +12,7 @@ import types
 
 import warp as wp
 
-from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU, SCHEME_UNIFORM
+from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU
 
 from .schedule import linear_schedule
 
@@ -95,8 +95,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
     are unrolled at compile time (on a GPU their loads then overlap instead of queueing).
 
     The greedy tie rules of training and evaluation (``TIE_RULES``) are compile-time choices too
-    (``wp.static``); the defaults (lowest, lowest) compute what the kernels did before these rules
-    existed, bit for bit. The option-choice rule (``OPTION_CHOICES``) is data: the host's mask of
+    (``wp.static``); the defaults are (lowest, lowest). The option-choice rule (``OPTION_CHOICES``) is data: the host's mask of
     where each option may be chosen (``warp_sro.smdp.choosable``), packed with the sets.
 
     Tie rules, among the available choices c with Q(s, c) = max_c' Q(s, c'):

@@ -42,7 +42,7 @@ def wrap(owner, name, before=False):
     setattr(owner, name, wrapped)
 
 
-from warp_sro import cli, evaluate, figures, files, options, smdp, sr  # noqa: E402
+from warp_sro import cli, evaluator, figures, files, options, smdp, sr  # noqa: E402
 
 if POINT == "sr":
     wrap(sr.SRLearner, "_body")
@@ -61,7 +61,7 @@ elif POINT == "train":
 
     smdp.SMDPLearners.train = train
 elif POINT == "eval":
-    wrap(evaluate.Evaluator, "collect")
+    wrap(evaluator.Evaluator, "collect")
 elif POINT == "save":
     original_replace = os.replace
 

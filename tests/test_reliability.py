@@ -102,3 +102,133 @@ def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tm
         assert _summary(out / g / "summary.json") == _summary(reproduce_reference / g / "summary.json")
     assert json.loads((out / "verdicts.json").read_text()) == json.loads(
         (reproduce_reference / "verdicts.json").read_text())
+
+
+# ---------------------------------------------------------------- resuming only what belongs to the run
+
+
+def _interrupted(tmp_path, monkeypatch, *extra, name="part"):
+    """An evaluate run stopped by SIGINT in its 4th training block (checkpoint after evaluation 2)."""
+    import signal
+
+    from warp_sro import evaluate
+
+    out = tmp_path / name
+    calls = {"n": 0}
+    original = evaluate.SMDPLearners.train
+
+    def train(self, nstep, per_launch=256, stop=None):
+        calls["n"] += int((self.spec.goal >= 0).all())
+        if calls["n"] == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, nstep, 64, stop)
+
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", train)
+    assert cli.main(["evaluate", *SMALL, *extra, "--out", str(out), "--no-rrd"]) == 130
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
+    return out
+
+
+def _set_config(out: Path, **changes):
+    rec = json.loads((out / "config.json").read_text())
+    rec["config"].update(changes)
+    (out / "config.json").write_text(json.dumps(rec))
+
+
+def test_a_discovery_made_with_other_settings_is_not_reused(tmp_path, monkeypatch, capsys):
+    out = _interrupted(tmp_path, monkeypatch)
+    _set_config(out, k=3)  # config.json edited after the run started; the checkpoint goes too
+    (out / "checkpoint.npz").unlink()
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 2
+    err = capsys.readouterr().err
+    assert "discovery" in err and "other settings" in err and "k" in err, err
+    assert json.loads((out / "status.json").read_text())["state"] == "interrupted"  # nothing marked
+
+
+def test_a_changed_map_is_refused_on_resume_from_any_folder(tmp_path, monkeypatch, capsys):
+    from warp_sro import gridworld
+
+    text = (Path(gridworld.__file__).parent / "maps" / "grid-1.txt").read_text()
+    mine = tmp_path / "maps" / "my.txt"
+    mine.parent.mkdir()
+    mine.write_text(text)
+    monkeypatch.chdir(mine.parent)
+    out = _interrupted(tmp_path, monkeypatch, "--env", "my.txt")
+    assert json.loads((out / "config.json").read_text())["config"]["env"] == str(mine)  # stored resolved
+    monkeypatch.chdir(tmp_path)  # a resume from another folder finds the same file
+    rows = text.splitlines()
+    r, c = next((r, c) for r in range(1, len(rows) - 1) for c in range(1, len(rows[r]) - 1) if rows[r][c] == "#"
+                and rows[r][c - 1] == "." and rows[r][c + 1] == ".")
+    rows[r] = rows[r][:c] + "." + rows[r][c + 1:]  # a new doorway
+    mine.write_text("\n".join(rows) + "\n")
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 2
+    assert "map changed" in capsys.readouterr().err
+    mine.write_text(text)  # restored: the run resumes
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 0
+
+
+def test_resuming_a_finished_run_is_refused_and_metrics_never_hold_a_row_twice(tmp_path, monkeypatch, capsys):
+    import csv
+
+    out = _interrupted(tmp_path, monkeypatch)
+    (out / "checkpoint.npz").unlink()  # the training starts again from the beginning
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 0
+    rows = [tuple(r) for r in csv.reader((out / "metrics.csv").open())]
+    assert len(rows) == len(set(rows)) == 1 + 8 * 6, len(rows)
+    before = (out / "metrics.csv").read_bytes(), (out / "curves.csv").read_bytes()
+    capsys.readouterr()
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 2
+    assert "complete, nothing to resume" in capsys.readouterr().err
+    assert ((out / "metrics.csv").read_bytes(), (out / "curves.csv").read_bytes()) == before
+
+
+@pytest.mark.parametrize("saved,missing", [({}, "job"), ({"job": "evaluate", "config": {}, "versions": {}}, "env"),
+                                           ({"job": "evaluate", "config": {"env": "grid-1", "sr": {}}}, "sr.gamma")])
+def test_an_incomplete_config_json_is_refused_and_nothing_is_marked(tmp_path, monkeypatch, capsys, saved, missing):
+    out = _interrupted(tmp_path, monkeypatch)
+    (out / "config.json").write_text(json.dumps(saved))
+    status = (out / "status.json").read_bytes()
+    capsys.readouterr()
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "config.json" in err and missing in err, err
+    assert (out / "status.json").read_bytes() == status
+
+
+def test_resume_on_a_folder_of_another_job_names_the_command_that_works(tmp_path, capsys):
+    out = tmp_path / "sg"
+    assert cli.main(["subgoals", "--env", "grid-1", "--k", "2", "--sr.updates", "20000", "--options.steps", "10000",
+                     "--quiet", "--no-rrd", "--out", str(out)]) == 0
+    assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"warp-sro subgoals --force --out {out}" in err and "subgoals --resume" not in err, err
+
+
+@pytest.mark.slow
+def test_sigterm_to_a_sharded_run_checkpoints_and_resumes_to_the_same_bytes(tmp_path):
+    """--workers 2: SIGTERM is an interrupt like SIGINT (exit 130, status interrupted, the resume
+    command named), not Ray's dump; the resumed run gives the one-process bytes."""
+    import signal
+    import time
+
+    pytest.importorskip("ray")
+    longer = [*SMALL, "--steps", "200000", "--evals", "20"]  # long enough to be stopped mid-training
+    reference = tmp_path / "one"
+    assert cli.main(["evaluate", *longer, "--no-rrd", "--out", str(reference)]) == 0
+    out = tmp_path / "w2"
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    args = [sys.executable, "-m", "warp_sro.cli", "evaluate", *longer, "--workers", "2", "--no-rrd", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while not list(out.glob("checkpoint.shard-*.npz")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)  # the shards are training (their first checkpoints are written)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 130, err[-3000:]
+    assert "--resume --workers 2" in err and "Traceback" not in err, err[-3000:]
+    assert json.loads((out / "status.json").read_text())["state"] == "interrupted"
+    again = subprocess.run([sys.executable, "-m", "warp_sro.cli", "evaluate", "--resume", "--workers", "2",
+                            "--out", str(out), "--quiet", "--no-rrd"], cwd=tmp_path, env=env, capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert (out / "curves.csv").read_bytes() == (reference / "curves.csv").read_bytes()

@@ -3,7 +3,7 @@ import pytest
 from reference.smdp import QLearning
 from reference.tabular import init_rng
 
-from warp_sro import eigen, gridworld, smdp
+from warp_sro import gridworld, smdp
 
 
 def _spec(start, goal, nopt=0, scheme="uniform", ratio=1.0, optset=0):
@@ -100,31 +100,6 @@ def test_exploration_picks_options_at_the_stated_ratio(device, scheme, ratio, si
     assert abs(k / n - p) < 4 * np.sqrt(p * (1 - p) / n), (k / n, p)
 
 
-def test_eigenvectors_match_eigh_on_the_laplacian():
-    w = gridworld.load("grid-1")
-    # The normalised Laplacian built independently from the map's 4-neighbourhood.
-    n = w.nstate
-    W = np.zeros((n, n))
-    for i, (r, c) in enumerate(w.cells):
-        for dr, dc in ((0, 1), (1, 0), (0, -1), (-1, 0)):
-            j = w.state_index[r + dr, c + dc]
-            if j >= 0:
-                W[i, j] = 1
-    d = W.sum(1)
-    L = np.eye(n) - W / np.sqrt(np.outer(d, d))
-    np.testing.assert_allclose(eigen.laplacian(w), L, atol=1e-12)
-    vals, vecs = np.linalg.eigh(L)
-    got_vals, got_vecs = eigen.eigenvectors(w, 3)
-    np.testing.assert_allclose(got_vals, vals[1:4], atol=1e-10)
-    for lam, v, ref in zip(got_vals, got_vecs, vecs[:, 1:4].T):
-        assert abs(abs(v @ ref) - 1) < 1e-8  # same eigenvector up to sign
-        np.testing.assert_allclose(L @ v, lam * v, atol=1e-8)  # L v = lambda v
-    assert vals[0] < 1e-10  # the skipped one: eigenvalue 0, eigenvector D^1/2 1
-    pot = eigen.eigen_potentials(w, 4)
-    np.testing.assert_allclose(pot[1], -pot[0], atol=1e-7)
-    np.testing.assert_allclose(pot[2], got_vecs[1], atol=1e-6)
-
-
 def test_learner_errors():
     w = gridworld.load("grid-1")
     empty = np.zeros((1, 1, w.nstate), np.int32)
@@ -153,26 +128,6 @@ def test_option_sets_pack_into_words_as_documented(rng, K):
         np.testing.assert_array_equal((u[:, :, k // 8] >> (4 * (k % 8))) & 15, policy[:, k])
         np.testing.assert_array_equal((u[:, :, pw + k // 32] >> (k % 32)) & 1, beta[:, k])
         np.testing.assert_array_equal((u[:, :, pw + bw + k // 32] >> (k % 32)) & 1, choosable[:, k])
-
-
-@pytest.mark.parametrize("env", ["grid-1", "grid-2"])
-def test_every_method_improves_with_training(env):
-    from warp_sro.evaluate import EvaluateConfig
-    from warp_sro.jobs.evaluate import Evaluation
-    from warp_sro.options import OptionConfig
-    from warp_sro.sr import SRConfig
-
-    cfg = EvaluateConfig(env=env, pairs=40, seeds=2, steps=12_000, evals=6, checkpoint_every=0,
-                         sr=SRConfig(updates=300_000), options=OptionConfig(steps=200_000))
-    ev = Evaluation(cfg, None, "cpu", record=False, progress=False)  # in memory
-    summary = ev.run()
-    curves = ev.curves.mean(axis=1)  # (methods, evals)
-    for j, m in enumerate(ev.cfg.methods):
-        assert curves[j, -2:].mean() > curves[j, :2].mean(), (m, curves[j])
-    # Exploration with more primitive actions (1 : e, 1 : 500) spreads visits away from the sub-goals.
-    vis = summary["visitation"]
-    assert vis["near_subgoal_share"][0] > vis["near_subgoal_share"][1] > vis["near_subgoal_share"][2]
-    assert vis["entropy"][0] < vis["entropy"][2]
 
 
 # ---------------------------------------------------------------- choices the paper leaves open
@@ -342,27 +297,6 @@ def test_evaluation_never_exceeds_its_cap_even_inside_an_option(device):
         np.testing.assert_allclose(ret[0], 10.0 * 0.9**5 if horizon >= 6 else 0.0, rtol=1e-6)
 
 
-def test_evaluator_uses_eval_horizon(monkeypatch):
-    from warp_sro.evaluate import EvaluateConfig, Evaluator
-
-    w = gridworld.load("grid-1")
-    seen = []
-    original = smdp.SMDPLearners.evaluate_launch
-
-    def evaluate(self, horizon, into=None):
-        seen.append(horizon)
-        return original(self, horizon, into)
-
-    monkeypatch.setattr(smdp.SMDPLearners, "evaluate_launch", evaluate)
-    for horizon, want in [(7, 7), (None, 2 * int(w.distances().max()))]:
-        seen.clear()
-        cfg = EvaluateConfig(env="grid-1", methods=("q",), pairs=4, seeds=1, steps=20, evals=2,
-                             eval_horizon=horizon).resolved(w)
-        cfg.validate(w)
-        Evaluator(w, cfg, {}, "cpu").run()
-        assert seen == [want, want]
-
-
 @pytest.mark.parametrize("m,steps", [(1, 6), (3, 6), (4, 7), (5, 8), (None, 10)])
 def test_max_option_steps_cuts_options_in_evaluation(device, m, steps):
     # The option from 0 goes right to 3 and stands there; cut after m steps, the greedy action
@@ -442,124 +376,3 @@ def test_new_choices_are_validated():
     defaults = smdp.SMDPConfig()
     assert (defaults.tie_rule_train, defaults.tie_rule_eval, defaults.option_choice) == ("lowest", "lowest",
                                                                                        "initiation")
-
-
-def test_random_rules_give_the_same_bytes_in_shards_and_after_a_resume():
-    # Evaluation's stream derives from each learner's own training stream, which shards keep
-    # (rand_init(seed, index in the whole batch)) and checkpoints hold.
-    from warp_sro.evaluate import EvaluateConfig, Evaluator, OptionSet
-
-    w = gridworld.load("grid-2")
-    rng = np.random.default_rng(4)
-    seeds, K = 2, 3
-    sets = {"sr": OptionSet(rng.integers(1, 5, (seeds, K, w.nstate)).astype(np.int32),
-                            (rng.random((seeds, K, w.nstate)) < 0.3).astype(np.int32),
-                            np.ones((seeds, K), np.float32))}
-    cfg = EvaluateConfig(env="grid-2", methods=("q", "sr-nu"), pairs=6, seeds=seeds, steps=300, evals=3, e=2.0,
-                         k=K, smdp=smdp.SMDPConfig(tie_rule_train="random", tie_rule_eval="random",
-                                                   option_choice="no-immediate")).resolved(w)
-    cfg.validate(w)
-    whole = Evaluator(w, cfg, sets, "cpu")
-    whole.run()
-    parts = [Evaluator(w, cfg, sets, "cpu", shard=s) for s in [(0, 7), (7, whole.total)]]
-    for p in parts:
-        p.run()
-    assert np.concatenate([p.returns for p in parts], axis=1).tobytes() == whole.returns.tobytes()
-    first = Evaluator(w, cfg, sets, "cpu")
-    assert first.run(stop=lambda: True) is False and first.evals_done == 1
-    resumed = Evaluator(w, cfg, sets, "cpu")
-    resumed.load_state_dict(first.state_dict())
-    resumed.run()
-    assert resumed.returns.tobytes() == whole.returns.tobytes()
-    assert (whole.returns > 0).any()
-
-
-def _small_protocol(env="grid-2", steps=400, evals=6):
-    from warp_sro.evaluate import EvaluateConfig, OptionSet
-
-    w = gridworld.load(env)
-    rng = np.random.default_rng(7)
-    seeds, K = 2, 3
-    sets = {"sr": OptionSet(rng.integers(1, 5, (seeds, K, w.nstate)).astype(np.int32),
-                            (rng.random((seeds, K, w.nstate)) < 0.3).astype(np.int32),
-                            np.ones((seeds, K), np.float32))}
-    cfg = EvaluateConfig(env=env, methods=("q", "sr-nu"), pairs=5, seeds=seeds, steps=steps, evals=evals, e=2.0,
-                         k=K).resolved(w)
-    cfg.validate(w)
-    return w, cfg, sets
-
-
-def test_evaluations_queued_ahead_give_the_same_bytes_and_snapshots_in_stream_order(device):
-    # A window of queued evaluations changes when the host reads, never what is computed: the
-    # returns, and each kept snapshot is the state right after its evaluation, however far the
-    # training was queued beyond it (compared with a run stopped exactly there).
-    from warp_sro.evaluate import Evaluator
-
-    w, cfg, sets = _small_protocol()
-    one = Evaluator(w, cfg, sets, device, window=1)
-    one.run()
-    ahead = Evaluator(w, cfg, sets, device, window=5)
-    ahead.keep_snapshots(3)
-    assert ahead.window == 3  # a snapshot is read before the next one is taken
-    kept, depth = {}, []
-
-    def on_eval(i):
-        depth.append(ahead.queued)
-        state = ahead.checkpoint_after(i)
-        if state is not None:
-            kept[i] = {k: np.array(v) for k, v in state[0].arrays().items()}
-
-    ahead.run(on_eval)
-    assert ahead.returns.tobytes() == one.returns.tobytes()
-    assert max(depth) == 2  # evaluations were queued behind the one being read
-    assert sorted(kept) == [2]  # after evaluation 3 of 6 (the last one is never a checkpoint)
-    upto = Evaluator(w, cfg, sets, device, window=1)
-    stop_after = {"n": 0}
-
-    def stop():
-        stop_after["n"] += 1
-        return stop_after["n"] >= 3  # polled once per evaluation read
-
-    assert upto.run(stop=stop) is False and upto.evals_done == 3
-    for name, a in upto.learners.state_dict().items():
-        assert kept[2][name].tobytes() == a.tobytes(), name
-
-
-def test_evaluators_joining_while_others_train_give_their_own_results(device):
-    from warp_sro.evaluate import Evaluator, Together
-
-    alone = {}
-    for env, steps in (("grid-2", 400), ("grid-1", 300)):
-        w, cfg, sets = _small_protocol(env, steps)
-        ev = Evaluator(w, cfg, sets, device)
-        ev.run()
-        alone[env] = ev.returns.tobytes()
-    together, done, evs = Together(), [], {}
-    for env, steps in (("grid-2", 400), ("grid-1", 300)):
-        w, cfg, sets = _small_protocol(env, steps)
-        evs[env] = Evaluator(w, cfg, sets, device, window=3)
-        together.add(evs[env], on_done=lambda env=env: done.append(env))
-        together.launch()  # grid-2 is queued before grid-1 joins
-    assert together.run() is True
-    assert sorted(done) == ["grid-1", "grid-2"]
-    assert all(evs[env].returns.tobytes() == alone[env] for env in alone)
-
-
-def test_a_stop_with_evaluations_queued_reads_them_and_resumes_to_the_same_bytes(device):
-    # stop() while evaluations are queued ahead: nothing more is launched, what is queued is read
-    # (evals_done catches up with what was launched), and the state resumes to the bytes of an
-    # uninterrupted run.
-    from warp_sro.evaluate import Evaluator
-
-    w, cfg, sets = _small_protocol()
-    whole = Evaluator(w, cfg, sets, device, window=1)
-    whole.run()
-    first = Evaluator(w, cfg, sets, device, window=4)
-    # polled after the first read, with 3 evaluations queued behind it (one interval is a single
-    # training launch, so train() polls nothing)
-    assert first.run(stop=lambda: True) is False
-    assert first.queued == 0 and first.evals_done == 4 < cfg.evals
-    resumed = Evaluator(w, cfg, sets, device, window=4)
-    resumed.load_state_dict(first.state_dict())
-    assert resumed.run() is True
-    assert resumed.returns.tobytes() == whole.returns.tobytes()

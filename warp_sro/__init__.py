@@ -28,7 +28,7 @@ _API = {
     "SMDPConfig": ("smdp", "SMDPConfig"),
     "EvaluateConfig": ("evaluate", "EvaluateConfig"), "OptionSet": ("evaluate", "OptionSet"),
     "Method": ("evaluate", "Method"), "METHODS": ("evaluate", "METHODS"),
-    "run_evaluation": ("evaluate", "run_evaluation"),
+    "run_evaluation": ("evaluator", "run_evaluation"),
     "IncrementalConfig": ("incremental", "IncrementalConfig"),
 }
 __all__ = sorted(_API) + ["__version__"]

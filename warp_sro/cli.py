@@ -6,31 +6,36 @@ dataclass by tyro (the single source of every setting and its default).
     warp-sro JOB --config runs/x/config.json --out runs/y      reruns run x exactly
     warp-sro sweep SPEC | compare RUN ... | plot RUN
 
-Nested settings are ``--sr.gamma``, ``--options.lr``, ``--smdp.eps-end``, ...; the flag names of
-earlier versions (``--sr-gamma``, ``--option-lr``, ``--eps-end``, ...) are aliases listed in each
-job's ``ALIASES`` and still work. Job modules load only when their subcommand runs.
+Nested settings are ``--sr.gamma``, ``--options.lr``, ``--smdp.eps-end``, ...; earlier flag names
+(``--sr-gamma``, ``--option-lr``, ``--eps-end``, ...) are aliases listed in each job's ``Job.aliases``.
+Job modules load only when their subcommand runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import sys
+import warnings
+from pathlib import Path
 from typing import Annotated
 
-from warp_sro import __version__
+import tyro
+
+from warp_sro import __version__, jobs
+from warp_sro.config import from_dict, load_file
+from warp_sro.stop import Interrupted
 
 EXTRA = {
     "sweep": ("warp_sro.jobs.sweep", "many runs of one job over axes of its config, on Ray"),
     "compare": ("warp_sro.jobs.compare", "a table and a figure comparing runs or sweeps"),
-    "plot": ("warp_sro.jobs.compare", "redraw a run's figures from its files"),
+    "plot": ("warp_sro.jobs.plot", "redraw a run's figures from its files"),
     "study": ("warp_sro.jobs.study", "verdicts on the paper's claims over the variants of a study's sweeps"),
 }
 
 
 def _usage() -> str:
-    from warp_sro.jobs import JOBS
-
-    rows = [f"  {name:<12} {help_text}" for name, (_, help_text) in {**JOBS, **EXTRA}.items()]
+    rows = [f"  {name:<12} {help_text}" for name, (_, help_text) in {**jobs.JOBS, **EXTRA}.items()]
     return ("usage: warp-sro [--version] COMMAND [--config FILE] [flags]\n\n"
             "Successor Options (Ramesh, Tomar & Ravindran, IJCAI 2019) on batched Warp kernels.\n\n"
             "commands:\n" + "\n".join(rows) + "\n\n`warp-sro COMMAND --help` lists its flags and defaults.")
@@ -70,28 +75,21 @@ def _take_option(argv: list[str], flag: str) -> tuple[str | None, list[str]]:
 
 def parse(job: str, argv: list[str]):
     """(config, RunOptions) of ``warp-sro JOB argv``; raises SystemExit on --help or a bad flag."""
-    import tyro
-
-    from warp_sro import jobs
-    from warp_sro.config import from_dict, load_file
-
-    mod = jobs.module(job)
-    argv = rewrite_aliases(argv, getattr(mod, "ALIASES", {}))
+    spec = jobs.get(job)
+    argv = rewrite_aliases(argv, spec.aliases)
     # `--resume DIR` (the earlier form) means `--resume --out DIR`.
     for i, a in enumerate(argv[:-1]):
         if a == "--resume" and not argv[i + 1].startswith("-"):
             argv = argv[:i] + ["--resume", "--out", argv[i + 1]] + argv[i + 2:]
             break
     config_file, argv = _take_option(argv, "--config")
-    base = from_dict(mod.Config, load_file(config_file)) if config_file else mod.Config()
+    base = from_dict(spec.config, load_file(config_file)) if config_file else spec.config()
     opts_base = jobs.RunOptions()
     if "--resume" in argv and not config_file:
         out, _ = _take_option(list(argv), "--out")
-        out = out or mod.OUT
-        from pathlib import Path
-
+        out = out or spec.out
         if (Path(out) / "config.json").exists():
-            base = jobs.load_saved(job, Path(out))
+            base, _ = jobs.load_saved(job, Path(out))
 
     Args = args_class(job)
     args = tyro.cli(Args, args=argv, default=Args(base, opts_base), prog=f"warp-sro {job}")
@@ -101,14 +99,10 @@ def parse(job: str, argv: list[str]):
 def args_class(job: str):
     """The dataclass tyro parses: the job's settings and the run options, both without a flag
     prefix (--pairs, --out; nested settings keep theirs: --sr.gamma)."""
-    import tyro
-
-    from warp_sro import jobs
-
-    mod = jobs.module(job)
-    Args = dataclasses.make_dataclass("Args", [("cfg", Annotated[mod.Config, tyro.conf.arg(name="")]),
+    spec = jobs.get(job)
+    Args = dataclasses.make_dataclass("Args", [("cfg", Annotated[spec.config, tyro.conf.arg(name="")]),
                                                ("run", Annotated[jobs.RunOptions, tyro.conf.arg(name="")])])
-    aliases = getattr(mod, "ALIASES", {})
+    aliases = spec.aliases
     Args.__doc__ = jobs.JOBS[job][1] + (f". Earlier flag names that still work: {', '.join(aliases)}; "
                                         "--config FILE loads settings from TOML, YAML or a run's config.json."
                                         if aliases else "")
@@ -117,10 +111,6 @@ def args_class(job: str):
 
 def flags(job: str) -> set[str]:
     """Every flag of a job's command line (for the test that flags and fields match)."""
-    import warnings
-
-    import tyro
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         parser = tyro.extras.get_parser(args_class(job))
@@ -139,8 +129,6 @@ def flags(job: str) -> set[str]:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    from warp_sro import jobs
-    from warp_sro.stop import Interrupted
 
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
@@ -150,8 +138,6 @@ def main(argv=None) -> int:
         return 0
     name = argv[0]
     if name in EXTRA:
-        import importlib
-
         return importlib.import_module(EXTRA[name][0]).main(name, argv[1:])
     if name not in jobs.JOBS:
         print(f"warp-sro: unknown command {name!r}; choose one of: {', '.join([*jobs.JOBS, *EXTRA])}", file=sys.stderr)

@@ -10,6 +10,7 @@ import warp as wp
 
 from warp_sro import device as _device
 from warp_sro.config import check_int
+from warp_sro.gridworld import init_rng
 from warp_sro.kernels import kmeans as _k
 
 
@@ -68,8 +69,6 @@ def kmeans(x, k: int, config: KMeansConfig | None = None, seed: int = 0, device=
     centres = wp.zeros((nbatch, k, d), dtype=float, device=device)
     chosen = wp.zeros((nbatch, k), dtype=wp.int32, device=device)
     min_dist = wp.zeros((nbatch, n), dtype=float, device=device)
-    from warp_sro.gridworld import init_rng
-
     rng = init_rng(seed, (nbatch,), device)
     # k-means++ seeding (Arthur & Vassilvitskii 2007).
     for c in range(k):
@@ -110,7 +109,6 @@ def assign(x, centres, centres_t, labels, dist, nrestart: int):
 def lloyd_step(x, centres, labels, dist, sums, counts, nrestart: int, centres_t=None):
     """One Lloyd iteration in place: assign every point, then move every centre to its mean."""
     nbatch, k, d = centres.shape
-    n = x.shape[1]
     dev = x.device
     if centres_t is None:
         centres_t = wp.empty((nbatch, d, k), dtype=float, device=dev)

@@ -1,20 +1,25 @@
 """Jobs: one module per ``warp-sro`` command, turning a config into a run folder.
 
-Each job module defines ``Config`` (a dataclass composed of the stage configs: the single source
-of its settings), ``ALIASES`` (earlier flag names that still work), ``OUT`` (the default output
-folder), ``RESUMABLE``, and ``execute(cfg, folder, opts) -> summary``. ``launch`` is the one
-place that validates, locks the folder, records config.json and handles interrupts, so every
-job behaves alike.
+A job module fills in one ``Job`` (its ``JOB``): the config dataclass (the single source of its
+settings), ``prepare`` (validate and resolve: nothing is written before it passes), ``execute``
+(the stages, into the run folder), its default folder, the files that hold its results, whether
+it resumes and shards, earlier flag names, and how its figures are redrawn from its files.
+``launch`` is the one place that validates, locks the folder, records config.json and handles
+interrupts, so every job behaves alike; the command line (``warp_sro.cli``) is generated from the
+config. A new job is one module plus its row in ``JOBS``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import json
 import sys
 from pathlib import Path
+from typing import Any, Callable
 
 from warp_sro import interrupts, runfolder
+from warp_sro.config import ConfigError, check_int, differences, from_dict
 
 # command -> (module, help)
 JOBS = {
@@ -24,6 +29,25 @@ JOBS = {
     "incremental": ("warp_sro.jobs.incremental", "Incremental Successor Options (Algorithm 1, Figures 5 and 6)"),
     "fetch": ("warp_sro.jobs.fetch", "Deep Successor Options on batched Fetch-Reach (Figure 7)"),
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """What a job is. prepare(cfg) -> a Prepared value with ``cfg`` (resolved), ``device`` and
+    optionally ``maps`` ({env: map digest}, recorded in config.json and checked on resume);
+    execute(prepared, folder, opts) -> the summary; redraw(folder, config record) -> (figures
+    written, notes), for ``warp-sro plot``."""
+
+    name: str
+    config: type
+    prepare: Callable[[Any], Any]
+    execute: Callable[[Any, runfolder.RunFolder, "RunOptions"], dict]
+    out: str  # the default output folder
+    outputs: tuple[str, ...] = ()  # the files that hold its results
+    resumable: bool = False
+    sharded: bool = False  # --workers N splits its learners over Ray workers
+    aliases: dict = dataclasses.field(default_factory=dict)  # earlier flag names -> today's
+    redraw: Callable[[Path, dict], tuple[list, list]] | None = None
 
 
 @dataclasses.dataclass
@@ -45,61 +69,106 @@ def module(job: str):
     return importlib.import_module(JOBS[job][0])
 
 
-def load_saved(job: str, out: Path):
-    """The config of the run in ``out`` (for --resume), strictly parsed."""
-    from warp_sro.config import from_dict
+def get(job: str) -> Job:
+    """The ``Job`` of a command."""
+    return module(job).JOB
 
-    mod = module(job)
+
+def _missing(cls, data: dict, prefix: str = "") -> list[str]:
+    """Fields of the config dataclass ``cls`` that ``data`` (a config.json's "config") lacks."""
+    out = []
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        if f.name not in data:
+            out.append(prefix + f.name)
+            continue
+        sub = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
+        if dataclasses.is_dataclass(sub) and isinstance(data[f.name], dict):
+            out += _missing(type(sub), data[f.name], f"{prefix}{f.name}.")
+    return out
+
+
+def load_saved(job: str, out: Path):
+    """The config of the run in ``out`` (for --resume), strictly parsed: a config.json that is not
+    a complete config of this job is refused, naming what is missing."""
+    spec = get(job)
     path = Path(out) / "config.json"
     try:
-        import json
-
         saved = json.loads(path.read_text())
     except FileNotFoundError:
         raise runfolder.RunFolderError(f"--resume {out}: no run there (no config.json); start one with --out {out}") \
             from None
-    except ValueError as err:
+    except (ValueError, UnicodeDecodeError) as err:
         raise runfolder.RunFolderError(f"{path} is damaged ({err}); rerun with --force --out {out}") from None
-    if saved.get("job", job) != job:
-        raise runfolder.RunFolderError(f"--resume {out}: that folder holds a {saved.get('job')} run, not {job}; "
-                                   f"continue it with: warp-sro {saved.get('job')} --resume --out {out}")
-    return from_dict(mod.Config, saved.get("config", {}))
+    if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict) or "job" not in saved:
+        raise runfolder.RunFolderError(f"{path} is not a run's config.json (it needs \"job\" and \"config\"); "
+                                       f"rerun with --force --out {out}")
+    if saved["job"] != job:
+        other = saved["job"]
+        how = (f"continue it with: warp-sro {other} --resume --out {out}" if other in JOBS and get(other).resumable
+               else f"a {other} run cannot resume: rerun it with warp-sro {other} --force --out {out}")
+        raise runfolder.RunFolderError(f"--resume {out}: that folder holds a {other} run, not {job}; {how}")
+    missing = _missing(spec.config, saved["config"])
+    if missing:
+        raise runfolder.RunFolderError(f"{path} is not a complete {job} config (missing: {', '.join(missing)}); "
+                                       f"restore it, or rerun with --force --out {out}")
+    return from_dict(spec.config, saved["config"]), saved
 
 
-def launch(job: str, cfg, opts: RunOptions | None = None, saved=None):
+def resolve_env(env: str) -> str:
+    """A map given as a file path, made absolute (so that a resume from another folder finds the
+    same file); map names (grid-1, open-N, ...) are kept."""
+    p = Path(env).expanduser()
+    return str(p.resolve()) if p.is_file() else env
+
+
+def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
     """Validate ``cfg``, then run the job into its folder; returns the summary.
 
     With ``opts.resume`` the folder's config.json is the config: ``cfg`` (from the command line)
-    must not differ from it, and each differing field is named in the refusal."""
-    from warp_sro.config import differences
-
-    mod = module(job)
+    must not differ from it, and each differing field is named in the refusal. A finished run is
+    not resumed, and a map that changed since the run started is refused."""
+    spec = get(job) if isinstance(job, str) else job
     opts = opts or RunOptions()
-    out = Path(opts.out or mod.OUT)
+    out = Path(opts.out or spec.out)
+    record = None
     if opts.resume:
-        if not mod.RESUMABLE:
-            raise ValueError(f"warp-sro {job} cannot resume; rerun it with --force")
-        saved = saved if saved is not None else load_saved(job, out)
+        if not spec.resumable:
+            raise ValueError(f"warp-sro {spec.name} cannot resume; rerun it with --force")
+        saved_cfg, record = load_saved(spec.name, out)
+        saved = saved if saved is not None else saved_cfg
         diff = differences(saved, cfg)
         if diff:
             lines = "; ".join(f"{k}: {a!r} in the run, {b!r} now" for k, a, b in diff)
             raise ValueError(f"--resume {out}: these settings differ from the run's config.json ({lines}); "
                              f"resume without them, or start a new run with --out")
+        state = (runfolder.read_status(out) or {}).get("state")
+        if state == "complete":
+            raise runfolder.RunFolderError(f"--resume {out}: that run is complete, nothing to resume; its results "
+                                           f"are in {out}; pass --force (without --resume) to run it again")
         cfg = saved
-    from warp_sro.config import check_int
-
     check_int("workers", opts.workers, 1, 4096)
-    if opts.workers > 1 and not getattr(mod, "SHARDED", False):
-        raise ValueError(f"--workers {opts.workers}: warp-sro {job} runs in one process; --workers is for "
+    if opts.workers > 1 and not spec.sharded:
+        raise ValueError(f"--workers {opts.workers}: warp-sro {spec.name} runs in one process; --workers is for "
                          "evaluate and reproduce (use warp-sro sweep for many runs)")
-    prepared = mod.prepare(cfg)  # validation and resolution: nothing is written before it passes
+    prepared = spec.prepare(cfg)  # validation and resolution: nothing is written before it passes
+    maps = dict(getattr(prepared, "maps", {}) or {})
+    if record is not None and "maps" in record:
+        changed = [m for m, digest in maps.items() if record["maps"].get(m, digest) != digest]
+        if changed:
+            raise ConfigError("env", ", ".join(changed), "the map changed since the run started (its content "
+                              "differs from config.json's digest); restore it, or start a new run with --out")
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
-    with interrupts.interrupts(), runfolder.RunFolder(out, job, mode) as folder:
+    with interrupts.interrupts(), runfolder.RunFolder(out, spec.name, mode) as folder:
         if not opts.resume or not (out / "config.json").exists():
-            folder.start(runfolder.config_record(job, prepared.cfg, prepared.device, dataclasses.asdict(opts)))
+            rec = runfolder.config_record(spec.name, prepared.cfg, prepared.device, dataclasses.asdict(opts))
+            if maps:
+                rec["maps"] = maps
+            folder.start(rec)
         else:
             folder.set_status("running")
-        return mod.execute(prepared, folder, opts)
+        return spec.execute(prepared, folder, opts)
 
 
 def progress_flag(opts: RunOptions):

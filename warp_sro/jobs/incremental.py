@@ -17,9 +17,10 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import files, gridworld, interrupts, palette, runfolder
+from warp_sro import figures, files, gridworld, interrupts, palette, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_int, check_seed
+from warp_sro.discovery import map_digest
 from warp_sro.incremental import (
     Comparison,
     IncrementalConfig,
@@ -30,7 +31,7 @@ from warp_sro.incremental import (
     parse_start,
     subgoal_spread,
 )
-from warp_sro.jobs import RunOptions
+from warp_sro.jobs import Job, RunOptions, resolve_env
 from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig
 from warp_sro.recording import (
@@ -40,10 +41,10 @@ from warp_sro.recording import (
     OPTIONS_REACH,
     SUBGOAL_SPREAD,
 )
+from warp_sro.sr import check_memory
 from warp_sro.stats import mean_sd
 
 OUT = "runs/incremental"
-RESUMABLE = False
 
 
 
@@ -81,6 +82,10 @@ class Prepared:
     start: int  # state index
     goal: int  # state index (the top-right free cell)
 
+    @property
+    def maps(self) -> dict:
+        return {self.cfg.env: map_digest(self.world)}
+
 
 def prepare(cfg: Config) -> Prepared:
     """Check every setting (naming the field) and resolve the defaults, before anything is written."""
@@ -98,11 +103,9 @@ def prepare(cfg: Config) -> Prepared:
     cfg.incremental.validate(world)
     start = parse_start(world, cfg.start)
     dev = _device.get(cfg.device)
-    from warp_sro.sr import check_memory
-
     check_memory(world, cfg.seeds, dev)
     r, c = world.cells[start]
-    resolved = dataclasses.replace(cfg, start=f"{r},{c}", incremental=dataclasses.replace(cfg.incremental),
+    resolved = dataclasses.replace(cfg, env=resolve_env(cfg.env), start=f"{r},{c}", incremental=dataclasses.replace(cfg.incremental),
                                    options=dataclasses.replace(cfg.options, steps=cfg.options.steps_for(world.nstate)),
                                    kmeans=dataclasses.replace(cfg.kmeans))
     return Prepared(resolved, world, str(dev), start, world.top_right())
@@ -237,10 +240,6 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
 
 def draw(out, p: Prepared, cmp: Comparison, w: int = 0):
     """l1_norms.png (Figure 5) and final_subgoals.png (Figure 6), of seed ``w``."""
-    from warp_sro import (
-        figures,  # matplotlib: imported where drawn (a sweep's driver never draws)
-    )
-
     world = p.world
     its = cmp.incremental.iterations
     figures.l1_norms(world, [it.l1[w] for it in its], [it.reached[w] for it in its], [it.candidates[w] for it in its],
@@ -288,3 +287,7 @@ def print_report(summary: dict, p: Prepared, out):
           f"{e['subgoal_spread']['sd']:.1f}   plain {pl['subgoal_spread']['mean']:.1f} ± "
           f"{pl['subgoal_spread']['sd']:.1f}")
     print(f"time {summary['seconds']['total']:.1f} s; wrote {out}/")
+
+
+JOB = Job(name="incremental", config=Config, prepare=prepare, execute=execute, out=OUT,
+          outputs=("summary.json", "final.npz"), aliases=ALIASES)

@@ -13,19 +13,19 @@ import json
 import time
 from pathlib import Path
 
-from warp_sro import figures, files, interrupts, results, runfolder
-from warp_sro.config import to_jsonable
-from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig
-from warp_sro.jobs import RunOptions, say
+from warp_sro import figures, files, interrupts, results, runfolder, sharding, stats
+from warp_sro.config import ConfigError, check_float, differences, to_jsonable
+from warp_sro.discovery import FoundOptions
+from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
+from warp_sro.evaluator import Together
+from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
 from warp_sro.painter import Painter
-from warp_sro.paper import PAPER
+from warp_sro.paper import PAPER, protocol
 from warp_sro.reproduce import CLAIM, verdicts
+from warp_sro.sr import exact_sr, sr_error
 
 OUT = "runs/reproduce"
-RESUMABLE = True
-SHARDED = True  # --workers N: each grid's learners split over N Ray workers
-ALIASES = ev_job.PROTOCOL_ALIASES
 
 
 @dataclasses.dataclass
@@ -47,8 +47,6 @@ class Config(ProtocolConfig):
     def grid_config(self, grid: str) -> EvaluateConfig:
         """The evaluate config of one grid: this protocol with the grid's steps scaled."""
         shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(ProtocolConfig)}
-        from warp_sro.paper import protocol
-
         proto = protocol(grid)
         return EvaluateConfig(**shared, env=grid, steps=max(int(round(proto.steps * self.steps_scale)), self.evals),
                               k=max(1, int(round(proto.k * self.k_scale))), e=self.e, eval_horizon=self.eval_horizon)
@@ -60,10 +58,12 @@ class Prepared:
     grids: dict  # grid -> ev_job.Prepared
     device: str
 
+    @property
+    def maps(self) -> dict:
+        return {m: d for gp in self.grids.values() for m, d in gp.maps.items()}
+
 
 def prepare(cfg: Config) -> Prepared:
-    from warp_sro.config import ConfigError, check_float
-
     cfg.validate_protocol()
     if not cfg.grids:
         raise ConfigError("grids", "", "name at least one grid")
@@ -79,8 +79,6 @@ def prepare(cfg: Config) -> Prepared:
 def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter: Painter) -> ev_job.Run | dict:
     """One grid's evaluate run folder inside the reproduce folder: its finished summary (kept on
     --resume), or an open Run."""
-    from warp_sro.config import differences
-
     status = runfolder.read_status(gdir) or {}
     if opts.resume and status.get("state") == "complete" and (gdir / "summary.json").exists():
         say(opts, f"{gp.cfg.env}: finished earlier, kept")
@@ -134,11 +132,11 @@ def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: 
             else:
                 runs[g] = r
         if opts.workers > 1:
-            if ev_job._ray_init(opts.address, opts.workers):  # one Ray for every grid
+            if sharding.ray_init(opts.address, opts.workers):  # one Ray for every grid
                 import ray
 
                 stack.callback(ray.shutdown)
-            ev_job.discover_many(list(runs.values()))  # every grid's discovery at once, a worker each
+            discover_many(list(runs.values()))  # every grid's discovery at once, a worker each
             for g, r in runs.items():
                 results[g] = r.execute()
                 interrupts.STOP.check(f"after {g}")
@@ -155,8 +153,6 @@ def _train_together(runs: dict, out: Path) -> dict:
     evaluator) is ready, the costliest grid first: on a GPU its training runs while the next
     grids' discovery does, and a finished grid's outputs are written while the others train.
     Returns the grids' summaries; on a stop, every started grid is checkpointed at a safe point."""
-    from warp_sro.evaluate import Together, learner_cost
-
     together = Together(stop=interrupts.STOP)
     results, stopped = {}, []
     order = sorted(runs, key=lambda g: -float(learner_cost(runs[g].p.cfg).sum()) * runs[g].p.cfg.steps)
@@ -208,16 +204,52 @@ def report(results: dict, v: dict, total_seconds: float) -> str:
                   "| method | AUC (mean return over evaluations) | first evaluation | last evaluation |",
                   "|---|---|---|---|"]
         for k, r in sorted(s["methods"].items(), key=lambda kv: -kv[1]["auc"]["mean"]):
-            lines.append(f"| {r['label']} | {r['auc']['mean']:.3f} ± {r['auc']['se']:.3f} | "
-                         f"{r['first']['mean']:.3f} ± {r['first']['se']:.3f} | "
-                         f"{r['last']['mean']:.3f} ± {r['last']['se']:.3f} |")
+            lines.append(f"| {r['label']} | " + " | ".join(stats.fmt(r[key]["mean"], r[key]["se"], digits=3)
+                                                           for key in ("auc", "first", "last")) + " |")
         lines += ["", f"Best AUC: {METHODS[v[g]['best_auc']].label}; best first evaluation: "
                       f"{METHODS[v[g]['best_first']].label}. (± is one standard error over seeds.)"]
         for key, what in (("auc", "AUC"), ("first", "first evaluation")):
             mg = v[g].get(f"sr_ae_margin_{key}")
             if mg:
-                lines.append(f"SR-AE minus {METHODS[mg['vs']].label} ({what}, paired over seeds): {mg['mean']:+.3f} ± "
-                             f"{mg['se']:.3f}, {'a clear difference' if mg['clear'] else 'within 2 standard errors'}.")
+                lines.append(f"SR-AE minus {METHODS[mg['vs']].label} ({what}, paired over seeds): "
+                             f"{stats.fmt(mg['mean'], mg['se'], sign=True, digits=3)}, "
+                             f"{'a clear difference' if mg['clear'] else 'not a clear difference (2 standard errors)'}.")
         lines += ["", f"![curves]({g}/curves.png)", "", f"![visitation]({g}/visitation.png)", ""]
     lines += [f"Total wall time: {total_seconds:.1f} s.", ""]
     return "\n".join(lines)
+
+
+def discover_many(runs: list) -> None:
+    """The option discovery of several sharded runs (the grids) at once, a Ray task each (one CPU
+    core, or a share of the GPU), largest map first; each result is kept in its run's folder
+    (discovery.npz), where ``Run.discovery`` finds it. Ray must be running."""
+    import ray
+
+    todo = sorted((r for r in runs if not (r.out / ev_job.DISCOVERY).exists()), key=lambda r: -r.p.world.nstate)
+    if len(todo) < 2:
+        return
+    gpu = todo[0].p.device.startswith("cuda")
+    task = ray.remote(num_cpus=1, num_gpus=1 / len(todo) if gpu else 0)(sharding.discover_task)
+    t0 = time.perf_counter()
+    for r in todo:
+        say(r.opts, f"{r.p.cfg.env}: option discovery for {r.p.cfg.seeds} seeds (a Ray task)")
+    pending = {task.remote(to_jsonable(r.p.cfg), "cuda:0" if gpu else "cpu"): r for r in todo}
+    while pending:
+        done, _ = ray.wait(list(pending), timeout=0.2)
+        for ref in done:
+            r = pending.pop(ref)
+            found, sr = ray.get(ref)
+            # The SR error again, here: its float64 sums (the inverse, the norms) follow BLAS's thread
+            # count, which Ray sets to 1 in a worker; computed here they have a one-process run's bits.
+            found = FoundOptions(**{**vars(found), "sr_error": sr_error(sr, exact_sr(r.p.world, r.p.cfg.sr.gamma))})
+            found.save(r.out / ev_job.DISCOVERY, r.p.discovery_fingerprint)
+            r.seconds["discovery"] = time.perf_counter() - t0  # from the start: the wall time it cost the run
+        if pending and interrupts.STOP():
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise interrupts.Interrupted(f"stopped during option discovery ({', '.join(r.p.cfg.env for r in pending.values())}"
+                                         " not found yet; the rest is kept); continue with --resume")
+
+
+JOB = Job(name="reproduce", config=Config, prepare=prepare, execute=execute, out=OUT,
+          outputs=("report.md", "verdicts.json"), resumable=True, sharded=True, aliases=ev_job.PROTOCOL_ALIASES)

@@ -10,10 +10,11 @@ import time
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import files, gridworld, interrupts, palette, runfolder
+from warp_sro import figures, files, gridworld, interrupts, palette, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
-from warp_sro.jobs import RunOptions, progress_flag, say
+from warp_sro.discovery import map_digest
+from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say
 from warp_sro.kmeans import KMeansConfig, check_k
 from warp_sro.options import OptionConfig, termination_report
 from warp_sro.paper import protocol
@@ -21,7 +22,6 @@ from warp_sro.pipeline import Discovery, central_state, discover, eigen_subgoals
 from warp_sro.sr import SRConfig, check_memory
 
 OUT = "runs/subgoals"
-RESUMABLE = False
 ALIASES = {
     "--sr-gamma": "--sr.gamma", "--sr-alpha": "--sr.alpha", "--sr-alpha-final": "--sr.alpha-final",
     "--sr-updates": "--sr.updates", "--sr-walkers": "--sr.walkers",
@@ -52,6 +52,10 @@ class Prepared:
     sr_state: int
     device: str
 
+    @property
+    def maps(self) -> dict:
+        return {self.cfg.env: map_digest(self.world)}
+
 
 def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
     try:
@@ -66,7 +70,7 @@ def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
 
 def prepare(cfg: Config) -> Prepared:
     world = gridworld.load(cfg.env)
-    c = dataclasses.replace(cfg, k=cfg.k if cfg.k is not None else protocol(cfg.env).k)
+    c = dataclasses.replace(cfg, env=resolve_env(cfg.env), k=cfg.k if cfg.k is not None else protocol(cfg.env).k)
     try:
         check_k(c.k, world.nstate)
     except ValueError as err:
@@ -154,10 +158,6 @@ def summary_of(world, found: Discovery, w: int = 0) -> dict:
 
 
 def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, log: rec.RunLog, w: int = 0):
-    from warp_sro import (
-        figures,  # matplotlib: imported where drawn (a sweep's driver never draws)
-    )
-
     sg = found.subgoals
     cells = world.cells[sg.states[w]]
     files.write_json(out / "subgoals.json", summary)
@@ -175,3 +175,7 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
     log.image(rec.CLUSTERS, palette.label_rgb(world, sg.labels[w]), static=True)
     log.points2d(rec.SUBGOALS, palette.cell_xy(cells), colors=palette.colour(np.arange(len(cells))), radii=0.45,
                  labels=[f"g{i}" for i in range(len(cells))], static=True)
+
+
+JOB = Job(name="subgoals", config=Config, prepare=prepare, execute=execute, out=OUT,
+          outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES)

@@ -1,0 +1,82 @@
+"""The subgoals job: its run folder, its recording, reruns from config.json and its refusals."""
+
+import json
+
+import numpy as np
+import pytest
+
+from warp_sro import cli
+
+SMALL = ["--env", "grid-1", "--k", "2", "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
+
+
+def _run(tmp_path, name, *extra):
+    out = tmp_path / name
+    assert cli.main(["subgoals", *SMALL, "--out", str(out), *extra]) == 0
+    return out
+
+
+def test_subgoals_writes_the_run_folder(tmp_path):
+    out = _run(tmp_path, "a")
+    for f in ("config.json", "subgoals.json", "sr.npy", "options.npz", "sr_state.png", "subgoals.png", "run.rrd"):
+        assert (out / f).stat().st_size > 0, f
+    rec = json.loads((out / "config.json").read_text())
+    assert rec["job"] == "subgoals" and set(rec) >= {"config", "command_line", "versions", "git_commit", "device"}
+    cfg = rec["config"]
+    assert cfg["k"] == 2 and cfg["sr"]["updates"] == 200000 and cfg["env"] == "grid-1"
+    assert {"warp-lang", "numpy", "mujoco", "mujoco-warp", "torch", "rerun-sdk", "python"} <= set(rec["versions"])
+    res = json.loads((out / "subgoals.json").read_text())
+    assert len(res["subgoals"]) == 2 and len(res["labels"]) == 121 and sum(res["cluster_sizes"]) == 121
+    assert res["sr_error"] < 0.1 and res["options_terminate_from_every_state"]
+    # Labels are aligned with the free states in row-major order; each sub-goal is in its own cluster.
+    assert [res["labels"][s] for s in res["subgoal_states"]] == [0, 1]
+    opts = np.load(out / "options.npz")
+    assert opts["q"].shape == (2, 121, 5) and opts["beta"].shape == (2, 121)
+    assert np.load(out / "sr.npy").shape == (121, 121)
+
+
+def test_same_seed_same_results_on_cpu(tmp_path):
+    a, b = _run(tmp_path, "a"), _run(tmp_path, "b")
+    c = _run(tmp_path, "c", "--seed", "1")
+    ja, jb = (json.loads((p / "subgoals.json").read_text()) for p in (a, b))
+    ja.pop("seconds"), jb.pop("seconds")
+    assert ja == jb
+    np.testing.assert_array_equal(np.load(a / "sr.npy"), np.load(b / "sr.npy"))
+    np.testing.assert_array_equal(np.load(a / "options.npz")["q"], np.load(b / "options.npz")["q"])
+    assert not np.array_equal(np.load(a / "sr.npy"), np.load(c / "sr.npy"))
+
+
+def test_recording_holds_the_run(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from warp_sro import recording as rec
+
+    out = _run(tmp_path, "a")
+    reader = RrdReader(str(out / "run.rrd"))
+    paths = {c.entity_path: 0 for c in reader.stream()}
+    rows = {}
+    for c in reader.stream():
+        rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
+    for p in (rec.SR_ERROR, rec.SR_HEATMAP, rec.SUBGOALS, rec.CLUSTERS, f"{rec.OPTION_RETURN}/sr_0"):
+        assert "/" + p in paths, (p, sorted(paths))
+    assert rows["/" + rec.SR_ERROR] >= 10  # the SR-error curve grows during learning
+    assert reader.blueprints()  # a default blueprint is stored
+
+
+def test_existing_run_needs_force(tmp_path, capsys):
+    out = _run(tmp_path, "a")
+    assert cli.main(["subgoals", *SMALL, "--out", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert cli.main(["subgoals", *SMALL, "--out", str(out), "--force"]) == 0
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--k", "0"], "k = 0"),
+    (["--k", "500"], "larger than the number of states"),
+    (["--env", "nope"], "no map named 'nope'"),
+    (["--device", "cuda:7"], "cuda"),
+    (["--sr-gamma", "1.0"], "gamma"),
+])
+def test_bad_arguments_are_clear_errors(tmp_path, capsys, args, needle):
+    assert cli.main(["subgoals", *SMALL, "--out", str(tmp_path / "x"), *args]) == 2
+    assert needle in capsys.readouterr().err
