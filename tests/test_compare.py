@@ -1,5 +1,5 @@
-"""warp-sro compare (tables and a figure across runs and sweeps) and warp-sro plot (figures redrawn
-from a run's files). Fixtures: tiny evaluate runs (about 1 s each) and folders built by hand."""
+"""warp-sro compare: tables and a figure across runs and sweeps. Fixtures: tiny evaluate runs (about
+1 s each) and folders built by hand."""
 
 import csv
 import json
@@ -163,8 +163,11 @@ def test_headline_numbers_of_other_jobs_and_every_leaf(tmp_path):
     r = _row(c, "", **{"sr.updates": 1000})
     assert r.runs == 3
     np.testing.assert_allclose(r.stats["sr_error"][:2], [0.4, 0.1 / math.sqrt(3)])  # sd 0.1 over 3 runs
-    assert math.isnan(_row(c, "", **{"sr.updates": 2000}).stats["sr_error"][1])  # one run: no s.e.
+    assert _row(c, "", **{"sr.updates": 2000}).stats["sr_error"] == (0.1, None, 1)  # one run: no s.e.
     assert "0.400 ± 0.058" in c.text and "| runs |" in c.text.replace("  ", " ")
+    assert "0.100 (1 seed)" in c.text and "nan" not in c.text.lower() and "± 0.000" not in c.text
+    one = next(r for r in csv.DictReader((tmp_path / "sg" / "compare.csv").open()) if r["sr.updates"] == "2000")
+    assert (one["sr_error_mean"], one["sr_error_se"], one["n"]) == ("0.1", "", "1")  # no s.e.: an empty cell
     assert (tmp_path / "sg" / "compare.png").stat().st_size > 0
     fetch = [_fake_run(tmp_path / f"f{i}", "fetch", {"k": 2, "seed": i}, {
         "confusion_diagonal_fraction": f, "confusion_ee_diagonal_fraction": 0.5, "options_mostly_in_own_cluster_psi": o,
@@ -180,56 +183,13 @@ def test_headline_numbers_of_other_jobs_and_every_leaf(tmp_path):
     assert not (tmp_path / "all" / "compare.png").exists()
 
 
-def test_formats():
-    assert cmp.fmt(0.81234, 0.03412, 5) == "0.812 ± 0.034"
-    assert cmp.fmt(29.52, 2.13, 4) == "29.5 ± 2.1"
-    assert cmp.fmt(1.25, 0.0, 4) == "1.25 ± 0"
-    assert cmp.fmt(0.5, float("nan"), 1) == "0.500"
-    assert cmp.mean_se([1.0, 2.0, 3.0, 4.0])[:2] == (2.5, pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2))
-
-
-def _pixels(folder, names):
-    return {n: mpimg.imread(folder / n) for n in names}
-
-
-def test_plot_redraws_the_figures_of_an_evaluate_run(runs, tmp_path, capsys):
-    run = tmp_path / "run"
+def test_a_truncated_curves_csv_is_refused_naming_the_file_and_line(runs, tmp_path, capsys):
+    run = tmp_path / "cut"
     shutil.copytree(runs["a"], run)
-    names = ["curves.png", "visitation.png"]
-    before = _pixels(run, names)
-    for n in names:
-        (run / n).unlink()
-    assert cli.main(["plot", str(run)]) == 0
-    assert "redrew curves.png, visitation.png" in capsys.readouterr().out
-    after = _pixels(run, names)
-    for n in names:
-        assert np.array_equal(before[n], after[n]), n  # the same function on the same data
-    # Without .visits.npy: curves.png only, and a note.
-    (run / ".visits.npy").unlink()
-    (run / "curves.png").unlink()
-    files, notes = cmp.plot(run)
-    assert [f.name for f in files] == ["curves.png"] and "no .visits.npy" in notes[0]
-    assert np.array_equal(mpimg.imread(run / "curves.png"), before["curves.png"])
-    assert not [p for p in run.iterdir() if p.name.startswith(".plot")]  # the scratch folder is gone
-    assert cli.main(["plot", str(tmp_path)]) == 2
-
-
-@pytest.mark.parametrize("job", ["subgoals", "incremental", "reproduce"])
-def test_plot_redraws_the_figures_of_other_jobs(job, tmp_path):
-    run = tmp_path / job
-    args = {"subgoals": ["--env", "grid-1", "--sr-updates", "20000", "--option-steps", "10000"],
-            "incremental": ["--env", "grid-1", "--seeds", "2", "--incremental.iterations", "3",
-                            "--incremental.episodes", "3", "--options.steps", "2000"],
-            "reproduce": ["--grids", "grid-1", "--pairs", "8", "--seeds", "2", "--evals", "4", "--steps-scale", "0.005",
-                          "--sr-updates", "20000", "--option-steps", "10000"]}[job]
-    assert cli.main([job, *args, "--quiet", "--no-rrd", "--out", str(run)]) == 0
-    names = {"subgoals": ["sr_state.png", "subgoals.png"], "incremental": ["l1_norms.png", "final_subgoals.png"],
-             "reproduce": ["figure4c.png", "grid-1/curves.png", "grid-1/visitation.png"]}[job]
-    before = _pixels(run, names)
-    for n in names:
-        (run / n).unlink()
-    files, notes = cmp.plot(run)
-    assert not notes and {str(f.relative_to(run)) for f in files} >= set(names)
-    after = _pixels(run, names)
-    for n in names:
-        assert np.array_equal(before[n], after[n]), n
+    text = (run / "curves.csv").read_bytes()
+    (run / "curves.csv").write_bytes(text[:-3])  # the last row loses a digit and its line end
+    assert cli.main(["compare", str(run), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    lines = text.count(b"\n")
+    assert err.splitlines() == [err.strip()] and err.startswith("warp-sro compare: error: ")
+    assert f"{run}/curves.csv, line {lines}: the last row" in err and f"--resume --out {run}" in err

@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warp_sro import cli, study
+from warp_sro import cli, stats, study
 
 METHODS = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")
 
 
 def _ms(x) -> dict:
     x = np.asarray(x, dtype=np.float64)
-    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0,
+    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else None,
             "per_seed": x.tolist()}
 
 
@@ -121,10 +121,10 @@ def test_verdict_is_two_standard_errors_each_way():
     assert study.verdict(0.7, 0.4) == "tie" and study.verdict(-0.7, 0.4) == "tie"
     assert study.verdict(0.0, 0.0) == "tie"
     assert study.verdict(1.0, 0.0, n=1) == "tie"  # one seed: no standard error, no verdict
-    d = study.paired([3.0, 4.0, 5.0], [1.0, 1.5, 3.5])  # differences 2, 2.5, 1.5
+    d = stats.paired([3.0, 4.0, 5.0], [1.0, 1.5, 3.5])  # differences 2, 2.5, 1.5
     assert d["mean"] == pytest.approx(2.0) and d["se"] == pytest.approx(0.5 / np.sqrt(3)) and d["n"] == 3
     with pytest.raises(ValueError, match="same seeds"):
-        study.paired([1.0, 2.0], [1.0, 2.0, 3.0])
+        stats.paired([1.0, 2.0], [1.0, 2.0, 3.0])
 
 
 def _grid(ae, others, nu_minus_sr=0.3, sr_minus_eigen=0.2):
@@ -350,3 +350,28 @@ def test_two_sweeps_read_as_one_with_a_plus(tmp_path, capsys):
     assert "joined sweeps must be of one job" in capsys.readouterr().err
     assert cli.main(["study", f"{a}+{a}", "--out", str(tmp_path / "o3")]) == 2
     assert "is in more than one of the joined sweeps" in capsys.readouterr().err
+
+
+def test_one_seed_is_written_1_seed_and_decides_nothing(tmp_path, capsys):
+    """One seed: no standard error, so every verdict is a tie and the report writes "(1 seed)",
+    never "± 0.000" or nan; the figures are drawn all the same."""
+    rng = np.random.default_rng(4)
+    good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}
+    rep = fake_sweep(tmp_path / "rep", "reproduce", [("base", {}, {"grid-1": fake_methods(good, rng, seeds=1)})], "one")
+    inc = fake_sweep(tmp_path / "inc", "incremental", [("base", {}, incremental_summary(rng, 5.0, 1.0, seeds=1))],
+                     "inc")
+    out = tmp_path / "study"
+    assert cli.main(["study", str(rep), str(inc), "--out", str(out), "--quiet"]) == 0
+    v = json.loads((out / "verdicts.json").read_text())
+    variant = v["sweeps"][0]["study"]["variants"][0]
+    assert {c: variant["claims"][c]["verdict"] for c in "abcd"} == {c: "tie" for c in "abcd"}
+    part = variant["grids"]["grid-1"]["d"]["parts"][0]  # SR - Eigen, one seed
+    assert part["se"] is None and part["n"] == 1
+    md = (out / "report.md").read_text()
+    assert f"uniform: {part['mean']:+.3f} (1 seed) tie" in md
+    assert v["sweeps"][1]["study"]["trials"][0]["claims"]["states_reached"]["se"] is None
+    assert "(1 seed) **tie**" in md.split("## inc")[1]
+    assert "± 0.000" not in md and "nan" not in md.lower()
+    for p in out.glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+

@@ -18,6 +18,12 @@ def _values(x) -> np.ndarray:
     return x
 
 
+def mean(x) -> float:
+    """The mean (NaN for no values)."""
+    x = _values(x)
+    return float(x.mean()) if x.size else float("nan")
+
+
 def se(x) -> float | None:
     """Standard error of the mean: s.d. (ddof = 1) / sqrt(n); None for fewer than two values."""
     x = _values(x)

@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
+from warp_sro import stats
 from warp_sro.reproduce import paired_margin
 from warp_sro.reproduce import verdicts as reproduce_verdicts
-from warp_sro.stats import clear, paired
 
 HOLDS, FAILS, TIE, NA = "holds", "fails", "tie", "n/a"
 ORDER = (HOLDS, FAILS, TIE, NA)
@@ -60,7 +60,7 @@ INCREMENTAL_CLAIMS = {
 def verdict(mean: float, se: float | None, n: int = 2) -> str:
     """holds: more than 2 s.e. in the claimed (positive) direction; fails: more than 2 s.e. the
     other way; tie otherwise (and with fewer than 2 seeds)."""
-    if n < 2 or not clear(mean, se):
+    if n < 2 or not stats.clear(mean, se):
         return TIE
     return HOLDS if mean > 0 else FAILS
 
@@ -79,10 +79,6 @@ def combine(verdicts) -> str:
 
 
 # ---------------------------------------------------------------- reproduce sweeps
-
-
-def _per_seed(methods: dict, m: str, key: str) -> np.ndarray:
-    return np.asarray(methods[m][key]["per_seed"], dtype=np.float64)
 
 
 def _label(methods: dict, m: str) -> str:
@@ -231,13 +227,13 @@ def incremental_trial(summary: dict) -> dict:
     out = {}
     for k in INCREMENTAL_CLAIMS:
         try:
-            d = paired(eb["incremental"][k]["per_seed"], eb["plain"][k]["per_seed"])
+            d = stats.paired(eb["incremental"][k]["per_seed"], eb["plain"][k]["per_seed"])
         except KeyError:
             diff = eb["incremental_minus_plain"][k]["per_seed"]
-            d = paired(diff, np.zeros(len(diff)))
+            d = stats.paired(diff, np.zeros(len(diff)))
         out[k] = {**d, "verdict": verdict(d["mean"], d["se"], d["n"]),
-                  "incremental": float(np.mean(eb["incremental"][k]["per_seed"])) if "incremental" in eb else None,
-                  "plain": float(np.mean(eb["plain"][k]["per_seed"])) if "plain" in eb else None}
+                  "incremental": stats.mean(eb["incremental"][k]["per_seed"]) if "incremental" in eb else None,
+                  "plain": stats.mean(eb["plain"][k]["per_seed"]) if "plain" in eb else None}
     return out
 
 
@@ -288,7 +284,7 @@ def _norm_leaves(d, prefix="") -> dict:
                 out.update(_norm_leaves(v, name + "."))
             elif isinstance(v, list) and "norm" in str(k).lower() and v and all(
                     isinstance(x, (int, float)) for x in v):
-                out[f"{name} (mean)"] = float(np.mean(v))
+                out[f"{name} (mean)"] = stats.mean(v)
                 out[f"{name} (min)"] = float(np.min(v))
     return out
 
@@ -322,7 +318,7 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
     fr = [o["fraction_ending_in_own_cluster_psi"] for o in options if "fraction_ending_in_own_cluster_psi" in o]
     if fr:
         numbers["min fraction of roll-outs ending in own cluster (psi)"] = float(np.min(fr))
-        numbers["mean fraction of roll-outs ending in own cluster (psi)"] = float(np.mean(fr))
+        numbers["mean fraction of roll-outs ending in own cluster (psi)"] = stats.mean(fr)
     if "confusion_diagonal_fraction" in summary:
         numbers["confusion diagonal fraction (psi)"] = float(summary["confusion_diagonal_fraction"])
     centres = summary.get("cluster_ee_centres")
@@ -331,7 +327,7 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
         d = d[np.isfinite(d)]
         if d.size:
             numbers["min distance between cluster centres (m)"] = float(d.min())
-            numbers["mean distance between cluster centres (m)"] = float(d.mean())
+            numbers["mean distance between cluster centres (m)"] = stats.mean(d)
     sizes = summary.get("cluster_sizes")
     if sizes:
         sz = np.asarray(sizes, dtype=np.float64)
@@ -349,7 +345,7 @@ def fetch_seed(summary: dict, k: int | None = None) -> dict:
     if rf and len(rf) == 2:
         last = np.asarray(rf[1], dtype=np.float64).ravel()
         numbers["PPO reward (last, lowest option)"] = float(last.min())
-        numbers["PPO reward (last, mean over options)"] = float(last.mean())
+        numbers["PPO reward (last, mean over options)"] = stats.mean(last)
     numbers.update(_norm_leaves(summary))
     f["numbers"] = numbers
     f["seconds"] = summary.get("wall_time_s")
@@ -405,13 +401,13 @@ def fetch_study(trials: list[dict]) -> dict:
         for title, key in extra:
             g, b = [s[key] for s in good if s[key] is not None], [s[key] for s in bad if s[key] is not None]
             if g and b:
-                table.append({"number": title, "good": float(np.mean(g)), "bad": float(np.mean(b)),
+                table.append({"number": title, "good": stats.mean(g), "bad": stats.mean(b),
                               "good_values": g, "bad_values": b})
         for n in names:
             g = [s["numbers"][n] for s in good if n in s["numbers"]]
             b = [s["numbers"][n] for s in bad if n in s["numbers"]]
             if g and b:
-                table.append({"number": n, "good": float(np.mean(g)), "bad": float(np.mean(b)), "good_values": g,
+                table.append({"number": n, "good": stats.mean(g), "bad": stats.mean(b), "good_values": g,
                               "bad_values": b})
         for row in table:
             row["bad_minus_good"] = row["bad"] - row["good"]

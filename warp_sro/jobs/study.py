@@ -25,22 +25,20 @@ rule (``warp_sro.study``): paired differences over seeds, "holds" beyond +2 s.e.
 from __future__ import annotations
 
 import dataclasses
-import json
-import re
 import sys
 from pathlib import Path
 
 import tyro
 
-from warp_sro import study
+from warp_sro import figures, results, stats, study
 from warp_sro.files import write_json, write_text
 
 OUT = "runs/study"
 JOBS = ("reproduce", "incremental", "fetch")
 
 
-class StudyError(ValueError):
-    """A path warp-sro study cannot read; the message names it and what is missing."""
+# What warp-sro study refuses (a path warp_sro.results cannot read, a sweep of another job): the message names it.
+StudyError = results.ResultsError
 
 
 @dataclasses.dataclass
@@ -78,116 +76,39 @@ def main(name: str, argv: list[str]) -> int:
 # ---------------------------------------------------------------- reading sweep folders
 
 
-def _read_json(path: Path, what: str) -> dict:
-    from warp_sro.files import read_json
-
-    return read_json(path, what, StudyError)
-
-
-def sweep_folder(path) -> Path:
-    """``path`` as a sweep folder (sweep.json named stands for its folder), or a StudyError that
-    says what the path is instead."""
-    p = Path(path)
-    if not p.exists():
-        raise StudyError(f"{p}: no such file or folder")
-    if p.is_file():
-        if p.name == "sweep.json":
-            return p.parent
-        raise StudyError(f"{p} is a file, not a sweep folder (a folder written by warp-sro sweep SPEC, with "
-                         f"sweep.json)")
-    if not (p / "sweep.json").is_file():
-        what = ""
-        if (p / "config.json").is_file():
-            try:
-                job = json.loads((p / "config.json").read_text()).get("job", "?")
-            except (ValueError, OSError, AttributeError):
-                job = "?"
-            what = f": it is a run folder (warp-sro {job}), not a sweep; name the sweep folder that holds its trials"
-        else:
-            inside = sorted(q.name for q in p.iterdir() if q.is_dir() and (q / "sweep.json").is_file())
-            if inside:
-                what = f"; it holds these sweeps: {', '.join(inside[:8])} (name them, e.g. {p}/*)"
-        raise StudyError(f"{p} is not a sweep folder: it has no sweep.json (warp-sro study reads the folders "
-                         f"that warp-sro sweep SPEC writes){what}")
-    return p
-
-
-def _trial_folder(sweep: Path, trial: dict) -> Path:
-    where = trial.get("folder")
-    tries = []
-    if where:
-        w = Path(where)
-        tries += [w] if w.is_absolute() else [sweep / w, sweep / "trials" / w.name]
-    tries.append(sweep / "trials" / str(trial.get("name", "")))
-    return next((t for t in tries if t.is_dir()), tries[0])
-
-
-def _status(folder: Path) -> str | None:
-    try:
-        return json.loads((folder / "status.json").read_text()).get("state")
-    except (FileNotFoundError, ValueError, AttributeError):
-        return None
-
-
-def _reproduce_trial(folder: Path, config: dict) -> dict:
-    grids_named = [str(g) for g in (config.get("grids") or [])]
-    found = sorted(q.name for q in folder.iterdir() if (q / "summary.json").is_file())
-    order = [g for g in grids_named if g in found] + [g for g in found if g not in grids_named]
-    grids = {g: _read_json(folder / g / "summary.json", "a grid's results") for g in order}
-    wall = None
-    report = folder / "report.md"
-    if report.is_file():
-        m = re.search(r"Total wall time: ([0-9.eE+-]+) s", report.read_text())
-        wall = float(m.group(1)) if m else None
-    return {"grids": grids, "missing_grids": [g for g in grids_named if g not in found], "wall_s": wall}
-
-
 def read_sweep(path) -> dict:
     """A sweep folder's record, its trials (name, overrides, folder, status) and the complete
-    trials' results ("loaded"), with notes on what was left out."""
-    p = sweep_folder(path)
-    sw = _read_json(p / "sweep.json", "a sweep's trials")
-    job, trials = sw.get("job"), sw.get("trials")
-    if not isinstance(trials, list):
-        raise StudyError(f"{p}/sweep.json has no \"trials\" list (is it a warp-sro sweep's?)")
-    if job not in JOBS:
-        raise StudyError(f"{p} is a sweep of {job!r}; warp-sro study reads sweeps of {', '.join(JOBS)} "
+    trials' results ("loaded"), with notes on what was left out (read through warp_sro.results)."""
+    sw = results.read_sweep(path)
+    p = sw.folder
+    if sw.job not in JOBS:
+        raise StudyError(f"{p} is a sweep of {sw.job!r}; warp-sro study reads sweeps of {', '.join(JOBS)} "
                          f"(for other jobs, warp-sro compare {p})")
-    spec = sw.get("spec") or {}
-    name = str(spec.get("name") or p.name)
     notes, loaded, rows = [], [], []
-    for i, t in enumerate(trials):
-        t = t if isinstance(t, dict) else {}
-        tname = str(t.get("name", f"trial-{i}"))
-        folder = _trial_folder(p, t)
-        status = t.get("status") or _status(folder) or "not run"
-        if status == "complete" and _status(folder) not in (None, "complete"):
-            status = _status(folder)  # rerun since sweep.json was written
-        row = {"name": tname, "overrides": t.get("overrides") or {}, "folder": str(folder), "status": status,
-               "error": t.get("error") or ""}
+    for t in sw.trials:
+        row = {"name": t.name, "overrides": t.overrides, "folder": str(t.folder), "status": t.status,
+               "error": t.error}
         rows.append(row)
-        if status != "complete":
-            notes.append(f"trial {tname} left out ({status}{': ' + row['error'] if row['error'] else ''})")
+        if t.status != "complete":
+            notes.append(t.left_out)
             continue
         try:
-            rec = _read_json(folder / "config.json", "the trial's settings")
-            config = rec.get("config") or {}
-            entry = {**row, "config": config, "device": rec.get("device")}
-            if job == "reproduce":
-                entry.update(_reproduce_trial(folder, config))
-                if not entry["grids"]:
-                    raise StudyError(f"{folder}: no grid has a summary.json")
-                if entry["missing_grids"]:
-                    notes.append(f"trial {tname}: grid(s) {', '.join(entry['missing_grids'])} have no summary.json, "
-                                 f"left out")
-            else:
-                entry["summary"] = _read_json(folder / "summary.json", "the trial's results")
+            run = results.read_run(t.folder)
+            found, missing = results.outcomes(run)
         except StudyError as err:
-            notes.append(f"trial {tname} is complete but left out: {err}")
+            notes.append(f"trial {t.name} is complete but left out: {err}")
             continue
+        entry = {**row, "config": run.config, "device": run.record.get("device")}
+        if sw.job == "reproduce":
+            entry.update(grids={o.grid: o.summary for o in found}, missing_grids=missing,
+                         wall_s=results.wall_time(t.folder))
+            if missing:
+                notes.append(f"trial {t.name}: grid(s) {', '.join(missing)} have no summary.json, left out")
+        else:
+            entry["summary"] = found[0].summary
         loaded.append(entry)
-    return {"name": name, "folder": str(p), "job": job, "spec": spec, "seconds": sw.get("seconds"),
-            "device": sw.get("device"), "trials": rows, "loaded": loaded, "notes": notes}
+    return {"name": str(sw.spec.get("name") or p.name), "folder": str(p), "job": sw.job, "spec": sw.spec,
+            "seconds": sw.seconds, "device": sw.device, "trials": rows, "loaded": loaded, "notes": notes}
 
 
 def read_joined(arg: str) -> dict:
@@ -279,23 +200,8 @@ def _sentences(sw: dict) -> list[str]:
 # ---------------------------------------------------------------- figures
 
 
-def _pm(mean, se) -> str:
-    d = _digits(se)
-    return f"{mean:+.{d}f} ± {se:.{d}f}"
-
-
-def _digits(se) -> int:
-    import math
-
-    if not se or not math.isfinite(se):
-        return 3
-    return int(min(max(1 - math.floor(math.log10(abs(se))), 0), 6))
-
-
 def draw(sw: dict, out: Path) -> list[str]:
     """The sweep's figures into ``out``; returns their file names."""
-    from warp_sro import figures
-
     s, tag = sw["study"], sw["tag"]
     if s.get("empty"):
         return []
@@ -308,7 +214,7 @@ def draw(sw: dict, out: Path) -> list[str]:
             rival = spec["parts"][0][1] is None
             for g in grids:
                 panels[g] = [(v["label"], [{"name": "SR-AE − best other" if rival else p["label"],
-                                            "mean": p.get("mean"), "se": p.get("se", 0.0), "verdict": p["verdict"],
+                                            "mean": p.get("mean"), "se": p.get("se"), "verdict": p["verdict"],
                                             "note": f"vs {study.LABELS.get(p['b'], p['b'])}" if rival and p.get("b")
                                             else None}
                                            for p in (v["grids"].get(g) or {}).get(c, {}).get("parts", [])])
@@ -394,7 +300,7 @@ def _part_md(p: dict, with_name: bool, name: str | None = None) -> str:
         text = f"n/a (no {', '.join(p.get('missing', []))})"
     else:
         vs = f" vs {study.LABELS.get(p['b'], p['b'])}" if not with_name and p.get("b") else ""
-        text = f"{_pm(p['mean'], p['se'])}{vs} " + (p["verdict"] if with_name else f"**{p['verdict']}**")
+        text = f"{stats.fmt(p['mean'], p['se'], sign=True)}{vs} " + (p["verdict"] if with_name else f"**{p['verdict']}**")
     return f"{name or p['label']}: {text}" if with_name else text
 
 
@@ -487,7 +393,7 @@ def _incremental_md(sw: dict) -> list[str]:
             x = r["claims"][m]
             inner = (f" ({x['incremental']:.1f} vs {x['plain']:.1f})" if x.get("incremental") is not None
                      and x.get("plain") is not None else "")
-            cells.append(f"{_pm(x['mean'], x['se'])} **{x['verdict']}**{inner}")
+            cells.append(f"{stats.fmt(x['mean'], x['se'], sign=True)} **{x['verdict']}**{inner}")
         b = r.get("budget")
         budget = f"{b['exploration_steps']:,} ({100 * b['option_share']:.0f}%)" if b else "—"
         lines.append(f"| `{r['label']}` | {r['env']} | {r['horizon']} | {r['episodes']} | {r['seeds'] or '—'} | "
