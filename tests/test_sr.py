@@ -149,3 +149,68 @@ def test_memory_check_asks_the_gpu_only_about_a_large_sr(monkeypatch):
     with pytest.raises(ConfigError, match=r"10,000 states.*1\.0 GiB are free on cuda:9"):
         sr.check_memory(gridworld.load("open-100"), 5, "cuda:9")  # 5 x 10,000^2 float32 = 1.9 GiB
     assert asked == ["cpu", "cpu", "cuda:9"]
+
+
+def test_the_whole_evaluation_is_checked_against_free_memory(monkeypatch):
+    """Not the SR alone: the SMDP learners' arrays (methods x seeds x pairs learners x nstate x
+    (5 + K) float32 Q values, and the rest) are estimated before anything is allocated, and a run
+    that does not fit is refused with the estimate, the memory free and the setting to lower."""
+    from warp_sro import memory
+    from warp_sro.config import ConfigError
+    from warp_sro.evaluate import EvaluateConfig
+
+    monkeypatch.setattr(memory, "host_available", lambda: 100 * 2**20)
+    world = gridworld.load("grid-1")
+    EvaluateConfig(env="grid-1", pairs=200, seeds=2, evals=40).validate(world)  # 23 MiB: fits
+    with pytest.raises(ConfigError) as err:
+        EvaluateConfig(env="grid-1", pairs=2000, seeds=2, evals=40).validate(world)
+    assert str(err.value) == (
+        "pairs = 2000: the run needs about 228.0 MiB on cpu while the learners train (the checkpoints' copy of the "
+        "learners 111.8 MiB; the learners' Q tables (6 methods x 2 seeds x 2,000 pairs = 24,000 learners x 121 "
+        "states x (5 + 4) float32) 99.7 MiB; their visit counts and state 12.8 MiB), but 100.0 MiB are free there; "
+        "lower --pairs (or --seeds, --methods)")
+    # Q-learning alone has no options: K = 1 (5 + 1 Q values a state)
+    with pytest.raises(ConfigError, match=r"1 methods x 2 seeds x 12,000 pairs = 24,000 learners x 121 states x "
+                                          r"\(5 \+ 1\) float32\) 66\.5 MiB"):
+        EvaluateConfig(env="grid-1", pairs=12000, seeds=2, evals=40, methods=("q",)).validate(world)
+
+
+def test_the_issues_run_of_ten_million_pairs_is_refused_up_front(tmp_path, capsys):
+    from warp_sro import cli
+
+    out = tmp_path / "x"
+    assert cli.main(["evaluate", "--env", "grid-1", "--pairs", "10000000", "--seeds", "5", "--steps", "400000",
+                     "--evals", "40", "--checkpoint-every", "5", "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warp-sro evaluate: error: pairs = 10000000: the run needs about 2,782.8 GiB on cpu while "
+                          "the learners train (") and err.endswith("are free there; lower --pairs (or --seeds, --methods)\n")
+    assert not out.exists()
+
+
+def test_the_evaluation_estimate_asks_the_gpu_only_about_a_large_run(monkeypatch):
+    """On a GPU the device's arrays are checked against its free memory, the host's (the
+    checkpoints' copy, the returns) against the host's, and the GPU is queried only above
+    DEVICE_QUERY_ABOVE (a stand-in GPU with 1 GiB free)."""
+    from warp_sro import memory
+    from warp_sro.config import ConfigError
+    from warp_sro.evaluate import METHODS, EvaluateConfig
+
+    class StandInGPU:
+        is_cuda = True
+
+        def __str__(self):
+            return "cuda:9"
+
+    asked = []
+    monkeypatch.setattr(memory._device, "get", lambda device: StandInGPU())
+    monkeypatch.setattr(memory, "device_available", lambda device: asked.append(str(device)) or 2**30)
+    monkeypatch.setattr(memory, "host_available", lambda: asked.append("host") or 64 * 2**30)
+    small = EvaluateConfig(env="grid-1", pairs=500, seeds=5, device="cuda:9")  # 15,000 learners: 62 MiB of Q
+    memory.check_evaluation(small, 121, METHODS, 4)
+    assert asked == ["host"]  # the host's available memory is a file read; the GPU is not asked
+    asked.clear()
+    big = EvaluateConfig(env="grid-1", pairs=50_000, seeds=5, device="cuda:9")  # 1.5 million learners: 6.1 GiB of Q
+    with pytest.raises(ConfigError, match=r"^pairs = 50000: the run needs about 6\.9 GiB on cuda:9 while the learners "
+                                          r"train .* but 1\.0 GiB are free there; lower --pairs"):
+        memory.check_evaluation(big, 121, METHODS, 4)
+    assert asked == ["host", "cuda:9"]
