@@ -29,13 +29,13 @@ def _fields(cls, prefix=""):
 
 @pytest.mark.parametrize("job", list(jobs.JOBS))
 def test_every_field_has_a_flag_and_every_flag_a_field(job):
-    mod = jobs.module(job)
-    fields = _fields(mod.Config) | _fields(jobs.RunOptions)
+    mod = jobs.get(job)
+    fields = _fields(mod.config) | _fields(jobs.RunOptions)
     flags = cli.flags(job)
     as_flag = {"--" + f.replace("_", "-") for f in fields}
     positive = {f for f in flags if not f.startswith("--no-") or f[5:] and "--" + f[5:] not in flags}
     assert as_flag == positive, (sorted(as_flag ^ positive))
-    for old, new in mod.ALIASES.items():  # every earlier flag name leads to a flag that exists
+    for old, new in mod.aliases.items():  # every earlier flag name leads to a flag that exists
         assert (new if isinstance(new, str) else new[0]) in flags, (old, new)
 
 
@@ -75,11 +75,11 @@ def test_rerun_from_config_json_gives_the_same_bytes(tmp_path):
 def test_config_json_has_one_layout(tmp_path):
     assert cli.main(["subgoals", *SG, "--out", str(tmp_path / "a")]) == 0
     rec = json.loads((tmp_path / "a" / "config.json").read_text())
-    assert set(rec) == {"job", "config", "device", "command_line", "run", "versions", "git_commit"}
+    assert set(rec) == {"job", "config", "device", "command_line", "run", "versions", "git_commit", "maps"}
     assert rec["command_line"].startswith("warp-sro") or rec["command_line"]
     for name in ("warp-lang", "mujoco", "mujoco-warp", "torch", "numpy", "rerun-sdk", "python"):
         assert name in rec["versions"]
-    assert config.from_dict(jobs.module("subgoals").Config, rec["config"]).k == 2
+    assert config.from_dict(jobs.get("subgoals").config, rec["config"]).k == 2
 
 
 def test_version_flag(capsys):

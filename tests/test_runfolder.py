@@ -221,10 +221,10 @@ def test_resume_refuses_other_settings_naming_each_field(tmp_path, capsys):
 
 
 def _interrupted_after_two_evaluations(out, monkeypatch):
-    from warp_sro import evaluate
+    from warp_sro import evaluator
 
-    real = evaluate.Evaluator.run
-    monkeypatch.setattr(evaluate.Evaluator, "run", lambda self, on_eval=None, stop=None:
+    real = evaluator.Evaluator.run
+    monkeypatch.setattr(evaluator.Evaluator, "run", lambda self, on_eval=None, stop=None:
                         real(self, on_eval, stop=lambda: self.evals_done >= 2))
     assert cli.main([*EV, "--out", str(out)]) == 130
     monkeypatch.undo()
