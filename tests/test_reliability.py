@@ -157,9 +157,9 @@ def test_a_changed_map_is_refused_on_resume_from_any_folder(tmp_path, monkeypatc
     assert json.loads((out / "config.json").read_text())["config"]["env"] == str(mine)  # stored resolved
     monkeypatch.chdir(tmp_path)  # a resume from another folder finds the same file
     rows = text.splitlines()
-    r, c = next((r, c) for r in range(1, len(rows) - 1) for c in range(1, len(rows[r]) - 1) if rows[r][c] == "#"
-                and rows[r][c - 1] == "." and rows[r][c + 1] == ".")
-    rows[r] = rows[r][:c] + "." + rows[r][c + 1:]  # a new doorway
+    r = max(i for i, row in enumerate(rows) if "." in row)
+    c = rows[r].rindex(".")
+    rows[r] = rows[r][:c] + "#" + rows[r][c + 1:]  # one free cell walled up
     mine.write_text("\n".join(rows) + "\n")
     assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 2
     assert "map changed" in capsys.readouterr().err

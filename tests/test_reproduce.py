@@ -31,5 +31,10 @@ def test_reproduce_writes_a_report(tmp_path):
     v = json.loads((out / "verdicts.json").read_text())
     assert set(v) == {"grid-1", "grid-2"}
     assert (out / "figure4c.png").stat().st_size > 0
-    # --resume keeps finished grids.
+    # A finished run is not resumed; an interrupted one keeps its finished grids (not retrained).
+    assert cli.main(args[:-2] + ["--out", str(out), "--resume"]) == 2
+    status = json.loads((out / "status.json").read_text())
+    (out / "status.json").write_text(json.dumps({**status, "state": "interrupted"}))
+    kept = {g: (out / g / "curves.csv").stat().st_mtime_ns for g in ("grid-1", "grid-2")}
     assert cli.main(args[:-2] + ["--out", str(out), "--resume"]) == 0
+    assert {g: (out / g / "curves.csv").stat().st_mtime_ns for g in kept} == kept

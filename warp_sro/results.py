@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import files, runfolder
+from warp_sro import files, gridworld, runfolder
+from warp_sro.config import from_dict
 from warp_sro.evaluate import LABELS
 
 
@@ -421,3 +422,35 @@ def pooled_curves(folders) -> dict:
             else:
                 lines[same] = (x, np.vstack([lines[same][1], y]))
     return out
+
+
+# ---------------------------------------------------------------- redrawing a run's figures
+
+
+def config_of(cls, run: "Run"):
+    """The config of the run, strictly read; refused naming the file."""
+    try:
+        return from_dict(cls, run.config)
+    except (ValueError, TypeError) as err:
+        raise ResultsError(f"{run.folder}/config.json: {err} (written by another version of warp-sro?)") from None
+
+
+def world_of(env: str, p: Path):
+    """The map of the run in ``p``; refused naming it."""
+    try:
+        return gridworld.load(env)
+    except (FileNotFoundError, ValueError, OSError) as err:
+        raise ResultsError(f"{p}: cannot load its map {env!r} ({err})") from None
+
+
+def states_of(world, cells) -> np.ndarray:
+    """Grid cells [(row, col)] -> state indices."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    return world.state_index[cells[:, 0], cells[:, 1]].astype(np.int64)
+
+
+def need(p: Path, *names: str):
+    """Refuse a redraw whose run lacks one of the files ``names``."""
+    for n in names:
+        if not (p / n).is_file():
+            raise ResultsError(f"{p}: no {n}, nothing to redraw from")

@@ -48,6 +48,9 @@ class Job:
     sharded: bool = False  # --workers N splits its learners over Ray workers
     aliases: dict = dataclasses.field(default_factory=dict)  # earlier flag names -> today's
     redraw: Callable[[Path, dict], tuple[list, list]] | None = None
+    # check_resume(prepared, folder): refuse (raise) before the folder is opened when what the
+    # folder holds (a discovery, a checkpoint) does not belong to these settings
+    check_resume: Callable[[Any, Path], None] | None = None
 
 
 @dataclasses.dataclass
@@ -159,6 +162,8 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
         if changed:
             raise ConfigError("env", ", ".join(changed), "the map changed since the run started (its content "
                               "differs from config.json's digest); restore it, or start a new run with --out")
+    if opts.resume and spec.check_resume is not None:
+        spec.check_resume(prepared, out)
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
     with interrupts.interrupts(), runfolder.RunFolder(out, spec.name, mode) as folder:
         if not opts.resume or not (out / "config.json").exists():

@@ -15,6 +15,9 @@ import csv
 import dataclasses
 import io
 import json
+import os
+import shutil
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -39,6 +42,7 @@ from warp_sro.evaluate import (
     visitation_metrics,
 )
 from warp_sro.evaluator import Evaluator
+from warp_sro.figures.common import mean_band
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say
 from warp_sro.loops import Progress
 from warp_sro.painter import Painter
@@ -330,13 +334,13 @@ def draw_visitation(painter: Painter, out: Path, world, visits, subgoals, e_vis)
 
 
 def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
+    """curves.png: each method's mean return over seeds with a +-1 s.e. band (no band with one seed)."""
     labels = [METHODS[m].label for m in c.methods]
-    mean = curves.mean(axis=1)
-    se = np.array([[stats.se(curves[j, :, i]) or 0.0 for i in range(curves.shape[2])] for j in range(len(labels))])
-    painter.draw(figures.curve, bounds, {lab: mean[j] for j, lab in enumerate(labels)}, out / "curves.png",
+    lines = {lab: mean_band(curves[j]) for j, lab in enumerate(labels)}
+    painter.draw(figures.curve, bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",
-                 f"{c.env}: {c.pairs} pairs x {c.seeds} seeds (band: +-1 s.e. over seeds)",
-                 bands={lab: (mean[j] - se[j], mean[j] + se[j]) for j, lab in enumerate(labels)})
+                 f"{c.env}: {c.pairs} pairs x {c.seeds} seeds" + (" (band: +-1 s.e. over seeds)" if c.seeds > 1 else ""),
+                 bands={lab: (m - e, m + e) for lab, (m, e) in lines.items() if e is not None})
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
@@ -393,6 +397,41 @@ class Evaluation:
         return self.summary
 
 
+def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
+    """curves.png and visitation.png again from curves.csv, summary.json and .visits.npy."""
+    p = run.folder
+    c = results.config_of(EvaluateConfig, run)
+    results.need(p, "curves.csv")
+    world = results.world_of(c.env, p)
+    data = results.read_curves(p / "curves.csv", methods=c.methods)
+    steps = data[c.methods[0]][0]
+    curves = np.stack([data[m][1] for m in c.methods])  # (methods, seeds, evals), as the evaluator's
+    why = None
+    if not (p / "summary.json").is_file():
+        why = "no summary.json (the run is unfinished)"
+    elif not (p / ".visits.npy").is_file():
+        why = "no .visits.npy (written by evaluate runs of this version and later)"
+    if why is None:
+        summary = results.read_json(p / "summary.json", "results")
+        visits = np.load(p / ".visits.npy")
+        subgoals = results.states_of(world, summary["subgoals"][0])
+        e_vis = [float(r) for r in summary["visitation"]["ratios"]]
+        draw(p, world, c, curves, steps, visits, subgoals, e_vis)
+        return [p / "curves.png", p / "visitation.png"], []
+    # Only the curves: the job's draw into a scratch folder (with a blank visitation), curves.png kept.
+    with tempfile.TemporaryDirectory(dir=p, prefix=".plot") as tmp:
+        draw(Path(tmp), world, c, curves, steps, np.zeros((1, world.nstate)), [], [1.0])
+        shutil.copyfile(Path(tmp) / "curves.png", Path(tmp) / "keep.png")
+        os.replace(Path(tmp) / "keep.png", p / "curves.png")
+    return [p / "curves.png"], [f"{p}: visitation.png not redrawn: {why}"]
+
+
+def check_resume(p: Prepared, out: Path):
+    """A kept discovery must have been made with this run's settings and map (read, not used)."""
+    if (Path(out) / DISCOVERY).exists():
+        FoundOptions.load(Path(out) / DISCOVERY, p.discovery_fingerprint)
+
+
 JOB = Job(name="evaluate", config=EvaluateConfig,
-          prepare=prepare, execute=execute, out=OUT, outputs=("curves.csv", "summary.json"), resumable=True,
-          sharded=True, aliases=PROTOCOL_ALIASES)
+          prepare=prepare, execute=execute, out=OUT, redraw=redraw, outputs=("curves.csv", "summary.json"), resumable=True,
+          sharded=True, aliases=PROTOCOL_ALIASES, check_resume=check_resume)

@@ -12,7 +12,7 @@ PPO losses, mean option rewards per PPO iteration), run.rrd (unless --no-rrd).
 
 The settings of each stage are defined once, in its config: ``sf`` (:class:`SFConfig`: phi, psi and
 their TD training) and ``ppo`` (:class:`PPOConfig`: the option episodes, PPO and the option reward
-scale); the job's own fields are the sizes of the run. A run cannot resume (``RESUMABLE``): an
+scale); the job's own fields are the sizes of the run. A run cannot resume: an
 interrupted run keeps nothing and is rerun with --force.
 """
 
@@ -25,16 +25,20 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import files, interrupts, palette, runfolder
+from warp_sro import device as devices
+from warp_sro import figures, files, interrupts, palette, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import SEED_MAX, ConfigError, check_int
+from warp_sro.fetch import ppo
+from warp_sro.fetch import sf as sfm
+from warp_sro.fetch import subgoals as sg
+from warp_sro.fetch.env import FetchReachVec
 from warp_sro.fetch.ppo import PPOConfig
 from warp_sro.fetch.sf import SFConfig
-from warp_sro.jobs import RunOptions, progress_flag
+from warp_sro.jobs import Job, RunOptions, progress_flag
 
 OUT = "runs/fetch"
-RESUMABLE = False
-# Earlier flag names -> today's (each setting now lives in its stage config).
+# Short flag names for fields of the stage configs -> their full names (both are accepted).
 ALIASES = {
     "--sf-updates": "--sf.updates",
     "--feature-dim": "--sf.feature-dim",
@@ -100,10 +104,8 @@ def prepare(cfg: Config) -> Prepared:
     """Validation and resolution; nothing is written and nothing simulated."""
     import importlib.util
 
-    from warp_sro import device as _device
-
     cfg.validate()
-    dev = str(_device.get(cfg.device))  # a ValueError naming the device if it is not here
+    dev = str(devices.get(cfg.device))  # a ValueError naming the device if it is not here
     if dev.startswith("cuda"):
         import torch
 
@@ -122,12 +124,6 @@ def _stop(where: str, folder: runfolder.RunFolder):
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     import torch
-
-    from warp_sro import figures
-    from warp_sro.fetch import ppo
-    from warp_sro.fetch import sf as sfm
-    from warp_sro.fetch import subgoals as sg
-    from warp_sro.fetch.env import FetchReachVec
 
     cfg, out = p.cfg, folder.out
     if p.device == "cpu":
@@ -223,6 +219,13 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
 
 
 # ---------------------------------------------------------------- weights
+# sf.pt and options.pt hold only dicts of tensors, numbers, strings and None (state dicts, config
+# fields, the psi centres and reward scales as tensors), and are read with torch.load(weights_only=
+# True): a file that holds any other Python object is refused, so that reading a run folder can
+# never run code that a crafted file carries.
+
+WEIGHTS = {"sf.pt": ("state_dict", "config"),
+           "options.pt": ("state_dict", "config", "k", "psi_centres", "reward_scale")}
 
 
 def _cpu_state(module) -> dict:
@@ -231,43 +234,109 @@ def _cpu_state(module) -> dict:
 
 
 def save_sf(path, sf, sfc: SFConfig):
+    """sf.pt: {"state_dict": the SF network's tensors, "config": the SFConfig fields}."""
     import torch
 
-    files.atomic(Path(path), lambda tmp: torch.save({"state_dict": _cpu_state(sf), "config": dataclasses.asdict(sfc)},
-                                                     tmp))
+    state = {"state_dict": _cpu_state(sf), "config": dataclasses.asdict(sfc)}
+    files.atomic(Path(path), lambda tmp: torch.save(state, tmp))
 
 
 def save_options(path, policy, pc: PPOConfig, reward):
+    """options.pt: {"state_dict": the option policy's tensors, "config": the PPOConfig fields, "k",
+    "psi_centres" (k, d) and "reward_scale" (k,) float32 tensors: the option reward as trained}."""
     import torch
 
-    files.atomic(Path(path), lambda tmp: torch.save(
-        {"state_dict": _cpu_state(policy), "config": dataclasses.asdict(pc), "k": policy.k,
-         "psi_centres": reward.centres.cpu().numpy(), "reward_scale": reward.scale.cpu().numpy()}, tmp))
+    state = {"state_dict": _cpu_state(policy), "config": dataclasses.asdict(pc), "k": int(policy.k),
+             "psi_centres": reward.centres.detach().cpu(), "reward_scale": reward.scale.detach().cpu()}
+    files.atomic(Path(path), lambda tmp: torch.save(state, tmp))
+
+
+def _refusal(err) -> str:
+    """What torch's weights-only unpickler refused (e.g. "unsupported GLOBAL posix.system"), without
+    its advice to load the file with weights_only=False."""
+    for line in str(err).splitlines():
+        line = line.replace("WeightsUnpickler error:", "").strip()
+        if line and not line.startswith(("Weights only load failed", "Check the documentation", "Please file",
+                                         "(1)", "(2)", "In PyTorch")) and "weights_only" not in line:
+            return line
+    return type(err).__name__
+
+
+def read_weights(path) -> dict:
+    """The dict of sf.pt or options.pt, read with ``torch.load(weights_only=True)`` on the CPU. A
+    file that holds anything but tensors, numbers, strings, None and containers of them (a pickled
+    object, which unpickling could let run code) is refused unread, as is a damaged file or one
+    without the entries ``WEIGHTS`` names: ``files.DamagedFile`` saying so and how to write it again."""
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    rerun = f"rerun `warp-sro fetch --force --out {path.parent}` to write it again"
+    try:
+        d = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except pickle.UnpicklingError as err:
+        if "global" not in str(err).lower():  # not an object it refused: bytes that are no pickle
+            raise files.DamagedFile(f"{path} is damaged ({_refusal(err)}); {rerun}") from None
+        raise files.DamagedFile(
+            f"{path} holds more than weights (tensors, numbers and strings) and is not loaded: reading "
+            f"the objects in it could run code ({_refusal(err)}); {rerun}") from None
+    except Exception as err:  # RuntimeError (not a zip file), EOFError, ...
+        raise files.DamagedFile(f"{path} is damaged ({type(err).__name__}: {err}); {rerun}") from None
+    want = WEIGHTS.get(path.name, ("state_dict", "config"))
+    missing = [k for k in want if not isinstance(d, dict) or k not in d]
+    if missing:
+        raise files.DamagedFile(f"{path} is not a `warp-sro fetch` weights file (no {', '.join(missing)}); {rerun}")
+    if not isinstance(d["state_dict"], dict) or not all(isinstance(v, torch.Tensor) for v in d["state_dict"].values()):
+        raise files.DamagedFile(f"{path}: its state_dict is not a dict of tensors; {rerun}")
+    if not isinstance(d["config"], dict):
+        raise files.DamagedFile(f"{path}: its config is not a dict of settings; {rerun}")
+    return d
+
+
+def _config_of(cls, d: dict, path: Path):
+    """``cls`` (SFConfig or PPOConfig) from a weights file's config fields."""
+    try:
+        return cls(**d["config"])
+    except TypeError as err:
+        raise files.DamagedFile(f"{path}: its config does not fit {cls.__name__} ({err}); rerun "
+                                f"`warp-sro fetch --force --out {path.parent}` to write it again") from None
+
+
+def _load_state(module, d: dict, path: Path):
+    """A weights file's state dict into ``module``; one that does not fit it is a DamagedFile."""
+    try:
+        module.load_state_dict(d["state_dict"])
+    except (RuntimeError, KeyError) as err:
+        raise files.DamagedFile(f"{path}: its weights do not fit the network its config describes ({err}); rerun "
+                                f"`warp-sro fetch --force --out {path.parent}` to write it again") from None
 
 
 def load_run(run_dir, device="cpu"):
     """The trained networks of a ``warp-sro fetch`` run folder: (sf, policy, reward), with
-    ``reward`` the frozen option reward psi_g . (phi(s') - phi(s)) (clipped and scaled as trained).
-    Reads the run folders of earlier versions too (their options.pt wrote reward_scale 0.0 for
-    "calibrated"; the scales used are stored beside it either way)."""
+    ``reward`` the frozen option reward psi_g . (phi(s') - phi(s)) (clipped and scaled as trained:
+    options.pt stores the scales used, also where the config's reward_scale is None, calibrated).
+    Both files are read by :func:`read_weights`, which refuses anything but weights."""
     import torch
-
-    from warp_sro.fetch import ppo
-    from warp_sro.fetch import sf as sfm
 
     run_dir = Path(run_dir)
     for name in ("sf.pt", "options.pt"):
         if not (run_dir / name).exists():
             raise FileNotFoundError(f"{run_dir / name} not found: is {run_dir} a finished `warp-sro fetch` run folder?")
-    s = torch.load(run_dir / "sf.pt", map_location="cpu", weights_only=False)
-    c = sfm.SFConfig(**s["config"])
+    s = read_weights(run_dir / "sf.pt")
+    c = _config_of(sfm.SFConfig, s, run_dir / "sf.pt")
+    if not isinstance(s["state_dict"].get("obs_mean"), torch.Tensor) or s["state_dict"]["obs_mean"].ndim != 1:
+        raise files.DamagedFile(f"{run_dir / 'sf.pt'}: no observation statistics (obs_mean) in its weights; rerun "
+                                f"`warp-sro fetch --force --out {run_dir}` to write it again")
     obs_dim = s["state_dict"]["obs_mean"].shape[0]
     sf = sfm.SuccessorFeatures(obs_dim, c.feature_dim, c.hidden, c.phi_kind, sfm.INPUTS[c.phi_inputs])
-    sf.load_state_dict(s["state_dict"])
-    o = torch.load(run_dir / "options.pt", map_location="cpu", weights_only=False)
-    pc = ppo.PPOConfig(**o["config"])
-    policy = ppo.OptionPolicy(torch.zeros(obs_dim), torch.ones(obs_dim), o["k"], pc.hidden, pc.init_log_std)
-    policy.load_state_dict(o["state_dict"])
+    _load_state(sf, s, run_dir / "sf.pt")
+    o = read_weights(run_dir / "options.pt")
+    pc = _config_of(ppo.PPOConfig, o, run_dir / "options.pt")
+    policy = ppo.OptionPolicy(torch.zeros(obs_dim), torch.ones(obs_dim), int(o["k"]), pc.hidden, pc.init_log_std)
+    _load_state(policy, o, run_dir / "options.pt")
     sf, policy = sf.to(device).eval(), policy.to(device).eval()
     return sf, policy, ppo.OptionReward(sf, o["psi_centres"], o["reward_scale"])
 
@@ -344,3 +413,7 @@ def print_summary(s: dict):
           f"{s['options_whose_reward_peaks_nearest_own_centre']} of {len(ce)} "
           f"(peaks nearest centres {[o['reward_peak_nearest_centre'] for o in s['options']]})")
     print(f"PPO time split (s): {', '.join(f'{k} {v:.2f}' for k, v in s['ppo_time_split_s'].items())}")
+
+
+JOB = Job(name="fetch", config=Config, prepare=prepare, execute=execute, out=OUT,
+          outputs=("summary.json", "sf.pt", "options.pt"), aliases=ALIASES)

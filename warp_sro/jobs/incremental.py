@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, palette, runfolder
+from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_int, check_seed
 from warp_sro.discovery import map_digest
@@ -289,5 +291,42 @@ def print_report(summary: dict, p: Prepared, out):
     print(f"time {summary['seconds']['total']:.1f} s; wrote {out}/")
 
 
+def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
+    """l1_norms.png and final_subgoals.png again from iteration_NN.npz, final.npz and summary.json."""
+    p = run.folder
+    c = results.config_of(Config, run)
+    world = results.world_of(c.env, p)
+    start = parse_start(world, c.start)
+    names = sorted(p.glob("iteration_[0-9][0-9]*.npz"))
+    if not names:
+        raise results.ResultsError(f"{p}: no iteration_NN.npz, nothing to redraw from")
+    its = []
+    for f in names:
+        d = files.load_npz(f, "the iteration", "rerun the job")
+        its.append(SimpleNamespace(l1=d["l1"], reached=d["reached"], candidates=d["candidates"],
+                                   subgoals=d["subgoals"]))
+    if not (p / "final.npz").is_file() or not (p / "summary.json").is_file():
+        w = 0  # as draw draws Figure 5
+        figures.l1_norms(world, [it.l1[w] for it in its], [it.reached[w] for it in its],
+                         [it.candidates[w] for it in its], [it.subgoals[w] for it in its], p / "l1_norms.png", start)
+        return [p / "l1_norms.png"], [f"{p}: final_subgoals.png not redrawn: no final.npz or summary.json "
+                                      "(the run is unfinished)"]
+    final = files.load_npz(p / "final.npz", "the final SR-options", "rerun the job")
+    summary = results.read_json(p / "summary.json", "results")
+    thr = float(summary.get("reach_threshold", c.incremental.reach_threshold))
+
+    def result(prefix, **extra):
+        l1 = final[f"{prefix}_l1"]
+        return SimpleNamespace(l1=l1, reached=(l1 > thr).sum(axis=1),
+                               subgoals=SimpleNamespace(states=final[f"{prefix}_subgoals"]), **extra)
+
+    # The job's own draw, given what it drew from (a Prepared and a Comparison), read back.
+    drawn = SimpleNamespace(incremental=result("incremental", iterations=its,
+                                               total_steps=int(summary["budget"]["incremental_total"])),
+                            plain=result("plain"))
+    draw(p, SimpleNamespace(world=world, start=start, goal=world.top_right()), drawn)
+    return [p / "l1_norms.png", p / "final_subgoals.png"], []
+
+
 JOB = Job(name="incremental", config=Config, prepare=prepare, execute=execute, out=OUT,
-          outputs=("summary.json", "final.npz"), aliases=ALIASES)
+          redraw=redraw, outputs=("summary.json", "final.npz"), aliases=ALIASES)

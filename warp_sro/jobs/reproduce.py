@@ -251,5 +251,29 @@ def discover_many(runs: list) -> None:
                                          " not found yet; the rest is kept); continue with --resume")
 
 
+def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
+    """Each grid's figures and figure4c.png again from the grids' files."""
+    written, notes, done = [], [], []
+    for g in run.config.get("grids") or []:
+        gdir = run.folder / str(g)
+        if not (gdir / "curves.csv").is_file() or not results.is_run(gdir):
+            notes.append(f"{gdir}: no curves.csv, left out")
+            continue
+        f, n = ev_job.redraw(results.read_run(gdir))
+        written, notes, done = written + f, notes + n, done + [str(g)]
+    if not done:
+        raise results.ResultsError(f"{run.folder}: no grid folder with curves.csv, nothing to redraw from")
+    with Painter() as painter:
+        draw_figure4c(painter, run.folder, done)
+    return written + [run.folder / "figure4c.png"], notes
+
+
+def check_resume(p: Prepared, out: Path):
+    """Every grid's kept discovery must have been made with this run's settings and map."""
+    for g, gp in p.grids.items():
+        ev_job.check_resume(gp, Path(out) / g)
+
+
 JOB = Job(name="reproduce", config=Config, prepare=prepare, execute=execute, out=OUT,
-          outputs=("report.md", "verdicts.json"), resumable=True, sharded=True, aliases=ev_job.PROTOCOL_ALIASES)
+          redraw=redraw, outputs=("report.md", "verdicts.json"), resumable=True, sharded=True, aliases=ev_job.PROTOCOL_ALIASES,
+          check_resume=check_resume)

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, palette, runfolder
+from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.discovery import map_digest
@@ -177,5 +178,24 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
                  labels=[f"g{i}" for i in range(len(cells))], static=True)
 
 
+def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
+    """sr_state.png and subgoals.png again from subgoals.json and sr.npy."""
+    p = run.folder
+    c = results.config_of(Config, run)
+    results.need(p, "subgoals.json", "sr.npy")
+    world = results.world_of(c.env, p)
+    summary = results.read_json(p / "subgoals.json", "the sub-goals")
+    sr = np.load(p / "sr.npy")
+    sr_state = parse_cell(world, c.sr_state, "sr_state") if c.sr_state else central_state(world)
+    # As write_outputs draws them.
+    states = np.asarray(summary["subgoal_states"])
+    panels = [("SR-options (clusters, sub-goals)", np.asarray(summary["labels"]), states)]
+    if summary.get("eigen_subgoals") is not None:
+        panels.append(("Eigen-options (sub-goals)", None, results.states_of(world, summary["eigen_subgoals"])))
+    figures.sr_of_state(world, sr[sr_state], sr_state, p / "sr_state.png")
+    figures.subgoal_panels(world, panels, p / "subgoals.png", suptitle=f"{world.name}: k = {len(states)}")
+    return [p / "sr_state.png", p / "subgoals.png"], []
+
+
 JOB = Job(name="subgoals", config=Config, prepare=prepare, execute=execute, out=OUT,
-          outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES)
+          redraw=redraw, outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES)

@@ -17,14 +17,20 @@ A spec (TOML or YAML) names a job, its base config, and axes:
     [[variants]]                 # crossed with the rest; an empty table is the base config
     "sr.gamma" = 0.9
     [resources]                  # per trial (default: 1 CPU; 1 CPU + 0.25 GPU for GPU trials;
-    cpu = 1                      # gpu applies to GPU trials only)
+    cpu = 1                      # gpu applies to GPU trials only); each a finite number > 0
+
+A map file named by a relative path (``env = "my.txt"``, in the spec or in ``--set``) is read
+from the spec's folder; the trials get its absolute path. ``--set`` changes the base config only:
+a setting that is an axis (of grid, zip or variants) is refused. The spec, its maps and its
+resources are checked before Ray starts or any folder is made.
 
 Each trial is a normal run folder ``trials/<overrides>/`` (config.json, outputs, recording). The
 sweep writes ``results.csv`` (a row per trial: status, overrides, headline numbers, error) and
-``sweep.json``. Faults: a failing trial is reported and the others go on; running the same
-command again continues the sweep: finished trials are kept, interrupted ones resume from their
-own checkpoints (the run folders' exact resume), the rest start. With no ``--address`` a local
-Ray runs on this machine; ``--address auto`` or ``ray://host:port`` sends the same trials to a
+``sweep.json``. Faults: a failing trial is reported and the others go on; SIGINT or SIGTERM
+stops the trials, writes results.csv for what finished and exits 130; running the same command
+again continues the sweep: finished trials are kept, interrupted ones resume from their own
+checkpoints (the run folders' exact resume), the rest start. With no ``--address`` a local Ray
+runs on this machine; ``--address auto`` or ``ray://host:port`` sends the same trials to a
 cluster (the sweep folder must then be on storage every node sees).
 
 Ray Tune schedules the trials, gives each its resources and keeps their logs (``ray/``); which
@@ -34,21 +40,28 @@ trials themselves, so a driver killed at any point loses nothing that finished.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import errno
 import io
 import itertools
 import json
+import math
+import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 import tyro
 
-from warp_sro import files, interrupts, runfolder
-from warp_sro.config import ConfigError, from_dict, load_file, to_dict, with_overrides
+from warp_sro import files, gridworld, interrupts, runfolder
+from warp_sro.config import ConfigError, check_int, from_dict, load_file, to_dict, with_overrides
 
 SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources"}
+RESOURCES = {"cpu": "the CPUs each trial asks of Ray", "gpu": "the share of a GPU each GPU trial asks of Ray"}
 
 
 @dataclasses.dataclass
@@ -106,18 +119,40 @@ def expand(spec: dict) -> list[dict]:
     return points
 
 
+def axes(spec: dict) -> dict[str, str]:
+    """The spec's axes: dotted name -> where the spec sets it (``[grid] k = [2, 4]``)."""
+    out = {}
+    for key, values in (spec.get("grid") or {}).items():
+        out.setdefault(key, f"[grid] {key} = {json.dumps(values)}")
+    zips = spec.get("zip") or []
+    for block in [zips] if isinstance(zips, dict) else zips:
+        for key, values in (block.items() if isinstance(block, dict) else ()):
+            out.setdefault(key, f"[[zip]] {key} = {json.dumps(values)}")
+    variants = spec.get("variants") or []
+    for table in variants if isinstance(variants, list) else ():
+        for key, value in (table.items() if isinstance(table, dict) else ()):
+            out.setdefault(key, f"[[variants]] {key} = {json.dumps(value)}")
+    return out
+
+
 def with_settings(spec: dict, settings) -> dict:
     """The spec with KEY=VALUE changes to its base config (``--set pairs=100 --set sr.gamma=0.9``;
-    a value is read as TOML, else kept as a string); the changed spec is what sweep.json records."""
+    a value is read as TOML, else kept as a string); the changed spec is what sweep.json records.
+    A KEY that is an axis of the spec, or a table holding one, is refused (the axis would win)."""
     import copy
 
     import tomllib
 
     spec = copy.deepcopy(spec)
+    varied = axes(spec)
     for item in settings:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError("--set", item, "write KEY=VALUE, e.g. --set pairs=100")
+        for axis, where in varied.items():
+            if axis == key.strip() or axis.startswith(key.strip() + ".") or key.strip().startswith(axis + "."):
+                raise ValueError(f"--set {item}: {axis} is an axis of the sweep ({where}); change its values in "
+                                 "the spec, or take it out of the axes to set it for every trial")
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
@@ -132,10 +167,30 @@ def with_settings(spec: dict, settings) -> dict:
     return spec
 
 
-def plan(spec: dict, device: str | None = None):
+def map_file(value: str, root: Path) -> str:
+    """A map setting of a trial: a map name (grid-1, open-N, ...) as it is; a map file as an
+    absolute path, a relative one read from ``root`` (the spec's folder); a missing file refused."""
+    if value in gridworld.BUILTIN_MAPS:
+        return value
+    path = Path(value).expanduser()
+    if not path.is_absolute():
+        if value.startswith("open-") and not (root / path).exists():
+            return value
+        path = root / path
+    if not path.is_file():
+        raise ConfigError("env", value, f"no map file {path} (a relative map path is read from the spec's folder, "
+                                        f"{root}); name a map file that exists, or one of "
+                                        f"{', '.join(gridworld.BUILTIN_MAPS)}, open-N")
+    return str(path)
+
+
+def plan(spec: dict, device: str | None = None, root: str | Path | None = None):
     """(job, base config, trials, prepared configs), everything validated before anything runs:
-    an unknown field or a bad value names the field and the trial."""
+    an unknown field or a bad value names the field and the trial. Relative map paths are read
+    from ``root`` (the spec's folder; default: the working folder)."""
     from warp_sro import jobs
+
+    root = Path(root if root is not None else Path.cwd()).resolve()
 
     unknown = set(spec) - SPEC_KEYS
     if unknown:
@@ -144,8 +199,8 @@ def plan(spec: dict, device: str | None = None):
     job = spec.get("job")
     if job not in jobs.JOBS:
         raise ConfigError("job", job, f"choose one of {', '.join(jobs.JOBS)}")
-    mod = jobs.module(job)
-    base = from_dict(mod.Config, spec.get("config", {}) or {}, "config")
+    mod = jobs.get(job)
+    base = from_dict(mod.config, spec.get("config", {}) or {}, "config")
     if device is not None:
         base = dataclasses.replace(base, device=device)
     trials, prepared = [], {}
@@ -153,6 +208,8 @@ def plan(spec: dict, device: str | None = None):
         name = ",".join(f"{k}={slug(v)}" for k, v in overrides.items()) or "base"
         try:
             cfg = with_overrides(base, overrides)
+            if isinstance(getattr(cfg, "env", None), str):
+                cfg = dataclasses.replace(cfg, env=map_file(cfg.env, root))
             prepared[name] = mod.prepare(cfg)
         except ValueError as err:
             raise ValueError(f"trial {name}: {err}") from None
@@ -164,8 +221,18 @@ def plan(spec: dict, device: str | None = None):
 
 def resources(spec: dict, device: str) -> dict:
     """A trial's Ray resources: the spec's [resources] (default 1 CPU, and 0.25 GPU for GPU
-    trials); a GPU share applies to GPU trials only, so one spec serves --device cpu and cuda."""
-    res = dict(spec.get("resources", {}) or {})
+    trials); a GPU share applies to GPU trials only, so one spec serves --device cpu and cuda.
+    Each is a finite number > 0 (checked for both devices); other names are refused."""
+    res = spec.get("resources", {}) or {}
+    if not isinstance(res, dict):
+        raise ConfigError("resources", res, "a table of a trial's resources: [resources] cpu = 1, gpu = 0.25")
+    for key, value in res.items():
+        if key not in RESOURCES:
+            raise ConfigError(f"resources.{key}", value,
+                              f"unknown resource; a trial's resources are {', '.join(RESOURCES)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f"resources.{key}", value, f"must be a finite number > 0 ({RESOURCES[key]})")
+    res = dict(res)
     res.setdefault("cpu", 1)
     if str(device).startswith("cuda"):
         res.setdefault("gpu", 0.25)
@@ -230,18 +297,47 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     t = trials[config["trial"]]
     runfolder.COMMAND_LINE = t["command"]  # the trial's config.json names the sweep, not the Ray worker's argv
     folder = Path(root) / t["folder"]
-    mod = jobs.module(job)
-    cfg = from_dict(mod.Config, t["config"])
+    mod = jobs.get(job)
+    cfg = from_dict(mod.config, t["config"])
     status = runfolder.read_status(folder) or {}
-    resume = mod.RESUMABLE and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
+    resume = mod.resumable and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
     opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True)
+    _wait_unlocked(folder)
     summary = jobs.launch(job, cfg, opts)
     if job == "reproduce":
         summary = {"grids": summary["grids"]}
     import ray
 
+    node = ray.get_runtime_context().get_node_id()
+    if isinstance(node, str) and node:
+        files.write_json(folder / "ray_node.json", {"node_id": node})
     metrics = {k: float(v) for k, v in headline(job, summary).items() if isinstance(v, (int, float))}
-    tune.report({**metrics, "node_id": ray.get_runtime_context().get_node_id()})
+    tune.report(metrics)
+
+
+def _wait_unlocked(folder: Path, seconds: float = 60.0) -> None:
+    """Wait (up to ``seconds``) while another process holds the trial folder's lock: the trial of
+    a killed driver, whose Ray worker ends a few seconds after the driver. After that the run
+    folder's own refusal names the holder."""
+    import fcntl
+
+    path = folder / runfolder.LOCK
+    deadline = time.monotonic() + seconds
+    while path.exists():
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return
+        except OSError as err:
+            if err.errno not in (errno.EAGAIN, errno.EACCES) or time.monotonic() > deadline:
+                return
+        finally:
+            os.close(fd)
+        time.sleep(0.2)
 
 
 def main(name: str, argv: list[str]) -> int:
@@ -255,14 +351,31 @@ def main(name: str, argv: list[str]) -> int:
     except interrupts.Interrupted as err:
         print(f"warp-sro sweep: {err.message}", file=sys.stderr)
         return 130
+    except KeyboardInterrupt:
+        print("warp-sro sweep: stopped at once (a second Ctrl-C); finished trials are kept: rerun the same "
+              "command to continue", file=sys.stderr)
+        return 130
     except (ValueError, FileNotFoundError, OSError) as err:
         print(f"warp-sro sweep: error: {err}", file=sys.stderr)
         return 2
     return 0 if all(r["status"] == "complete" for r in results) else 1
 
 
+def check_options(opts: SweepOptions) -> None:
+    """Refuse --cpus and --max-concurrent that are not whole numbers >= 1 (before Ray sees them)."""
+    for flag, value, what in (("--cpus", opts.cpus, "the CPUs of the local Ray"),
+                              ("--max-concurrent", opts.max_concurrent, "trials at once")):
+        if value is not None:
+            check_int(flag, value, 1, hint=f" ({what})")
+
+
 def sweep(opts: SweepOptions) -> list[dict]:
-    """Run (or continue) a sweep; returns the rows of results.csv."""
+    """Run (or continue) a sweep; returns the rows of results.csv.
+
+    Everything is checked first (options, spec, maps, resources, and with Ray up, that a trial
+    fits the cluster); only then is the sweep folder opened. SIGINT/SIGTERM stop the trials,
+    results.csv is written for what exists, and ``Interrupted`` says to rerun the command."""
+    check_options(opts)
     if isinstance(opts.spec, str) and not Path(opts.spec).exists():
         from warp_sro import studies
 
@@ -270,39 +383,43 @@ def sweep(opts: SweepOptions) -> list[dict]:
             opts = dataclasses.replace(opts, spec=studies.path(opts.spec))
     spec = load_file(opts.spec, run_config=False) if not isinstance(opts.spec, dict) else opts.spec
     spec = with_settings(spec, opts.set)
-    job, base, trials, prepared = plan(spec, opts.device)
+    root = Path(str(opts.spec)).resolve().parent if not isinstance(opts.spec, dict) else Path.cwd()
+    job, base, trials, prepared = plan(spec, opts.device, root)
+    res = resources(spec, next(iter(prepared.values())).device)
     name = spec.get("name") or Path(str(opts.spec)).stem
     out = Path(opts.out or f"runs/sweep-{name}").resolve()
     record = {"job": job, "spec": spec, "device": opts.device}
-    existing = out / "sweep.json"
-    mode = "new"
-    if existing.exists():
-        then = json.loads(existing.read_text())
-        if then.get("spec") == spec and then.get("device") == opts.device:
-            mode = "resume"
-        elif not opts.force:
-            raise runfolder.RunFolderError(f"{out} holds a sweep of another spec; pass --force to move it aside, or "
-                                       "choose another --out")
-        else:
-            mode = "force"
+    mode = _mode(out, record, opts.force)
+    todo = trials if mode == "force" else _todo(trials, out)
+    if not opts.quiet:
+        print(f"sweep {name}: {len(trials)} trials of {job}; {len(trials) - len(todo)} finished earlier, "
+              f"{len(todo)} to run", flush=True)
     t0 = time.perf_counter()
-    with runfolder.RunFolder(out, "sweep", mode) as folder:
-        if mode != "resume":
-            folder.start({**record, "trials": [dataclasses.asdict(t) for t in trials]})
-        files.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
-        todo = [t for t in trials if (runfolder.read_status(out / t.folder) or {}).get("state") != "complete"]
-        kept = len(trials) - len(todo)
-        if not opts.quiet:
-            print(f"sweep {name}: {len(trials)} trials of {job}; {kept} finished earlier, {len(todo)} to run")
-        errors = {}
+    stop = interrupts.STOP
+    with interrupts.interrupts(), contextlib.ExitStack() as stack:
         if todo:
-            errors = _tune(job, todo, prepared, out, spec, opts)
-        rows = _results(job, trials, out, errors)
-        files.write_text(out / "results.csv", _csv(rows))
-        files.write_json(out / "sweep.json", {**record, "trials": [{**dataclasses.asdict(t), "status": r["status"],
-                                                                    "error": r["error"]}
-                                                                   for t, r in zip(trials, rows)],
-                                              "seconds": time.perf_counter() - t0, "address": opts.address})
+            stack.enter_context(_ray(opts, res))  # a trial that does not fit is refused here, before any folder
+        with runfolder.RunFolder(out, "sweep", mode) as folder:
+            if mode != "resume":
+                folder.start({**record, "trials": [dataclasses.asdict(t) for t in trials]})
+            files.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
+            todo = _todo(trials, out)
+            errors = {}
+            try:
+                if todo and not stop.requested:
+                    errors = _tune(job, todo, prepared, out, res, opts)
+            finally:  # results.csv and sweep.json say what exists, however the trials ended
+                rows = _results(job, trials, out, errors)
+                files.write_text(out / "results.csv", _csv(rows))
+                files.write_json(out / "sweep.json",
+                                 {**record, "trials": [{**dataclasses.asdict(t), "status": r["status"],
+                                                        "error": r["error"]} for t, r in zip(trials, rows)],
+                                  "seconds": time.perf_counter() - t0, "address": opts.address})
+            if stop.requested:
+                done = sum(r["status"] == "complete" for r in rows)
+                raise interrupts.Interrupted(
+                    f"stopped by {stop.reason}: {done} of {len(rows)} trials complete ({out / 'results.csv'}); "
+                    f"rerun the same command to continue: {runfolder.command_line()}")
     if not opts.quiet:
         failed = [r for r in rows if r["status"] != "complete"]
         print(f"sweep {name}: {len(rows) - len(failed)} of {len(rows)} trials complete in "
@@ -312,11 +429,76 @@ def sweep(opts: SweepOptions) -> list[dict]:
     return rows
 
 
-def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
-    """Run the trials on Ray Tune; returns {trial: error} for trials that raised."""
-    import os
+def _mode(out: Path, record: dict, force: bool) -> str:
+    """How the sweep folder is opened: "new", "resume" (it holds this sweep) or "force"."""
+    then = None
+    for name in ("sweep.json", "config.json"):  # config.json is written first: a driver killed between the two
+        try:
+            then = json.loads((out / name).read_text())
+            break
+        except (OSError, ValueError):
+            continue
+    if not isinstance(then, dict) or "spec" not in then:
+        return "new"
+    if then.get("spec") == record["spec"] and then.get("device") == record["device"]:
+        return "resume"
+    if not force:
+        raise runfolder.RunFolderError(f"{out} holds a sweep of another spec; pass --force to move it aside, or "
+                                       "choose another --out")
+    return "force"
 
+
+def _todo(trials: list[Trial], out: Path) -> list[Trial]:
+    return [t for t in trials if (runfolder.read_status(out / t.folder) or {}).get("state") != "complete"]
+
+
+@contextlib.contextmanager
+def _ray(opts: SweepOptions, res: dict):
+    """Ray for the trials: the caller's (when initialised), the ``--address`` cluster or a local
+    one, which is shut down on the way out. SIGINT and SIGTERM stay stop requests: ray.init
+    answers SIGTERM with sys.exit while it starts (taken here as the request), and Ray's C++
+    failure handler, which dumps a stack and aborts on SIGTERM, is left out of the driver."""
+    if "ray" not in sys.modules:
+        before = os.environ.get("RAY_DISABLE_FAILURE_SIGNAL_HANDLER")
+        os.environ["RAY_DISABLE_FAILURE_SIGNAL_HANDLER"] = "1"  # read when ray is imported
+        import ray
+
+        if before is None:  # the Ray processes started below keep their own handlers
+            del os.environ["RAY_DISABLE_FAILURE_SIGNAL_HANDLER"]
+        else:
+            os.environ["RAY_DISABLE_FAILURE_SIGNAL_HANDLER"] = before
     import ray
+
+    if ray.is_initialized():
+        check_fits(res, ray.cluster_resources())
+        yield
+        return
+    main = threading.current_thread() is threading.main_thread()
+    ours = signal.getsignal(signal.SIGTERM) if main else None
+    kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        try:
+            if opts.address:
+                ray.init(address=opts.address, **kw)
+            else:
+                ray.init(num_cpus=opts.cpus, **kw)
+        except SystemExit as err:
+            if err.code != signal.SIGTERM:
+                raise
+            interrupts.STOP.request("SIGTERM")
+        finally:
+            if ours is not None:
+                signal.signal(signal.SIGTERM, ours)
+        if ray.is_initialized() and not interrupts.STOP.requested:
+            check_fits(res, ray.cluster_resources())
+        yield
+    finally:
+        ray.shutdown()
+
+
+def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions) -> dict:
+    """Run the trials on Ray Tune (Ray is up); returns {trial: error} for trials that raised.
+    A stop request (``interrupts.STOP``) stops every trial and returns."""
     from ray import tune
 
     # Tune's newer console output prints its tables at any verbosity; the sweep prints its own lines
@@ -325,56 +507,59 @@ def _tune(job, todo, prepared, out: Path, spec, opts: SweepOptions) -> dict:
     # Tune's per-trial JSON/CSV/TensorBoard result logs: the trial folders and results.csv hold the
     # results, and the loggers cost about 0.15 s a trial.
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
-    started = False
-    if not ray.is_initialized():
-        kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-        if opts.address:
-            ray.init(address=opts.address, **kw)
-        else:
-            ray.init(num_cpus=opts.cpus, **kw)
-        started = True
+    # SIGINT is the sweep's stop request (interrupts.STOP, read by the stopper below), not Tune's.
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
+
+    class OnStopRequest(tune.Stopper):
+        def __call__(self, trial_id, result):
+            return False
+
+        def stop_all(self):
+            return interrupts.STOP.requested
+
+    table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
+                      "command": f"{runfolder.command_line()}  # trial {t.name}"} for t in todo}
+    trainable = tune.with_resources(
+        tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
+    tuner = tune.Tuner(
+        trainable,
+        param_space={"trial": tune.grid_search([t.name for t in todo])},
+        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=True,
+                                    trial_dirname_creator=lambda tr: tr.config["trial"][:120]),
+        run_config=tune.RunConfig(name="tune", storage_path=str(out / "ray"), verbose=0, log_to_file=True,
+                                  stop=OnStopRequest(), failure_config=tune.FailureConfig(max_failures=0)))
+    grid = tuner.fit()
+    errors = {}
+    for r in grid:
+        if r.error is not None:
+            errors[r.config["trial"]] = f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
+    return errors
+
+
+def _node(folder: Path) -> str:
+    """The Ray node a trial ran on (its ray_node.json, written by the trial), or "" when unknown."""
     try:
-        device = next(iter(prepared.values())).device
-        res = resources(spec, device)
-        check_fits(res, ray.cluster_resources())
-        table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
-                          "command": f"{runfolder.command_line()}  # trial {t.name}"} for t in todo}
-        trainable = tune.with_resources(
-            tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
-        tuner = tune.Tuner(
-            trainable,
-            param_space={"trial": tune.grid_search([t.name for t in todo])},
-            tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=True,
-                                        trial_dirname_creator=lambda tr: tr.config["trial"][:120]),
-            run_config=tune.RunConfig(name="tune", storage_path=str(out / "ray"), verbose=0, log_to_file=True,
-                                      failure_config=tune.FailureConfig(max_failures=0)))
-        grid = tuner.fit()
-        errors = {}
-        for r in grid:
-            if r.error is not None:
-                errors[r.config["trial"]] = f"{type(r.error).__name__}: {str(r.error).strip().splitlines()[-1]}"
-            elif r.metrics:
-                files.write_json(out / table[r.config["trial"]]["folder"] / "ray_node.json",
-                                 {"node_id": r.metrics.get("node_id")})
-        return errors
-    finally:
-        if started:
-            ray.shutdown()
+        node = json.loads((folder / "ray_node.json").read_text()).get("node_id")
+    except (OSError, ValueError, AttributeError):
+        return ""
+    return node[:12] if isinstance(node, str) else ""
 
 
 def _results(job, trials, out: Path, errors: dict) -> list[dict]:
+    """A row per trial, from the trial folders. A trial left "running" when the sweep's Ray ended
+    (the driver stopped or was killed) is reported as interrupted."""
     rows = []
     for t in trials:
         folder = out / t.folder
         status = runfolder.read_status(folder) or {}
         state = status.get("state", "not run")
+        state = "interrupted" if state == "running" else state
         summary = _trial_summary(job, folder) if state == "complete" else None
         error = errors.get(t.name) or (status.get("reason") if state != "complete" else "") or ""
         row = {"trial": t.name, "status": state if not (state == "complete" and summary is None) else "failed",
                "error": error, "folder": t.folder}
         row.update({f"override.{k}": v for k, v in t.overrides.items()})
-        node = folder / "ray_node.json"
-        row["node"] = json.loads(node.read_text())["node_id"][:12] if node.exists() else ""
+        row["node"] = _node(folder)
         if summary is not None:
             row.update(headline(job, summary))
         rows.append(row)
