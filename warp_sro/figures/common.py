@@ -1,0 +1,80 @@
+"""What every figure module shares: the Agg backend (selected before pyplot is imported), map axes,
+the one legend under the panels, a wrapped title, the mean and standard error band of per-seed
+curves (from warp_sro.stats), and ``save``, which writes a figure atomically and closes it."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from warp_sro import files, stats  # noqa: E402
+from warp_sro.palette import PALETTE  # noqa: E402
+
+__all__ = ["plt", "save", "map_axes", "legend_below", "figure_title", "mean_band", "band", "line_colour"]
+
+
+def save(fig, path, dpi: int = 120, **kwargs) -> Path:
+    """Write ``fig`` to ``path`` through ``files.save_figure`` (a temporary file renamed into place:
+    a failed write leaves the old file or none, never a partial one) and close it, also when the
+    write fails. The format comes from the suffix."""
+    try:
+        return files.save_figure(fig, path, dpi=dpi, **kwargs)
+    finally:
+        plt.close(fig)
+
+
+def map_axes(ax, world, title, fontsize=10):
+    """A grid map's axes: the title, no ticks, one cell per unit with row 0 at the top."""
+    ax.set_title(title, fontsize=fontsize)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_xlim(-0.5, world.shape[1] - 0.5)
+    ax.set_ylim(world.shape[0] - 0.5, -0.5)
+
+
+def line_colour(i: int) -> np.ndarray:
+    """The RGB colour (0..1) of line ``i``: the palette's, cycled."""
+    return PALETTE[i % len(PALETTE)] / 255
+
+
+def legend_below(fig, handles, labels) -> float:
+    """One legend for the whole figure, under the panels, in as many columns as its width holds;
+    returns the height it takes (figure fraction)."""
+    longest = max(len(str(lab)) for lab in labels)
+    ncol = max(1, min(len(labels), int(fig.get_size_inches()[0] / (0.4 + 0.065 * longest))))
+    nrow = -(-len(labels) // ncol)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    return (0.15 + 0.2 * nrow) / fig.get_size_inches()[1]
+
+
+def figure_title(fig, text: str):
+    """The figure's title, wrapped to its width (about 13 characters an inch); none for ''."""
+    if text:
+        fig.suptitle(textwrap.fill(text, int(fig.get_size_inches()[0] * 13)), fontsize=10)
+
+
+def mean_band(y) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per-seed curves y (seeds, n) (or one curve (n,)) -> (mean (n,), standard error (n,)), each
+    point's from ``stats.mean_se`` over the seeds; the error is None with one seed."""
+    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+    cols = [stats.mean_se(y[:, t]) for t in range(y.shape[1])]
+    mean = np.array([c["mean"] for c in cols])
+    if len(y) < 2:
+        return mean, None
+    return mean, np.array([c["se"] for c in cols], dtype=np.float64)
+
+
+def band(ax, x, y, colour, **line):
+    """The mean of per-seed curves y (seeds, n) as a line with a +-1 s.e. band (no band with one
+    seed); returns the line."""
+    mean, err = mean_band(y)
+    (h,) = ax.plot(x, mean, color=colour, **line)
+    if err is not None:
+        ax.fill_between(x, mean - err, mean + err, color=colour, alpha=0.2, lw=0)
+    return h
