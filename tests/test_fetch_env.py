@@ -332,7 +332,7 @@ def _centroid(mask):
 
 
 def test_sketch_places_goal_and_gripper():
-    from warp_sro.fetch.env import SKETCH_HALF_WIDTH, sketch
+    from warp_sro.fetch.render import SKETCH_HALF_WIDTH, sketch
 
     centre = np.array([1.3, 0.75, 0.5])
     goal, grip = centre + [0.1, -0.05, 0.08], centre + [-0.12, 0.1, -0.02]
@@ -354,7 +354,7 @@ def test_sketch_places_goal_and_gripper():
 def test_render_modes_and_fallback(device, monkeypatch):
     import mujoco
 
-    from warp_sro.fetch.env import sketch
+    from warp_sro.fetch.render import sketch
 
     env = FetchReachVec(2, device, seed=0)
     with pytest.warns(UserWarning, match="render_mode"):

@@ -1,7 +1,8 @@
 """Deep Successor Options on batched Fetch-Reach (paper Sections 3.3 and 4.6, Figure 7).
 
-``env`` (FetchReachVec: mujoco_warp worlds as a gymnasium vector env), ``sf`` (successor
-features phi / psi by TD), ``subgoals`` (k-means on psi), ``ppo`` (option policies).
+``env`` (FetchReachVec: mujoco_warp worlds as a gymnasium vector env), ``model`` (the MuJoCo
+model, FetchReach-v4's task constants and start state), ``render`` (frames of worlds), ``sf``
+(successor features phi / psi by TD), ``subgoals`` (k-means on psi), ``ppo`` (option policies).
 
 Importing this package registers ``ENV_ID`` with gymnasium (where gymnasium is installed), so that
 ``gymnasium.make_vec("warp_sro/FetchReach-v4", num_envs=N, device=...)`` builds a FetchReachVec;

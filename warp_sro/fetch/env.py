@@ -16,97 +16,28 @@ As gymnasium expects of a vector env: ``import warp_sro.fetch`` registers ``warp
 (the Warp task constants are ``env.fetch_spec``), ``reset(seed=)`` takes per-world seeds,
 ``info["is_success"]`` is float32 as in FetchReach-v4 and ``render()`` returns one RGB frame per world
 with render_mode="rgb_array".
+
+The model, its task constants and start states come from ``warp_sro.fetch.model``, the frames from
+``warp_sro.fetch.render``; this module holds the worlds' device arrays and the launches of a step.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
-import warnings
 
-import mujoco
 import numpy as np
 import torch
 import warp as wp
 
-from warp_sro import device as _device
-from warp_sro.kernels import fetch as _k
+from warp_sro import device as devices
+from warp_sro.fetch.model import OBS_DIM, FetchConfig, initial_state, load_model, start_states, task_spec
+from warp_sro.fetch.render import WorldRenderer
+from warp_sro.gridworld import init_rng
+from warp_sro.kernels import fetch as kernels
+from warp_sro.kernels import grid as grid_kernels
 
-INITIAL_QPOS = {"robot0:slide0": 0.4049, "robot0:slide1": 0.48, "robot0:slide2": 0.0}
-GRIPPER_EXTRA_HEIGHT = 0.2
-MOCAP_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / np.sqrt(2.0)  # (w, x, y, z)
-OBS_DIM = 10
-
-
-def model_path() -> str:
-    """gymnasium-robotics' reach.xml (with shared.xml, robot.xml and the meshes beside it)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("gymnasium_robotics")
-    if spec is None or spec.origin is None:
-        raise FileNotFoundError("gymnasium-robotics is not installed: pip install gymnasium-robotics")
-    return os.path.join(os.path.dirname(spec.origin), "envs", "assets", "fetch", "reach.xml")
-
-
-@dataclasses.dataclass
-class FetchConfig:
-    """Task constants of FetchReach-v4 and mujoco_warp buffer sizes (per world)."""
-
-    reward_type: str = "sparse"  # "sparse": -(d > 0.05); "dense": -d
-    max_episode_steps: int = 50
-    n_substeps: int = 20
-    action_scale: float = 0.05
-    target_range: float = 0.15
-    distance_threshold: float = 0.05
-    nconmax: int = 32  # contacts: 4 at rest, 12 seen against joint limits / the table
-    njmax: int = 160  # constraint rows: 23 at rest, 71 seen (64 overflows)
-
-    def validate(self):
-        if self.reward_type not in ("sparse", "dense"):
-            raise ValueError(f"reward_type {self.reward_type!r}: choose 'sparse' or 'dense'")
-        if self.max_episode_steps < 1 or self.n_substeps < 1:
-            raise ValueError("max_episode_steps and n_substeps must be >= 1")
-
-
-def load_model() -> mujoco.MjModel:
-    """The FetchReach model with its mocap welds reset (``reset_mocap_welds``: zero relative pose)."""
-    mjm = mujoco.MjModel.from_xml_path(model_path())
-    for i in range(mjm.neq):
-        if mjm.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
-            mjm.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-    return mjm
-
-
-@dataclasses.dataclass
-class InitialState:
-    """The state FetchReach-v4 resets to, computed once with MuJoCo C exactly as its ``_env_setup``
-    does (initial slides, mocap target, 10 env steps). ``grip_start`` is the goal centre."""
-
-    qpos: np.ndarray
-    qvel: np.ndarray
-    time: float
-    grip_start: np.ndarray
-    data: mujoco.MjData  # the reset data (mj_resetData + qpos/qvel/time + mj_forward)
-
-
-def initial_state(mjm: mujoco.MjModel, n_substeps: int = 20) -> InitialState:
-    d = mujoco.MjData(mjm)
-    for name, value in INITIAL_QPOS.items():
-        d.qpos[mjm.jnt_qposadr[mjm.joint(name).id]] = value
-    mujoco.mj_forward(mjm, d)
-    grip = d.site("robot0:grip").xpos.copy()
-    mocap = mjm.body("robot0:mocap").mocapid[0]
-    d.mocap_pos[mocap] = np.array([-0.498, 0.005, -0.431 + GRIPPER_EXTRA_HEIGHT]) + grip
-    d.mocap_quat[mocap] = [1.0, 0.0, 1.0, 0.0]
-    for _ in range(10):
-        mujoco.mj_step(mjm, d, nstep=n_substeps)
-    grip_start = d.site("robot0:grip").xpos.copy()
-    qpos, qvel, t = d.qpos.copy(), d.qvel.copy(), float(d.time)
-    mujoco.mj_resetData(mjm, d)
-    d.time, d.qpos[:], d.qvel[:] = t, qpos, qvel
-    mujoco.mj_forward(mjm, d)
-    return InitialState(qpos, qvel, t, grip_start, d)
+__all__ = ["FetchReachVec", "FetchConfig"]
 
 
 def _config(config: FetchConfig | None, fields: dict) -> FetchConfig:
@@ -138,33 +69,6 @@ def _spaces(nworld: int):
     })
     act = spaces.Box(-1.0, 1.0, (4,), np.float32)
     return obs, act, batch_space(obs, nworld), batch_space(act, nworld)
-
-
-SKETCH_HALF_WIDTH = 0.3  # m: sketch windows span the goal centre +- this (target range 0.15 + margin)
-
-
-def sketch(grip, goal, centre, threshold: float, height: int = 480, width: int = 480) -> np.ndarray:
-    """A (height, width, 3) uint8 drawing of one world without OpenGL: the left half (width // 2
-    columns) the top view (x to the right, y up), the next width // 2 columns the side view (x to the
-    right, z up). In each, ``centre`` is at the middle and the scale is s = min(width // 2, height) /
-    (2 * SKETCH_HALF_WIDTH) px / m (the shorter side spans centre +- SKETCH_HALF_WIDTH m): point p
-    is at column (width // 2) / 2 + (p_x - centre_x) s, row height / 2 - (p_y or p_z - centre) s of
-    its half. White background, a grey divider; the goal a red (255, 0, 0) disc of radius
-    ``threshold`` (the success radius), the gripper a blue (0, 0, 255) disc of radius 0.01 m drawn
-    over it; what falls outside is not drawn. grip, goal, centre: (3,) positions in m."""
-    img = np.full((height, width, 3), 255, dtype=np.uint8)
-    half = width // 2
-    s = min(half, height) / (2 * SKETCH_HALF_WIDTH)
-    v, u = np.mgrid[0:height, 0:half] + 0.5  # pixel centres
-    grip, goal, centre = (np.asarray(x, dtype=np.float64) for x in (grip, goal, centre))
-    for panel, axes in ((0, (0, 1)), (1, (0, 2))):
-        view = img[:, panel * half:(panel + 1) * half]
-        for point, radius, colour in ((goal, threshold, (255, 0, 0)), (grip, 0.01, (0, 0, 255))):
-            pu = half / 2 + (point[axes[0]] - centre[axes[0]]) * s
-            pv = height / 2 - (point[axes[1]] - centre[axes[1]]) * s
-            view[(u - pu) ** 2 + (v - pv) ** 2 <= (radius * s) ** 2] = colour
-    img[:, half - 1:half + 1] = 128  # the divider between the views
-    return img
 
 
 try:  # a gymnasium VectorEnv when gymnasium is present (it comes with gymnasium-robotics)
@@ -209,39 +113,23 @@ class FetchReachVec(_Base):
             raise ValueError(f"render_mode {render_mode!r}: choose None or 'rgb_array'")
         self.config = config = _config(config, config_fields)
         config.validate()
-        self.device = _device.get(device)
+        self.device = devices.get(device)
         self.num_envs = self.nworld = nworld
         self.render_mode, self.render_size = render_mode, (int(height), int(width))
-        self._renderer = None  # made on the first render(): mujoco.Renderer, or False where it cannot start
+        self._renderer = None  # a WorldRenderer once the model is loaded
         self._mjw = mjw
         (self.single_observation_space, self.single_action_space,
          self.observation_space, self.action_space) = _spaces(nworld)
         self.mjm = mjm = load_model()
         self.initial = init = initial_state(mjm, config.n_substeps)
+        self._renderer = WorldRenderer(mjm, height, width, init.grip_start, config.distance_threshold)
         # an instance copy: render_fps follows n_substeps (FetchReach-v4: 1 / (20 * 0.002 s) = 25)
         self.metadata = {**type(self).metadata, "render_fps": int(round(1.0 / (config.n_substeps * mjm.opt.timestep)))}
         dev = self.device
         with wp.ScopedDevice(dev):
             self.m = mjw.put_model(mjm)
             self.d = mjw.put_data(mjm, init.data, nworld=nworld, nconmax=config.nconmax, njmax=config.njmax)
-        grip = mjm.site("robot0:grip")
-        welded = mjm.body("robot0:gripper_link").id
-        fl, fr = mjm.joint("robot0:l_gripper_finger_joint"), mjm.joint("robot0:r_gripper_finger_joint")
-        spec = _k.FetchSpec()
-        spec.grip_site = grip.id
-        spec.site_body = int(grip.bodyid[0])
-        spec.site_root = int(mjm.body_rootid[grip.bodyid[0]])
-        spec.welded_body = welded
-        spec.mocap = int(mjm.body("robot0:mocap").mocapid[0])
-        fr, fl = sorted((fl, fr), key=lambda j: j.id)  # robot_get_obs order: model joint order
-        spec.finger_qpos = wp.vec2i(int(fr.qposadr[0]), int(fl.qposadr[0]))
-        spec.finger_dof = wp.vec2i(int(fr.dofadr[0]), int(fl.dofadr[0]))
-        spec.mocap_quat = wp.quat(*MOCAP_QUAT)
-        spec.action_scale = config.action_scale
-        spec.dt = config.n_substeps * float(mjm.opt.timestep)
-        spec.distance_threshold = config.distance_threshold
-        spec.dense = int(config.reward_type == "dense")
-        spec.max_steps = config.max_episode_steps
+        spec = task_spec(mjm, config)
         # not ``self.spec``: gymnasium keeps the registered EnvSpec there (make_vec sets it; repr reads it)
         self.fetch_spec = spec
         self.dt = spec.dt
@@ -264,18 +152,7 @@ class FetchReachVec(_Base):
         with wp.ScopedDevice(dev):
             mjw.forward(self.m, self.d)
         self._observe(count_step=0)
-        start = _k.FetchStart()
-        start.qpos0 = wp.array(init.qpos, dtype=float, device=dev)
-        start.qvel0 = wp.array(init.qvel, dtype=float, device=dev)
-        start.time0 = init.time
-        start.obs0 = wp.array(self._obs.numpy()[0], dtype=float, device=dev)
-        start.welded0 = wp.vec3(*self._welded.numpy()[0])
-        mocap_body = mjm.body("robot0:mocap").id
-        start.mocap_pos0 = wp.vec3(*mjm.body_pos[mocap_body])
-        start.mocap_quat0 = wp.quat(*mjm.body_quat[mocap_body])
-        start.goal_centre = wp.vec3(*init.grip_start)
-        start.target_range = config.target_range
-        self._start = start
+        self._start = start_states(mjm, init, self._obs.numpy()[0], self._welded.numpy()[0], config.target_range, dev)
         self.set_start_bank(None)
 
         o, c = wp.to_torch, self._final_obs
@@ -356,22 +233,18 @@ class FetchReachVec(_Base):
         if seed is None:
             return
         if isinstance(seed, (int, np.integer)):
-            from warp_sro.gridworld import init_rng
-
             self._rng = init_rng(int(seed), (self.nworld,), self.device)
             self._graph = None  # a new array: the captured graph holds the old one
             return
         seeds = list(seed)
         if len(seeds) != self.nworld or not all(s is None or isinstance(s, (int, np.integer)) for s in seeds):
             raise ValueError(f"seed must be None, an int or a sequence of {self.nworld} ints or None, got {seed!r}")
-        from warp_sro.kernels import grid as _kg
-
         # one launch per seeded world, writing in place (the captured step graph keeps its array):
         # init_rng_streams on a one-element view writes rand_init(seed, 0) there
         with self._stream():
             for w, s in enumerate(seeds):
                 if s is not None:
-                    wp.launch(_kg.init_rng_streams, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
+                    wp.launch(grid_kernels.init_rng_streams, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
                               device=self.device)
 
     def step(self, actions):
@@ -412,9 +285,8 @@ class FetchReachVec(_Base):
         """gymnasium's VectorEnv.close calls this once (and sets ``closed``)."""
         self._graph = None
         renderer = getattr(self, "_renderer", None)  # absent where __init__ failed before it
-        if renderer not in (None, False):
+        if renderer is not None:
             renderer.close()
-        self._renderer = None
 
     # ---- rendering ------------------------------------------------------------------------------
     def render(self):
@@ -423,7 +295,8 @@ class FetchReachVec(_Base):
         (after an auto reset: the new episode). Where mujoco.Renderer starts (an OpenGL context:
         a display, or headless MUJOCO_GL=egl set before mujoco is imported), frames are MuJoCo
         images from FetchReach-v4's default camera with its red goal sphere (site target0) at the
-        world's desired goal; elsewhere (warned once) :func:`sketch` of gripper and goal."""
+        world's desired goal; elsewhere (warned once) ``warp_sro.fetch.render.sketch`` of gripper
+        and goal."""
         if self.render_mode is None:
             from gymnasium import logger
 
@@ -435,46 +308,9 @@ class FetchReachVec(_Base):
         """Frames (height, width, 3) uint8 of the given world indices, as :meth:`render` draws them."""
         worlds = [int(w) for w in worlds]
         wp.synchronize_device(self.device)  # the step ran on torch's stream; .numpy() reads on Warp's
-        qpos, mocap_pos, mocap_quat = self.d.qpos.numpy(), self.d.mocap_pos.numpy(), self.d.mocap_quat.numpy()
-        grip, goal = self._achieved.numpy(), self._goal.numpy()
-        renderer = self._get_renderer()
-        if renderer is False:
-            h, w = self.render_size
-            return tuple(sketch(grip[i], goal[i], self.initial.grip_start, self.config.distance_threshold, h, w)
-                         for i in worlds)
-        mjm, data, cam = self.mjm, self._render_data, self._render_camera
-        target = mjm.site("target0").id
-        frames = []
-        for i in worlds:
-            data.qpos[:], data.mocap_pos[:], data.mocap_quat[:] = qpos[i], mocap_pos[i], mocap_quat[i]
-            mujoco.mj_forward(mjm, data)
-            # FetchReach-v4's _render_callback moves site target0 onto the goal; here its world
-            # position is set after forward, leaving the model as it is
-            data.site_xpos[target] = goal[i]
-            renderer.update_scene(data, camera=cam)
-            frames.append(renderer.render())
-        return tuple(frames)
-
-    def _get_renderer(self):
-        if self._renderer is None:
-            h, w = self.render_size
-            vis = self.mjm.vis.global_
-            vis.offheight, vis.offwidth = max(vis.offheight, h), max(vis.offwidth, w)  # the offscreen buffer
-            try:
-                self._renderer = mujoco.Renderer(self.mjm, h, w)
-            except Exception as e:  # no OpenGL context (no display, MUJOCO_GL unset or unusable)
-                warnings.warn(f"mujoco.Renderer unavailable ({type(e).__name__}: {e}); render() draws "
-                              "warp_sro.fetch.env.sketch frames instead (for MuJoCo images headless, set "
-                              "MUJOCO_GL=egl before importing mujoco)", RuntimeWarning, stacklevel=3)
-                self._renderer = False
-                return False
-            self._render_data = mujoco.MjData(self.mjm)
-            cam = self._render_camera = mujoco.MjvCamera()
-            mujoco.mjv_defaultFreeCamera(self.mjm, cam)
-            # gymnasium-robotics' fetch DEFAULT_CAMERA_CONFIG
-            cam.distance, cam.azimuth, cam.elevation = 2.5, 132.0, -14.0
-            cam.lookat[:] = [1.3, 0.75, 0.55]
-        return self._renderer
+        d = self.d
+        return self._renderer.frames(worlds, d.qpos.numpy(), d.mocap_pos.numpy(), d.mocap_quat.numpy(),
+                                     self._achieved.numpy(), self._goal.numpy())
 
     # ---- launches -------------------------------------------------------------------------------
     @contextlib.contextmanager
@@ -505,7 +341,7 @@ class FetchReachVec(_Base):
 
     def _set_mocap(self):
         d = self.d
-        wp.launch(_k._fetch_set_mocap, dim=self.nworld, inputs=[self.fetch_spec, self._action, self._welded],
+        wp.launch(kernels._fetch_set_mocap, dim=self.nworld, inputs=[self.fetch_spec, self._action, self._welded],
                   outputs=[d.mocap_pos, d.mocap_quat], device=self.device)
 
     def _after_physics(self):
@@ -521,7 +357,7 @@ class FetchReachVec(_Base):
         observation as the whole of it (collision, constraints and solver skipped: tested against
         MuJoCo C in tests/test_fetch_env.py)."""
         m, d, mjw = self.m, self.d, self._mjw
-        wp.launch(_k._fetch_hold_fingers, dim=self.nworld, inputs=[self.fetch_spec], outputs=[d.qpos],
+        wp.launch(kernels._fetch_hold_fingers, dim=self.nworld, inputs=[self.fetch_spec], outputs=[d.qpos],
                   device=self.device)
         mjw.kinematics(m, d)  # xpos, xquat, xipos, site_xpos
         mjw.com_pos(m, d)  # subtree_com, cdof
@@ -534,7 +370,7 @@ class FetchReachVec(_Base):
 
     def _observe(self, count_step: int):
         d = self.d
-        wp.launch(_k._fetch_observe, dim=self.nworld,
+        wp.launch(kernels._fetch_observe, dim=self.nworld,
                   inputs=[self.fetch_spec, d.site_xpos, d.xpos, d.subtree_com, d.cvel, d.qpos, d.qvel, self._goal,
                           int(count_step), self._elapsed],
                   outputs=[self._obs, self._achieved, self._final_obs, self._final_achieved, self._final_goal, self._welded,
@@ -543,7 +379,7 @@ class FetchReachVec(_Base):
 
     def _reset(self, mask):
         d = self.d
-        wp.launch(_k._fetch_reset, dim=self.nworld, inputs=[self.fetch_spec, self._start, mask, self._rng],
+        wp.launch(kernels._fetch_reset, dim=self.nworld, inputs=[self.fetch_spec, self._start, mask, self._rng],
                   outputs=[d.qpos, d.qvel, d.qacc_warmstart, d.time, d.mocap_pos, d.mocap_quat,
                            self._elapsed, self._goal, self._obs, self._achieved, self._welded],
                   device=self.device)

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from warp_sro.config import check_float, check_int
 from warp_sro.loops import Progress
 
 
@@ -38,9 +39,8 @@ class PPOConfig:
     init_log_std: float = -0.5  # initial log standard deviation of the Gaussian policy
     reward_scale: float | None = None
     """Option reward clip(r / scale, -1, 1). None: calibrated per option, the 99th percentile of |r|
-    on the random transitions; a number > 0: that fixed scale for every option. (Earlier versions
-    wrote 0.0 for "calibrated" in config.json and options.pt; 0 is now refused, and options.pt
-    stores the scales used beside it either way.)"""
+    on the random transitions; a number > 0: that fixed scale for every option (0 is refused).
+    options.pt stores the scales used either way."""
 
     @property
     def steps_per_iteration(self) -> int:
@@ -53,8 +53,6 @@ class PPOConfig:
 
     def validate(self, where: str = "ppo"):
         """Every field in its allowed range (a ConfigError naming ``where.field``, the value and the range)."""
-        from warp_sro.config import check_float, check_int
-
         check_int(f"{where}.horizon", self.horizon, 1, 10**6, hint=" (env steps of one option episode)")
         if self.rollout is not None:
             check_int(f"{where}.rollout", self.rollout, 1, 10**6, hint=" (or None: the horizon)")

@@ -40,6 +40,7 @@ import time
 import torch
 from torch import nn
 
+from warp_sro.config import check_choice, check_float, check_int
 from warp_sro.loops import Progress
 
 INPUTS = {"position": 3, "all": None}  # how many leading observation entries phi reads (None: all)
@@ -61,8 +62,6 @@ class SFConfig:
 
     def validate(self, where: str = "sf"):
         """Every field in its allowed range (a ConfigError naming ``where.field``, the value and the range)."""
-        from warp_sro.config import check_choice, check_float, check_int
-
         check_int(f"{where}.feature_dim", self.feature_dim, 1, 4096)
         check_int(f"{where}.hidden", self.hidden, 1, 65536)
         check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (gamma = 1 has no finite psi)")
