@@ -393,8 +393,75 @@ def test_fetch_fixed_reward_scale_without_recording(tmp_path):
                  "--ppo-steps", "12", "--ppo.horizon", "2", "--ppo.reward-scale", "0.5", "--no-rrd", "--out", str(out),
                  "--quiet"]) == 0
     assert not (out / "run.rrd").exists()
-    o = torch.load(out / "options.pt", weights_only=False)
+    o = torch.load(out / "options.pt", weights_only=True)  # only weights: tensors, numbers, strings
     np.testing.assert_array_equal(o["reward_scale"], [0.5, 0.5, 0.5])
     assert o["config"]["reward_scale"] == 0.5 and o["config"]["rollout"] == 2
     names = {r["name"] for r in csv.DictReader((out / "metrics.csv").open())}
     assert {"fetch/loss/sf_td", "fetch/loss/ppo_policy", "fetch/loss/option_reward/2"} <= names
+
+
+class _RunsCode:
+    """A pickled object whose unpickling runs a shell command (here: creating a marker file)."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch '{self.marker}'",)
+
+
+def _tiny_weights(folder):
+    from warp_sro.jobs.fetch import save_options, save_sf
+
+    sf = sfm.SuccessorFeatures(10, 4, 8, "tanh", sfm.INPUTS["position"])
+    policy = ppo.OptionPolicy(sf.obs_mean, sf.obs_std, 2, 8)
+    save_sf(folder / "sf.pt", sf, sfm.SFConfig(feature_dim=4, hidden=8))
+    save_options(folder / "options.pt", policy, ppo.PPOConfig(hidden=8), ppo.OptionReward(sf, np.ones((2, 4))))
+
+
+@pytest.mark.parametrize("name", ["sf.pt", "options.pt"])
+def test_load_run_refuses_a_weights_file_that_would_run_code(tmp_path, name):
+    """A crafted sf.pt / options.pt (a pickle whose object runs os.system when unpickled) is refused
+    unread by load_run with a message that says why and how to rewrite it; the command never runs."""
+    import pickle
+
+    from warp_sro.files import DamagedFile
+    from warp_sro.jobs.fetch import load_run
+
+    live = tmp_path / "live"
+    pickle.loads(pickle.dumps(_RunsCode(live), protocol=2))  # the payload is real: unpickled, it runs
+    assert live.exists()
+    run = tmp_path / "run"
+    run.mkdir()
+    _tiny_weights(run)
+    load_run(run)  # the folder's real weights load
+    marker = tmp_path / "marker"
+    (run / name).write_bytes(pickle.dumps({"state_dict": _RunsCode(marker), "config": {}}, protocol=2))
+    with pytest.raises(DamagedFile) as err:
+        load_run(run)
+    msg = str(err.value)
+    assert f"{run / name} holds more than weights" in msg and "could run code" in msg
+    assert f"warp-sro fetch --force --out {run}" in msg and "weights_only" not in msg
+    assert not marker.exists() and "GLOBAL posix.system" in msg
+
+
+def test_weights_files_hold_only_tensors_and_plain_values(tmp_path):
+    """sf.pt and options.pt load with torch.load(weights_only=True): state dicts, config fields and
+    the option reward's centres and scales as tensors; a file of another kind is a DamagedFile."""
+    from warp_sro.files import DamagedFile
+    from warp_sro.jobs.fetch import load_run
+
+    _tiny_weights(tmp_path)
+    o = torch.load(tmp_path / "options.pt", weights_only=True)
+    assert isinstance(o["psi_centres"], torch.Tensor) and o["psi_centres"].shape == (2, 4)
+    assert isinstance(o["reward_scale"], torch.Tensor) and o["k"] == 2 and o["config"]["hidden"] == 8
+    s = torch.load(tmp_path / "sf.pt", weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in s["state_dict"].values())
+    (tmp_path / "sf.pt").write_bytes(b"not a weights file")
+    with pytest.raises(DamagedFile, match=r"sf.pt is damaged .*--force"):
+        load_run(tmp_path)
+    torch.save({"config": {}}, tmp_path / "sf.pt")
+    with pytest.raises(DamagedFile, match="not a `warp-sro fetch` weights file \\(no state_dict\\)"):
+        load_run(tmp_path)
