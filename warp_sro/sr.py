@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
-from warp_sro.config import check_float, check_int
+from warp_sro.config import ConfigError, check_float, check_int
 from warp_sro.gridworld import GridWorld, RandomWalkers
 from warp_sro.kernels import grid as _kg
 from warp_sro.kernels import schedule as _ks
@@ -73,8 +73,6 @@ def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
     """Refuse, before allocating, a map whose SR does not fit: the learnt SR needs nworld x
     nstate^2 float32 on the device, and the exact SR (the error reference) nstate^2 float64 twice
     on the host (the matrix and its inverse)."""
-    from warp_sro.config import ConfigError
-
     n = world.nstate
     need_dev = nworld * n * n * 4
     need_host = 2 * n * n * 8
