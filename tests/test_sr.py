@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import warp as wp
 from reference import tabular as ref
+
+from warp_sro import gridworld, memory, sr
 from warp_sro.kernels import schedule as ks
 from warp_sro.kernels import sr as ksr
-
-from warp_sro import gridworld, sr
 
 
 def _td_walk(device, world, state, rngs, psi, t0, nstep, wpt, gamma=0.9, a0=0.3, a1=0.05, ntotal=40):
@@ -95,6 +95,7 @@ def test_sr_config_errors(bad):
 
 def test_random_walk_record_kernel(device, rng):
     from conftest import poison
+
     from warp_sro.kernels import grid as kgrid
 
     world = gridworld.load("grid-2")
@@ -142,8 +143,8 @@ def test_memory_check_asks_the_gpu_only_about_a_large_sr(monkeypatch):
 
     asked = []
     monkeypatch.setattr(sr._device, "get", lambda device: StandInGPU())
-    monkeypatch.setattr(sr, "available_memory",
-                        lambda device: asked.append(str(device)) or (2**30 if str(device) == "cuda:9" else 24 * 2**30))
+    monkeypatch.setattr(memory, "host_available", lambda: asked.append("cpu") or 24 * 2**30)
+    monkeypatch.setattr(memory, "device_available", lambda device: asked.append(str(device)) or 2**30)
     sr.check_memory(gridworld.load("grid-4"), 5, "cuda:9")  # 5 x 599^2 float32 = 7 MB
     assert asked == ["cpu"]
     with pytest.raises(ConfigError, match=r"10,000 states.*1\.0 GiB are free on cuda:9"):

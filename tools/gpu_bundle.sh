@@ -4,7 +4,7 @@
 # pyarrow's Flight/S3 libraries), compressed with xz and split into parts that fit one transfer
 # beside the repository. Unpacking there needs only tar and xz, no pip.
 #
-#   bash tools/gpu_bundle.sh bench   # .device/b1..bN: warp, tyro, tqdm, pyyaml, gymnasium (the
+#   bash tools/gpu_bundle.sh bench   # .device/b1..bN: warp, tyro, tqdm, pyyaml, gymnasium, pytest (the
 #                                    # tabular jobs and tools/bench*.py; ~100 MB, 2 parts)
 #   bash tools/gpu_bundle.sh full    # .device/s1..sN: + Ray Tune, mujoco, mujoco-warp and
 #                                    # gymnasium-robotics' Fetch assets (sweeps, fetch; ~180 MB, 4 parts)
@@ -18,7 +18,7 @@ root=$(git rev-parse --show-toplevel)
 cd "$root"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-pkgs=("warp-lang==${WARP_VERSION:-1.19.0}" tyro tqdm pyyaml gymnasium)
+pkgs=("warp-lang==${WARP_VERSION:-1.19.0}" tyro tqdm pyyaml gymnasium pytest)
 if [ "$what" = full ]; then
   pkgs+=("ray[tune]==${RAY_VERSION:-2.61.0}" "mujoco==${MUJOCO_VERSION:-4.0.1}" "mujoco-warp==${MJW_VERSION:-4.0.0}"
          etils glfw pyopengl absl-py)

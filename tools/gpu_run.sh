@@ -6,6 +6,9 @@
 #             ($OUT/bench.tgz: the tables, JSON and the profile)
 #   WARM=1    (full) a 64-world `fetch`, after the benchmarks, to compile mujoco_warp's kernels
 #             (about 190 s; beside the benchmarks it would share the cores with their timings)
+#   TESTS=1   the CUDA tests (pytest -k "cuda or devices", Fetch's left out; $OUT/tests.txt), then
+#             `warp-sro reproduce --device cuda` twice: with an empty kernel cache and with it filled
+#             ($OUT/reproduce.txt: the wall times)
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
@@ -22,6 +25,22 @@ ln -sfn "$PWD/kernels" warp_sro/kernels  # the package maps warp_sro.kernels to 
 export PYTHONPATH=$site:$PWD WARP_CACHE_PATH=/tmp/warpcache
 python3 -c "import warp, tyro; warp.init()" 2>&1 | tail -2
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+if [ "${TESTS:-0}" = 1 ]; then
+  say "CUDA tests"
+  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
+    --ignore=tests/test_fetch_learning.py > "$OUT/tests.txt" 2>&1
+  say "tests rc=$?"; tail -5 "$OUT/tests.txt"
+  for cache in empty filled; do
+    [ "$cache" = empty ] && rm -rf /tmp/warpcache_rp
+    t=$(date +%s.%N)
+    WARP_CACHE_PATH=/tmp/warpcache_rp python3 -m warp_sro.cli reproduce --device cuda --no-rrd --quiet --force \
+      --out /tmp/rp_$cache > "$OUT/reproduce_$cache.log" 2>&1
+    rc=$?
+    echo "reproduce --device cuda, kernel cache $cache: $(python3 -c "import time; print(f'{time.time() - $t:.1f}')") s (rc $rc)" \
+      | tee -a "$OUT/reproduce.txt"
+  done
+  cp /tmp/rp_filled/report.md "$OUT/report_cuda.md" 2>/dev/null
+fi
 if [ "${BENCH:-0}" = 1 ]; then
   mkdir -p "$OUT/bench"
   say "bench_scale together"

@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 
-from warp_sro import gridworld
+from warp_sro import gridworld, memory
 from warp_sro.config import (
     INT32_MAX,
     ConfigError,
@@ -27,7 +27,7 @@ from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig, Options
 from warp_sro.paper import protocol
 from warp_sro.smdp import SCHEMES, LearnerSpec, SMDPConfig, SMDPLearners
-from warp_sro.sr import SRConfig
+from warp_sro.sr import SRConfig, check_memory
 from warp_sro.stats import mean_se
 
 
@@ -130,9 +130,6 @@ class EvaluateConfig(ProtocolConfig):
                 raise ConfigError("env", self.env, "the map needs at least two free cells for start/goal pairs")
             if self.k is not None and self.k > world.nstate:
                 raise ConfigError("k", self.k, f"must be <= the {world.nstate} states of {world.name}")
-            from warp_sro import memory
-            from warp_sro.sr import check_memory
-
             check_memory(world, self.seeds, self.device)
             memory.check_evaluation(self, world.nstate, methods or METHODS,
                                     protocol(self.env).k if self.k is None else self.k)

@@ -4,12 +4,12 @@ random policy, and the exact SR (I - gamma P)^-1 as a reference."""
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
+from warp_sro import memory
 from warp_sro.config import ConfigError, check_float, check_int
 from warp_sro.gridworld import GridWorld, RandomWalkers
 from warp_sro.kernels import grid as _kg
@@ -49,26 +49,6 @@ class SRConfig:
         return -(-int(self.updates) // int(self.walkers))
 
 
-def available_memory(device) -> int:
-    """Bytes free on a device: the GPU's free memory, or the host's available memory."""
-    dev = _device.get(device)
-    if dev.is_cuda:
-        return int(getattr(dev, "free_memory", 0) or dev.total_memory)
-    try:
-        for line in open("/proc/meminfo"):
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-
-
-# Below this SR size the GPU's free memory is not queried: the query waits for the device (0.15 s a
-# call on an H100 while other grids' kernels run, 8 calls in `reproduce`), and an SR this small that
-# still does not fit fails at Warp's allocation, which names the bytes it wanted.
-DEVICE_QUERY_ABOVE = 256 * 2**20
-
-
 def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
     """Refuse, before allocating, a map whose SR does not fit: the learnt SR needs nworld x
     nstate^2 float32 on the device, and the exact SR (the error reference) nstate^2 float64 twice
@@ -77,13 +57,13 @@ def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
     need_dev = nworld * n * n * 4
     need_host = 2 * n * n * 8
     dev = _device.get(device)
-    have_host = available_memory("cpu")
+    have_host = memory.host_available()
     if not dev.is_cuda:  # one memory holds both
         have_dev, fits = have_host, int(np.sqrt(have_host / (4 * nworld + 16)))
-    elif need_dev < DEVICE_QUERY_ABOVE:
+    elif need_dev < memory.DEVICE_QUERY_ABOVE:
         have_dev, fits = None, int(np.sqrt(have_host / 16))
     else:
-        have_dev = available_memory(dev)
+        have_dev = memory.device_available(dev)
         fits = min(int(np.sqrt(have_dev / (4 * nworld))), int(np.sqrt(have_host / 16)))
     if n > fits:
         free = f"{have_dev / 2**30:.1f} GiB are free on {dev}" if have_dev is not None else \
