@@ -156,7 +156,7 @@ def test_each_iteration_reaches_at_least_as_many_states():
 @pytest.mark.parametrize("field,value,words", [
     ("horizon", 0, [">= 1"]), ("iterations", 0, [">= 1"]), ("episodes", 0, [">= 1"]), ("k", 0, [">= 1"]),
     ("sr_min", -1.0, ["[0.0, 100.0]"]), ("sr_max", 101.0, ["[0.0, 100.0]"]), ("gamma", 1.0, ["[0.0, 1.0)"]),
-    ("alpha", 0.0, ["(0.0, 1.0]"]), ("reach_threshold", -0.5, ["[0.0, inf]"]),
+    ("alpha", 0.0, ["(0.0, 1.0]"]), ("reach_threshold", -0.5, ["[0.0, 3.4028235e+38]", "float32"]),
     ("option_starts", "some", ["reached, all"]), ("horizon", 2.5, ["integer"]),
 ])
 def test_config_errors_name_the_field(field, value, words):
