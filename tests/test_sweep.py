@@ -1,6 +1,7 @@
 """Sweeps on Ray Tune: trials as run folders, results.csv, a simulated two-node cluster, resume
 after the driver is killed, a failing trial, and specs refused before anything runs."""
 
+import contextlib
 import csv
 import json
 import os
@@ -66,7 +67,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
 def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     spec = {"job": "incremental", "config": {"env": "grid-1", "seeds": 1, "incremental": {"iterations": 2, "k": 2}},
             "grid": {"incremental.reach_threshold": [1.0, 1e9]}}
-    rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
+    sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
     status = {r["trial"]: r for r in _rows(tmp_path / "sw")}
     ok, bad = status["incremental.reach_threshold=1.0"], status["incremental.reach_threshold=1000000000.0"]
     assert ok["status"] == "complete" and float(ok["incremental.states_reached"]) > 0
@@ -124,36 +125,7 @@ def test_trials_asking_more_than_the_cluster_has_are_refused(tmp_path):
         sweep.sweep(sweep.SweepOptions(spec=_spec(resources={"cpu": 64}), out=str(tmp_path / "sw"), quiet=True,
                                        cpus=2))
     assert "asks for 64 CPU ([resources] cpu = 64) but the Ray cluster has 2" in str(err.value)
-    assert not (tmp_path / "sw" / "trials").exists()
-
-
-def test_killing_the_driver_and_rerunning_resumes(tmp_path):
-    spec_file = tmp_path / "spec.toml"
-    spec_file.write_text('job = "evaluate"\n[config]\nenv = "grid-1"\npairs = 64\nseeds = 2\nsteps = 60000\n'
-                         'evals = 20\ncheckpoint_every = 1\nmethods = ["q", "sr-nu", "sr-ae"]\n[config.sr]\n'
-                         'updates = 20000\n[config.options]\nsteps = 10000\n[grid]\ne = [5, 15, 50]\n')
-    out = tmp_path / "sw"
-    cmd = [sys.executable, "-m", "warp_sro.cli", "sweep", str(spec_file), "--out", str(out), "--cpus", "1",
-           "--quiet", "--no-rrd"]
-    driver = subprocess.Popen(cmd, cwd=tmp_path, start_new_session=True)
-    t0 = time.time()
-    done = []
-    while time.time() - t0 < 240:
-        states = [(json.loads(p.read_text()).get("state"), p.parent.name) for p in out.glob("trials/*/status.json")]
-        done = [n for s, n in states if s == "complete"]
-        if done and len(states) >= 2:
-            break
-        time.sleep(0.2)
-    os.killpg(driver.pid, signal.SIGKILL)  # the driver and everything it started
-    driver.wait()
-    assert done and len(done) < 3, "the kill must land between trials"
-    kept = {n: (out / "trials" / n / "summary.json").stat().st_mtime_ns for n in done}
-    again = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-3000:]
-    rows = _rows(out)
-    assert all(r["status"] == "complete" for r in rows) and len(rows) == 3
-    for n, mtime in kept.items():  # nothing that had finished was recomputed
-        assert (out / "trials" / n / "summary.json").stat().st_mtime_ns == mtime
+    assert not (tmp_path / "sw").exists()  # no folder is left behind to refuse the corrected spec
 
 
 EV = ["evaluate", "--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", "--evals", "8",
@@ -213,3 +185,288 @@ def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path):
     for g in ("grid-1", "grid-2"):
         assert (tmp_path / "one" / g / "curves.csv").read_bytes() == (tmp_path / "two" / g / "curves.csv").read_bytes()
         assert _same_summary(tmp_path / "one" / g / "summary.json", tmp_path / "two" / g / "summary.json")
+
+
+# ---------------------------------------------------------------- refusals before anything runs
+
+
+def _cli(argv, capsys):
+    from warp_sro import cli
+
+    code = cli.main(argv)
+    return code, capsys.readouterr().err.strip()
+
+
+SPEC_HEAD = ('job = "evaluate"\n[config]\nenv = "grid-1"\npairs = 8\nseeds = 2\nsteps = 800\nevals = 4\n'
+             'methods = ["q", "sr-nu"]\n[config.sr]\nupdates = 20000\n[config.options]\nsteps = 10000\n')
+
+
+@pytest.mark.parametrize("axes,setting,where", [
+    ('[grid]\nk = [2, 4]\n', "k=3", "[grid] k = [2, 4]"),
+    ('[grid]\n"sr.gamma" = [0.9, 0.99]\n', "sr.gamma=0.5", "[grid] sr.gamma = [0.9, 0.99]"),
+    ('[grid]\n"sr.gamma" = [0.9, 0.99]\n', "sr={gamma = 0.5}", "[grid] sr.gamma = [0.9, 0.99]"),
+    ('[[zip]]\nk = [2, 4]\ne = [5, 15]\n', "k=3", "[[zip]] k = [2, 4]"),
+    ('[[variants]]\nk = 2\n[[variants]]\ne = 15\n', "k=3", "[[variants]] k = 2"),
+])
+def test_set_on_an_axis_of_the_spec_is_refused_naming_the_axis(tmp_path, capsys, axes, setting, where):
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(SPEC_HEAD + axes)
+    code, err = _cli(["sweep", str(spec_file), "--out", str(tmp_path / "sw"), "--set", setting, "--quiet"], capsys)
+    assert code == 2 and "\n" not in err, err
+    assert err.startswith(f"warp-sro sweep: error: --set {setting}: ") and where in err and "axis" in err, err
+    assert not (tmp_path / "sw").exists()
+
+
+@pytest.mark.parametrize("resources,flags,needle", [
+    ({"cpu": -1}, {}, "resources.cpu = -1: must be a finite number > 0"),
+    ({"cpu": 0}, {}, "resources.cpu = 0: must be a finite number > 0"),
+    ({"cpu": float("inf")}, {}, "resources.cpu = inf"),
+    ({"cpu": "2"}, {}, "resources.cpu = '2'"),
+    ({"cpu": True}, {}, "resources.cpu = True"),
+    ({"gpu": -0.5}, {}, "resources.gpu = -0.5"),
+    ({"gpu": float("nan")}, {}, "resources.gpu = nan"),
+    ({"cpus": 2}, {}, "resources.cpus = 2: unknown resource; a trial's resources are cpu, gpu"),
+    ({}, {"cpus": -1}, "--cpus = -1: must be an integer >= 1"),
+    ({}, {"cpus": 0}, "--cpus = 0: must be an integer >= 1"),
+    ({}, {"max_concurrent": 0}, "--max-concurrent = 0: must be an integer >= 1"),
+])
+def test_bad_resources_are_refused_with_the_spec_before_any_folder(tmp_path, resources, flags, needle):
+    spec = _spec(grid={"e": [5, 15]}, resources=resources)
+    with pytest.raises(ValueError) as err:
+        sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), quiet=True, **flags))
+    assert needle in str(err.value)
+    assert not (tmp_path / "sw").exists()
+
+
+def test_a_negative_cpu_resource_is_one_line_and_exit_2(tmp_path, capsys):
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(SPEC_HEAD + "[grid]\ne = [5, 15]\n[resources]\ncpu = -1\n")
+    code, err = _cli(["sweep", str(spec_file), "--out", str(tmp_path / "sw"), "--quiet"], capsys)
+    assert (code, err) == (2, "warp-sro sweep: error: resources.cpu = -1: must be a finite number > 0 (the CPUs "
+                              "each trial asks of Ray)")
+    spec_file.write_text(SPEC_HEAD + "[grid]\ne = [5, 15]\n")
+    code, err = _cli(["sweep", str(spec_file), "--out", str(tmp_path / "sw"), "--cpus", "-1", "--quiet"], capsys)
+    assert (code, err) == (2, "warp-sro sweep: error: --cpus = -1: must be an integer >= 1 (the CPUs of the local Ray)")
+    assert not (tmp_path / "sw").exists()
+
+
+# ---------------------------------------------------------------- map files named relative to the spec
+
+
+GRID1 = "############\n" + "#..........#\n" * 6 + "#####.######\n" + "#..........#\n" * 6 + "############\n"
+
+
+def test_a_missing_relative_map_is_refused_up_front_naming_where_it_was_looked_for(tmp_path, monkeypatch):
+    specdir, elsewhere = tmp_path / "specs", tmp_path / "elsewhere"
+    specdir.mkdir(), elsewhere.mkdir()
+    (elsewhere / "rel.txt").write_text(GRID1)  # in the working folder, not beside the spec: not used
+    spec_file = specdir / "spec.toml"
+    spec_file.write_text(SPEC_HEAD.replace('env = "grid-1"\n', "") + '[grid]\nenv = ["grid-1", "rel.txt"]\n')
+    monkeypatch.chdir(elsewhere)
+    with pytest.raises(ValueError) as err:
+        sweep.sweep(sweep.SweepOptions(spec=str(spec_file), out=str(tmp_path / "sw"), quiet=True))
+    assert f"env = 'rel.txt': no map file {specdir / 'rel.txt'}" in str(err.value)
+    assert "trial env=rel.txt" in str(err.value)
+    assert not (tmp_path / "sw").exists()
+
+
+@pytest.fixture(scope="module")
+def relative_map_sweep(tmp_path_factory):
+    """A finished sweep whose spec names a map file beside it (``env = ["grid-1", "rel.txt"]``),
+    run from the spec's folder (the Ray workers run elsewhere)."""
+    root = tmp_path_factory.mktemp("relmap")
+    (root / "rel.txt").write_text(GRID1)
+    spec_file = root / "spec.toml"
+    spec_file.write_text(SPEC_HEAD.replace('env = "grid-1"\n', "") + '[grid]\nenv = ["grid-1", "rel.txt"]\n')
+    here = os.getcwd()
+    os.chdir(root)
+    try:
+        rows = sweep.sweep(sweep.SweepOptions(spec="spec.toml", out="sw", cpus=2, quiet=True, rrd=False))
+    finally:
+        os.chdir(here)
+    return root, rows
+
+
+@pytest.mark.slow
+def test_a_relative_map_path_is_read_from_the_spec_folder(relative_map_sweep):
+    root, rows = relative_map_sweep
+    assert [(r["trial"], r["status"], r["error"]) for r in rows] == [("env=grid-1", "complete", ""),
+                                                                      ("env=rel.txt", "complete", "")]
+    record = json.loads((root / "sw" / "trials" / "env=rel.txt" / "config.json").read_text())
+    assert record["config"]["env"] == str(root / "rel.txt")
+    for r in rows:  # each trial names the node it ran on
+        assert isinstance(json.loads((root / "sw" / r["folder"] / "ray_node.json").read_text())["node_id"], str)
+
+
+@pytest.mark.slow
+def test_an_old_bad_ray_node_file_does_not_stop_a_rerun(relative_map_sweep, tmp_path):
+    import shutil
+
+    root, rows = relative_map_sweep
+    shutil.copytree(root, tmp_path / "copy")
+    sw = tmp_path / "copy" / "sw"
+    (sw / "trials" / "env=grid-1" / "ray_node.json").write_text('{"node_id": null}')
+    (sw / "trials" / "env=rel.txt" / "ray_node.json").write_text('{"node_id": ')
+    again = sweep.sweep(sweep.SweepOptions(spec=str(tmp_path / "copy" / "spec.toml"), out=str(sw), quiet=True))
+    assert [(r["status"], r["node"]) for r in again] == [("complete", ""), ("complete", "")]
+    assert [r["sr-nu.auc"] for r in again] == [r["sr-nu.auc"] for r in rows]
+    assert _rows(sw)[0]["node"] == ""
+
+
+# ---------------------------------------------------------------- the sweep driver killed at three points
+
+
+CRASH_SPEC = SPEC_HEAD + "[grid]\ne = [5, 15, 50]\n"
+CRASH_CMD = [sys.executable, "-m", "warp_sro.cli", "sweep", "spec.toml", "--out", "sw", "--cpus", "1", "--no-rrd"]
+VARIABLE = ("node",)  # results.csv's columns that differ between two runs of one sweep: the Ray node of a trial
+
+
+def _child_names(pid: int) -> list[str]:
+    names = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        comm, rest = text[text.index("(") + 1:text.rindex(")")], text[text.rindex(")") + 2:].split()
+        if int(rest[1]) == pid:
+            names.append(comm)
+    return names
+
+
+def _trial_states(sw: Path, since_ns: int = 0) -> list[str]:
+    """The states of the trials whose status.json was written since ``since_ns``."""
+    out = []
+    for p in sw.glob("trials/*/status.json"):
+        try:
+            if p.stat().st_mtime_ns >= since_ns:
+                out.append(json.loads(p.read_text())["state"])
+        except (OSError, ValueError, KeyError):
+            pass
+    return out
+
+
+# kill points: (name, trigger(driver pid, sweep folder, start time in ns) -> True once the point is reached)
+KILL_POINTS = [
+    ("while Ray starts", lambda pid, sw, t0: bool({"gcs_server", "raylet"} & set(_child_names(pid)))),
+    ("while a trial runs", lambda pid, sw, t0: "running" in _trial_states(sw, t0)),
+    ("after a trial finished", lambda pid, sw, t0: "complete" in _trial_states(sw, t0)
+     and _trial_states(sw).count("complete") < 3),
+]
+
+
+def _table(path: Path) -> str:
+    """results.csv less its VARIABLE columns, as CSV text."""
+    import io
+
+    rows = list(csv.reader(path.open()))
+    keep = [i for i, name in enumerate(rows[0]) if name not in VARIABLE]
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([[r[i] for i in keep] for r in rows])
+    return buf.getvalue()
+
+
+def _driver(folder: Path) -> subprocess.Popen:
+    log = {k: (folder / f"driver.{k}").open("a") for k in ("out", "err")}
+    return subprocess.Popen(CRASH_CMD, cwd=folder, stdout=log["out"], stderr=log["err"], start_new_session=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def _end(driver: subprocess.Popen, timeout: float = 120) -> int:
+    try:
+        return driver.wait(timeout=timeout)
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(driver.pid, signal.SIGKILL)  # what a killed driver's Ray left behind (its agents)
+
+
+def _uninterrupted(folder: Path) -> int:
+    folder.mkdir()
+    (folder / "spec.toml").write_text(CRASH_SPEC)
+    return _end(_driver(folder), 240)
+
+
+def _killed_three_times(folder: Path, sig: signal.Signals) -> tuple[list[str], list[tuple[str, str]], dict]:
+    """The same sweep command killed with ``sig`` at each kill point in turn (each run continues the
+    sweep the last one left), then run to the end. Returns what went wrong ([] if nothing), the
+    results.csv each stopped run left, and the summary.json times of the trials that had finished
+    before the last run."""
+    folder.mkdir()
+    (folder / "spec.toml").write_text(CRASH_SPEC)
+    sw, problems, left = folder / "sw", [], []
+    for point, reached in KILL_POINTS:
+        err_start = (folder / "driver.err").stat().st_size if (folder / "driver.err").exists() else 0
+        t0 = time.time_ns()
+        driver = _driver(folder)
+        while driver.poll() is None and not reached(driver.pid, sw, t0):
+            time.sleep(0.02)
+        if driver.poll() is not None:
+            _end(driver)
+            return problems + [f"{sig.name} {point}: the sweep ended (exit {driver.returncode}) before the point"], left, {}
+        os.kill(driver.pid, sig)
+        code = _end(driver)
+        err = (folder / "driver.err").read_text()[err_start:]
+        if sig == signal.SIGKILL:
+            if code != -signal.SIGKILL:
+                problems.append(f"{sig.name} {point}: exit {code}")
+            continue
+        last = err.strip().splitlines()[-1] if err.strip() else ""
+        if code != 130 or not last.startswith(f"warp-sro sweep: stopped by {sig.name}") \
+                or "rerun the same command" not in last or "Traceback" in err or "*** " in err:
+            problems.append(f"{sig.name} {point}: exit {code}, stderr {err[-1500:]!r}")
+        elif not (sw / "results.csv").exists():
+            problems.append(f"{sig.name} {point}: no results.csv")
+        else:
+            left.append((f"{sig.name} {point}", _table(sw / "results.csv")))
+        for node in sw.glob("trials/*/ray_node.json"):
+            if not isinstance(json.loads(node.read_text()).get("node_id"), str):
+                problems.append(f"{sig.name} {point}: {node} names no node")
+    kept = {p.parent.name: p.stat().st_mtime_ns for p in sw.glob("trials/*/summary.json")}
+    code = _end(_driver(folder), 240)
+    if code != 0:
+        problems.append(f"{sig.name}: the rerun exited {code}: {(folder / 'driver.err').read_text()[-1500:]}")
+    return problems, left, kept
+
+
+@pytest.mark.slow
+def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp_path):
+    """SIGINT, SIGTERM and SIGKILL to the driver of a three-trial sweep while Ray starts, while a
+    trial runs and after a trial finished, each signal's runs one after another on one folder.
+    SIGINT/SIGTERM stop it cleanly (exit 130, one last line that says to rerun the command, a
+    results.csv whose complete rows are the uninterrupted sweep's); rerunning the same command
+    ends with the results.csv (less the node column) and curves of an uninterrupted sweep, and
+    no trial that had finished is run again."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = tmp_path / "uninterrupted"
+    with ThreadPoolExecutor(4) as pool:
+        first = pool.submit(_uninterrupted, base)
+        chains = {s: pool.submit(_killed_three_times, tmp_path / s.name, s)
+                  for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)}
+        assert first.result() == 0, (base / "driver.err").read_text()[-3000:]
+        outcomes = {s: c.result() for s, c in chains.items()}
+    want = _table(base / "sw" / "results.csv")
+    complete = {r[0]: r for r in csv.reader(want.splitlines())}
+    problems = []
+    for sig, (found, left, kept) in outcomes.items():
+        problems += found
+        sw = tmp_path / sig.name / "sw"
+        for label, table in left:  # what a stopped driver wrote: the finished trials' rows, exactly
+            rows = list(csv.reader(table.splitlines()))
+            if rows[0] != complete["trial"][:len(rows[0])]:
+                problems.append(f"{label}: results.csv has the columns {rows[0]}")
+            for r in rows[1:]:
+                if r[1] == "complete" and r != complete[r[0]]:
+                    problems.append(f"{label}: trial {r[0]}'s row differs from the uninterrupted sweep's: {r}")
+                elif r[1] not in ("complete", "interrupted", "not run"):
+                    problems.append(f"{label}: trial {r[0]} is {r[1]}")
+        if not found and _table(sw / "results.csv") != want:
+            problems.append(f"{sig.name}: results.csv differs:\n{_table(sw / 'results.csv')}\n{want}")
+        for curves in (base / "sw" / "trials").glob("*/curves.csv"):
+            mine = sw / "trials" / curves.parent.name / "curves.csv"
+            if not mine.exists() or mine.read_bytes() != curves.read_bytes():
+                problems.append(f"{sig.name}: trial {curves.parent.name}'s curves.csv differs")
+        for name, mtime in kept.items():  # a trial that had finished was not run again
+            if (sw / "trials" / name / "summary.json").stat().st_mtime_ns != mtime:
+                problems.append(f"{sig.name}: finished trial {name} was run again")
+    assert not problems, "\n".join(problems)

@@ -287,9 +287,14 @@ def _trial_summary(job: str, folder: Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+STOP_FILE = ".stop"  # in the sweep folder while the driver asks its trials to stop (SIGINT/SIGTERM)
+
+
 def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     """The Tune trainable: one trial = one job run into its folder (resumed where it was
-    interrupted); reports the headline numbers to Tune."""
+    interrupted); reports the headline numbers to Tune. Once the sweep folder holds STOP_FILE the
+    job is asked to stop (its ``interrupts.STOP``): it stops at its next safe point, keeps its
+    checkpoint and marks its folder interrupted, and the trial returns without a report."""
     from ray import tune
 
     from warp_sro import jobs
@@ -303,7 +308,15 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     resume = mod.resumable and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
     opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True)
     _wait_unlocked(folder)
-    summary = jobs.launch(job, cfg, opts)
+    interrupts.STOP.clear()
+    done = threading.Event()
+    threading.Thread(target=_watch_stop, args=(Path(root) / STOP_FILE, done), daemon=True).start()
+    try:
+        summary = jobs.launch(job, cfg, opts)
+    except interrupts.Interrupted:
+        return
+    finally:
+        done.set()
     if job == "reproduce":
         summary = {"grids": summary["grids"]}
     import ray
@@ -313,6 +326,13 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
         files.write_json(folder / "ray_node.json", {"node_id": node})
     metrics = {k: float(v) for k, v in headline(job, summary).items() if isinstance(v, (int, float))}
     tune.report(metrics)
+
+
+def _watch_stop(path: Path, done: threading.Event) -> None:
+    while not done.wait(0.1):
+        if path.exists():
+            interrupts.STOP.request("the sweep's stop request")
+            return
 
 
 def _wait_unlocked(folder: Path, seconds: float = 60.0) -> None:
@@ -403,6 +423,8 @@ def sweep(opts: SweepOptions) -> list[dict]:
             if mode != "resume":
                 folder.start({**record, "trials": [dataclasses.asdict(t) for t in trials]})
             files.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
+            with contextlib.suppress(FileNotFoundError):
+                (out / STOP_FILE).unlink()  # the stop request of an earlier driver
             todo = _todo(trials, out)
             errors = {}
             try:
@@ -509,12 +531,20 @@ def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions) -> dict
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     # SIGINT is the sweep's stop request (interrupts.STOP, read by the stopper below), not Tune's.
     os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
+    # A trial asked to stop that has not ended after this many seconds is killed (its folder
+    # resumes from its last checkpoint).
+    os.environ.setdefault("TUNE_FORCE_TRIAL_CLEANUP_S", "30")
 
     class OnStopRequest(tune.Stopper):
+        """Tune stops every trial once the driver is asked to stop; the trials are told through
+        STOP_FILE (they may run on other nodes), so they end at a safe point, not when they finish."""
+
         def __call__(self, trial_id, result):
             return False
 
         def stop_all(self):
+            if interrupts.STOP.requested and not (out / STOP_FILE).exists():
+                files.write_text(out / STOP_FILE, f"{interrupts.STOP.reason}\n")
             return interrupts.STOP.requested
 
     table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
