@@ -4,7 +4,6 @@ termination."""
 import warp as wp
 
 from .constants import NUM_ACTIONS
-
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})

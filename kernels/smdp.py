@@ -13,7 +13,6 @@ import types
 import warp as wp
 
 from .constants import NUM_ACTIONS, SCHEME_AE, SCHEME_NU
-
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})

@@ -3,7 +3,6 @@
 import warp as wp
 
 from .constants import NUM_ACTIONS
-
 from .schedule import linear_schedule
 
 wp.set_module_options({"enable_backward": False})

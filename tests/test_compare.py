@@ -42,6 +42,7 @@ def _row(c, method, **group):
     return found[0]
 
 
+@pytest.mark.slow
 def test_groups_by_the_field_that_differs_and_pools_seeds(runs, tmp_path):
     c = cmp.compare([runs["a"], runs["b"], runs["c"]], out=tmp_path / "cmp")
     assert c.fields == ["e"]  # seed differs too, but it tells replicates apart

@@ -10,6 +10,7 @@ SMALL = ["--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", 
          "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
 
 
+@pytest.mark.slow
 def test_evaluate_writes_curves_summary_figures(tmp_path):
     out = tmp_path / "ev"
     assert cli.main(["evaluate", *SMALL, "--out", str(out)]) == 0
@@ -42,6 +43,7 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     assert cli.main(["evaluate", *SMALL, "--out", str(out)]) == 2
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_at_a_safe_point_and_resumes_to_the_same_result(tmp_path, monkeypatch):
     import os
     import signal

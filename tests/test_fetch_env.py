@@ -49,6 +49,7 @@ def test_reset_matches_reference_initial_state(device, ref):
     assert not info["elapsed"].any()
 
 
+@pytest.mark.slow
 def test_trajectory_and_auto_reset_match_reference(device, ref, rng):
     env = FetchReachVec(NWORLD, device, seed=0)
     obs, _ = env.reset(seed=3)
@@ -111,6 +112,7 @@ def _smooth_actions(n, steps=50, period=25):
     return a
 
 
+@pytest.mark.slow
 def test_smooth_trajectory_matches_reference_within_1e4(device, ref):
     """The issue's parity criterion on a smooth, contact-free action sequence: the gripper trajectory
     of mujoco_warp (float32) and MuJoCo C (float64) agree within 1e-4 m over 50 steps."""
@@ -131,6 +133,7 @@ def test_smooth_trajectory_matches_reference_within_1e4(device, ref):
     np.testing.assert_allclose(grip, ref_grip, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_kinematic_callback_equals_full_forward(device, rng):
     """The step callback recomputes only kinematics, com_pos and com_vel where FetchReach-v4 calls
     mj_forward: trajectory and observations must equal those with mujoco_warp.forward, through
@@ -214,6 +217,7 @@ def test_reference_matches_gymnasium_robotics(ref, rng):
 ENV_ID = "warp_sro/FetchReach-v4"
 
 
+@pytest.mark.slow
 def test_import_registers_with_gymnasium_without_torch():
     """A fresh interpreter: `import gymnasium` alone does not know the id; `import warp_sro.fetch`
     registers it (vector entry point as a string) without importing torch, mujoco or Warp."""
@@ -380,6 +384,7 @@ def test_render_modes_and_fallback(device, monkeypatch):
     assert env.closed
 
 
+@pytest.mark.slow
 def test_render_mujoco_headless():
     """MuJoCo images through EGL (MUJOCO_GL=egl, a fresh interpreter): one frame per world, the red
     goal sphere where each world's goal is (frames differ between worlds, the sphere stays while the

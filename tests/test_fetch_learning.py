@@ -90,6 +90,7 @@ SOFT_MAX_MEAN = 0.6
 CELL_SPREAD = 0.65
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["soft", "tanh"])
 def test_phi_does_not_collapse_and_td_does_not_train_phi(rng, kind):
     data = _random_walk(rng)
@@ -291,6 +292,7 @@ def test_fetch_config_validate_names_the_field():
 # ---------------------------------------------------------------- end to end
 
 
+@pytest.mark.slow
 def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
     """A tiny `warp-sro fetch` run on the CPU (earlier flag names): every promised file, config.json
     in the jobs' layout, metrics.csv with every logged scalar, a summary whose confusion table counts
@@ -382,6 +384,7 @@ def test_fetch_interrupt_stops_at_a_safe_point(tmp_path, monkeypatch, capsys):
     assert (out / "config.json").exists() and not (out / "sf.pt").exists() and not (out / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_fetch_fixed_reward_scale_without_recording(tmp_path):
     """--ppo.reward-scale 0.5: every option's reward is scaled by 0.5 (no calibration); --no-rrd
     writes no run.rrd, and metrics.csv still has every number."""

@@ -7,13 +7,13 @@ import warp as wp
 from conftest import poison
 from reference import incremental as ref
 from reference import tabular as tref
-from warp_sro.kernels import incremental as kinc
 
 from warp_sro import cli, gridworld, interrupts, sr
 from warp_sro import incremental as inc
 from warp_sro.config import ConfigError
 from warp_sro.gridworld import init_rng
 from warp_sro.jobs import incremental as job
+from warp_sro.kernels import incremental as kinc
 from warp_sro.options import OptionConfig, Options
 
 

@@ -4,9 +4,9 @@ import warp as wp
 from conftest import poison
 from reference import subgoals as sref
 from reference import tabular as ref
-from warp_sro.kernels import kmeans as kk
 
 from warp_sro import gridworld, kmeans, sr
+from warp_sro.kernels import kmeans as kk
 
 
 def _arr(a, d, dtype=float):
@@ -53,6 +53,7 @@ def test_seeding_kernels(device, rng):
     np.testing.assert_allclose(md.numpy(), want, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_kmeans_matches_sklearn_on_separable_data(device, rng):
     from sklearn.cluster import KMeans
     from sklearn.metrics import adjusted_rand_score

@@ -3,9 +3,9 @@ import pytest
 import warp as wp
 from conftest import poison
 from reference import tabular as ref
-from warp_sro.kernels import options as ko
 
 from warp_sro import gridworld, kmeans, options, sr
+from warp_sro.kernels import options as ko
 
 
 def test_q_learning_kernel_matches_reference(device, rng):

@@ -61,6 +61,7 @@ KILL_POINTS = [("sr", 2, "INT"), ("sr", 5, "KILL"), ("options", 3, "KILL"), ("op
                ("eval", 5, "KILL"), ("save", 4, "KILL"), ("save", 7, "INT"), ("figure", 1, "KILL")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point,n,sig", KILL_POINTS)
 def test_evaluate_interrupted_anywhere_resumes_to_the_same_bytes(reference, tmp_path, point, n, sig):
     out = tmp_path / "run"
@@ -86,6 +87,7 @@ def reproduce_reference(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point,n,sig", [("eval", 6, "KILL"), ("train", 3, "INT"), ("options", 2, "KILL"),
                                          ("options", 2, "INT")])
 def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tmp_path, point, n, sig):

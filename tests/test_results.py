@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from warp_sro import results
+from warp_sro import numbers, results
 from warp_sro.results import ResultsError
 
 CURVES = ("method,seed,eval,step,return\r\n"
@@ -188,21 +188,21 @@ def test_read_sweep_gives_each_trial_its_status(tmp_path):
 
 
 def test_per_seed_values_and_every_leaf():
-    assert results.per_seed({"mean": 0.5, "se": 0.1, "per_seed": [0.4, 0.6]}) == [0.4, 0.6]
-    assert results.per_seed({"mean": 0.5}) == [0.5] and results.per_seed(3) == [3.0]
-    assert results.per_seed([True, False]) == [1.0, 0.0] and results.per_seed("x") == [] and results.per_seed([]) == []
+    assert numbers.per_seed({"mean": 0.5, "se": 0.1, "per_seed": [0.4, 0.6]}) == [0.4, 0.6]
+    assert numbers.per_seed({"mean": 0.5}) == [0.5] and numbers.per_seed(3) == [3.0]
+    assert numbers.per_seed([True, False]) == [1.0, 0.0] and numbers.per_seed("x") == [] and numbers.per_seed([]) == []
     s = {"a": 1, "b": {"c": 2.5, "d": {"per_seed": [1, 2]}, "e": float("nan")}, "f": "text", "g": True}
-    assert list(results.leaves(s)) == [("a", [1.0]), ("b.c", [2.5]), ("b.d", [1.0, 2.0]), ("g", [1.0])]
+    assert list(numbers.leaves(s)) == [("a", [1.0]), ("b.c", [2.5]), ("b.d", [1.0, 2.0]), ("g", [1.0])]
 
 
 def test_headline_numbers_of_each_job():
     ev = {"methods": {"sr": {"auc": {"per_seed": [1, 2]}, "first": {"per_seed": [0, 1]}, "last": {"mean": 3.0}}}}
-    assert list(results.evaluate_numbers(ev)) == [("sr", "SR-options", {"auc": [1.0, 2.0], "first": [0.0, 1.0],
+    assert list(numbers.evaluate_numbers(ev)) == [("sr", "SR-options", {"auc": [1.0, 2.0], "first": [0.0, 1.0],
                                                                         "last": [3.0]})]
     fetch = {"options": [{}, {}, {}, {}], "confusion_diagonal_fraction": 0.9, "options_mostly_in_own_cluster_psi": 3}
-    (_, _, numbers), = results.fetch_numbers(fetch)
-    assert numbers["options_own_cluster_psi"] == [0.75] and numbers["rollouts_own_cluster_psi"] == [0.9]
-    assert numbers["reward_peak_own_centre"] == []
+    (_, _, got), = numbers.fetch_numbers(fetch)
+    assert got["options_own_cluster_psi"] == [0.75] and got["rollouts_own_cluster_psi"] == [0.9]
+    assert got["reward_peak_own_centre"] == []
     inc = {"equal_budget": {"incremental": {"states_reached": {"per_seed": [10, 12]}}}}
-    assert [k for k, _, _ in results.incremental_numbers(inc)] == ["incremental"]
-    assert math.isclose(next(results.subgoals_numbers({"sr_error": 0.25}))[2]["sr_error"][0], 0.25)
+    assert [k for k, _, _ in numbers.incremental_numbers(inc)] == ["incremental"]
+    assert math.isclose(next(numbers.subgoals_numbers({"sr_error": 0.25}))[2]["sr_error"][0], 0.25)

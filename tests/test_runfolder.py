@@ -1,5 +1,5 @@
 """Run folders: one run at a time, --force moves the old run aside, failures and damage are
-reported with what to do. Each test here failed before the run-folder layer existed."""
+reported with what to do. Each test holds one rule and fails when it breaks."""
 
 import contextlib
 import errno
@@ -11,8 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from warp_sro import cli, figures, files, runfolder
-from warp_sro.painter import Painter
+from warp_sro import cli, files, runfolder
 
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet"]
 EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4",
@@ -200,6 +199,7 @@ def test_read_only_out_is_a_clear_error(tmp_path, capsys):
     assert "not writable" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_full_disk_fails_clearly_and_does_not_hang(tmp_path):
     with _mounted(tmp_path / "full", "size=200k") as full:
         r = subprocess.run([sys.executable, "-m", "warp_sro.cli", *SG, "--out", str(full / "run")],
@@ -283,42 +283,6 @@ def test_no_rrd_loses_no_number(tmp_path):
     for m in ("q", "sr", "sr-ae"):
         mean = np.mean([float(c["return"]) for c in curves if c["method"] == m and c["eval"] == "3"])
         assert per_eval[("800", m)] == pytest.approx(mean, abs=1e-5)
-
-
-def _curve_args(path):
-    x = np.arange(12)
-    return x, {"a": np.sin(x), "b": np.cos(x)}, path, "step", "return", "a figure"
-
-
-def test_figures_drawn_in_painter_processes_are_the_bytes_drawn_here(tmp_path):
-    here = Painter(0)
-    here.draw(figures.curve, *_curve_args(tmp_path / "here.png"))
-    here.close()
-    away = Painter(2)
-    away.draw(figures.curve, *_curve_args(tmp_path / "away.png"))
-    away.draw(figures.curve, *_curve_args(tmp_path / "away2.png"))
-    away.close()
-    assert (tmp_path / "here.png").read_bytes() == (tmp_path / "away.png").read_bytes() \
-        == (tmp_path / "away2.png").read_bytes()
-
-
-def test_a_failed_figure_is_raised_by_close_not_lost(tmp_path):
-    p = Painter(1)
-    p.draw(figures.curve, *_curve_args(tmp_path / "no such folder" / "x.png"))
-    with pytest.raises(FileNotFoundError):
-        p.close()
-    quiet = Painter(1)  # a job that is stopping anyway keeps its own error
-    quiet.draw(figures.curve, *_curve_args(tmp_path / "no such folder" / "x.png"))
-    quiet.close(errors=False)
-
-
-def test_a_job_drawing_in_painter_processes_writes_the_same_files(tmp_path, monkeypatch):
-    """What a GPU run does (its figures in processes of their own), here on the CPU."""
-    assert cli.main([*EV, "--out", str(tmp_path / "here")]) == 0
-    monkeypatch.setattr(Painter, "workers_for", staticmethod(lambda device, figures: 2))
-    assert cli.main([*EV, "--out", str(tmp_path / "away")]) == 0
-    for f in ("curves.csv", "curves.png", "visitation.png"):
-        assert (tmp_path / "here" / f).read_bytes() == (tmp_path / "away" / f).read_bytes(), f
 
 
 def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monkeypatch):

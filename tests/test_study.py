@@ -267,6 +267,7 @@ def test_two_modes_need_a_lower_bin_between_them_and_chance_separation_is_two_in
 # ---------------------------------------------------------------- the command
 
 
+@pytest.mark.slow
 def test_the_command_end_to_end_on_fake_sweeps(tmp_path, capsys):
     rng = np.random.default_rng(2)
     good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from warp_sro.jobs import sweep
+from warp_sro.jobs import sweep, sweep_spec
 
 BASE = {"env": "grid-1", "pairs": 8, "seeds": 2, "steps": 800, "evals": 4, "methods": ["q", "sr-nu"],
         "sr": {"updates": 20000}, "options": {"steps": 10000}}
@@ -27,6 +27,7 @@ def _rows(out):
     return list(csv.DictReader((Path(out) / "results.csv").open()))
 
 
+@pytest.mark.slow
 def test_a_four_trial_sweep_on_a_local_ray(tmp_path):
     spec = _spec(grid={"e": [5, 15], "k": [2, 4]})
     rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
@@ -46,6 +47,7 @@ def test_a_four_trial_sweep_on_a_local_ray(tmp_path):
     assert s["job"] == "evaluate" and len(s["trials"]) == 4
 
 
+@pytest.mark.slow
 def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
     import ray
     from ray.cluster_utils import Cluster
@@ -64,6 +66,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
         cluster.shutdown()
 
 
+@pytest.mark.slow
 def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
     spec = {"job": "incremental", "config": {"env": "grid-1", "seeds": 1, "incremental": {"iterations": 2, "k": 2}},
             "grid": {"incremental.reach_threshold": [1.0, 1e9]}}
@@ -91,17 +94,17 @@ def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, spec, needle):
 
 
 def test_set_changes_the_base_config_and_is_validated_like_the_spec():
-    spec = sweep.with_settings(_spec(grid={"seed": [0, 1]}), ["pairs=3", "sr.gamma=0.9", "methods=['q']"])
+    spec = sweep_spec.with_settings(_spec(grid={"seed": [0, 1]}), ["pairs=3", "sr.gamma=0.9", "methods=['q']"])
     assert spec["config"]["pairs"] == 3 and spec["config"]["sr"] == {"updates": 20000, "gamma": 0.9}
     assert spec["config"]["methods"] == ["q"] and BASE["pairs"] == 8  # the spec given is not changed
-    _, base, trials, _ = sweep.plan(spec)
+    _, base, trials, _ = sweep_spec.plan(spec)
     assert (base.pairs, base.sr.gamma, [t.name for t in trials]) == (3, 0.9, ["seed=0", "seed=1"])
     with pytest.raises(ValueError, match="write KEY=VALUE"):
-        sweep.with_settings(_spec(), ["pairs"])
+        sweep_spec.with_settings(_spec(), ["pairs"])
     with pytest.raises(ValueError, match="sr.gama"):
-        sweep.plan(sweep.with_settings(_spec(), ["sr.gama=0.9"]))
+        sweep_spec.plan(sweep_spec.with_settings(_spec(), ["sr.gama=0.9"]))
     with pytest.raises(ValueError, match="pairs = 0"):
-        sweep.plan(sweep.with_settings(_spec(), ["pairs=0"]))
+        sweep_spec.plan(sweep_spec.with_settings(_spec(), ["pairs=0"]))
 
 
 def test_every_repeated_set_flag_is_kept():
@@ -115,11 +118,12 @@ def test_every_repeated_set_flag_is_kept():
 
 def test_resources_follow_the_device():
     spec = _spec(resources={"cpu": 2, "gpu": 0.5})
-    assert sweep.resources(spec, "cpu") == {"cpu": 2}  # a GPU share asks nothing of CPU trials
-    assert sweep.resources(spec, "cuda:0") == {"cpu": 2, "gpu": 0.5}
-    assert sweep.resources(_spec(), "cuda") == {"cpu": 1, "gpu": 0.25}
+    assert sweep_spec.resources(spec, "cpu") == {"cpu": 2}  # a GPU share asks nothing of CPU trials
+    assert sweep_spec.resources(spec, "cuda:0") == {"cpu": 2, "gpu": 0.5}
+    assert sweep_spec.resources(_spec(), "cuda") == {"cpu": 1, "gpu": 0.25}
 
 
+@pytest.mark.slow
 def test_trials_asking_more_than_the_cluster_has_are_refused(tmp_path):
     with pytest.raises(ValueError) as err:  # Tune would leave them pending for ever
         sweep.sweep(sweep.SweepOptions(spec=_spec(resources={"cpu": 64}), out=str(tmp_path / "sw"), quiet=True,
@@ -140,6 +144,7 @@ def _same_summary(a, b):
     return sa == sb
 
 
+@pytest.mark.slow
 def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
     from warp_sro import cli
 
@@ -153,6 +158,7 @@ def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
     assert json.loads((two / "summary.json").read_text())["workers"] == 2
 
 
+@pytest.mark.slow
 def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
     from warp_sro import cli
 
@@ -174,6 +180,7 @@ def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
     assert _same_summary(part / "summary.json", one / "summary.json")
 
 
+@pytest.mark.slow
 def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path):
     from warp_sro import cli
 

@@ -4,7 +4,7 @@ through ``warp_sro.results`` and grouped by config fields (dotted, as the flags:
 sr.gamma``; default: those that differ between the runs of one grid, but ``seed``). To --out:
 
 - ``compare.md``: per grid, a row per (group, item): the mean ± one standard error (``warp_sro.stats``;
-  one value: "(1 seed)") of the job's headline numbers (``results.evaluate_numbers``, ...; ``--all``:
+  one value: "(1 seed)") of the job's headline numbers (``numbers.evaluate_numbers``, ...; ``--all``:
   every numeric leaf of summary.json) over the per-seed values of the group's runs, pooled; the runs;
 - ``compare.csv``: the same rows, a column per number (``auc_mean``, ``auc_se``; no s.e.: empty);
 - ``compare.png``: evaluate/reproduce: the return curves (mean over the pooled seeds, ±1 s.e.), a
@@ -26,7 +26,7 @@ from typing import Annotated
 
 import tyro
 
-from warp_sro import figures, files, results, stats
+from warp_sro import figures, files, numbers, results, stats
 from warp_sro.config import flatten
 
 OUT = "runs/compare"
@@ -213,20 +213,20 @@ class Rule:
 
 
 RULES = {
-    "evaluate": Rule(results.evaluate_numbers, {"auc": "AUC", "first": "first", "last": "last"},
+    "evaluate": Rule(numbers.evaluate_numbers, {"auc": "AUC", "first": "first", "last": "last"},
                      note="AUC: the mean return over the evaluations; first, last: the return (greedy, mean over "
                           "pairs) at the first and the last evaluation."),
-    "incremental": Rule(results.incremental_numbers, {
+    "incremental": Rule(numbers.incremental_numbers, {
         "states_reached": "states reached", "subgoal_spread": "sub-goal spread",
         "farthest_reached_from_start": "farthest reached", "goal_reached": "goal reached"},
         note="At the equal step budget (SR-options: the plain pipeline given the incremental run's steps); states "
              "reached: |psi(s)|_1 above the threshold; sub-goal spread: mean pairwise distance; farthest reached: "
              "moves from the start; goal reached: share of seeds."),
-    "subgoals": Rule(results.subgoals_numbers, {
+    "subgoals": Rule(numbers.subgoals_numbers, {
         "sr_error": "SR error", "inertia": "k-means inertia", "terminates": "options terminate everywhere"},
         item_title="", per_seed=False, note="One value per run (a subgoals run has one seed): SR error: relative "
                                             "error of the learnt SR; options terminate everywhere: share of runs."),
-    "fetch": Rule(results.fetch_numbers, {
+    "fetch": Rule(numbers.fetch_numbers, {
         "rollouts_own_cluster_psi": "roll-outs in own cluster (psi)",
         "rollouts_nearest_own_centre_ee": "roll-outs nearest own centre (position)",
         "options_own_cluster_psi": "options mostly in own cluster (psi)",
@@ -234,7 +234,7 @@ RULES = {
         item_title="", per_seed=False, note="One value per run: shares of the option roll-outs, and of the options."),
 }
 RULES["reproduce"] = RULES["evaluate"]
-EVERY = Rule(results.every_number, {"value": "value"}, item_title="number", note="Every numeric leaf of summary.json.")
+EVERY = Rule(numbers.every_number, {"value": "value"}, item_title="number", note="Every numeric leaf of summary.json.")
 
 
 # ---------------------------------------------------------------- the table

@@ -19,20 +19,12 @@ from types import SimpleNamespace
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder
+from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder, stats
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_int, check_seed
 from warp_sro.discovery import map_digest
-from warp_sro.incremental import (
-    Comparison,
-    IncrementalConfig,
-    Iteration,
-    compare,
-    default_option_config,
-    method_summary,
-    parse_start,
-    subgoal_spread,
-)
+from warp_sro.incremental import IncrementalConfig, Iteration, default_option_config, parse_start, subgoal_spread
+from warp_sro.incremental_baseline import Comparison, compare, method_summary
 from warp_sro.jobs import Job, RunOptions, resolve_env
 from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig
@@ -236,7 +228,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     draw(out, p, cmp)
     log_final(log, p, cmp, summary)
     log.close()
-    print_report(summary, p, out)
+    if not opts.quiet:
+        print_report(summary, p, out)
     return summary
 
 
@@ -281,13 +274,13 @@ def print_report(summary: dict, p: Prepared, out):
           f"device {p.device}")
     print(f"states reached (|psi|_1 > {thr:g}), mean ± sd over seeds, at {summary['budget']['incremental_total']:,} "
           "env steps each:")
-    print(f"  incremental {e['states_reached']['mean']:.1f} ± {e['states_reached']['sd']:.1f}   "
-          f"plain {pl['states_reached']['mean']:.1f} ± {pl['states_reached']['sd']:.1f}   "
-          f"(plain with the {explore:,} exploration steps only: "
-          f"{pe['states_reached']['mean']:.1f} ± {pe['states_reached']['sd']:.1f})")
-    print(f"sub-goal spread (mean pairwise distance): incremental {e['subgoal_spread']['mean']:.1f} ± "
-          f"{e['subgoal_spread']['sd']:.1f}   plain {pl['subgoal_spread']['mean']:.1f} ± "
-          f"{pl['subgoal_spread']['sd']:.1f}")
+    def sd(d):  # mean ± s.d. over seeds, one decimal
+        return stats.fmt(d["mean"], d["sd"], digits=1)
+
+    print(f"  incremental {sd(e['states_reached'])}   plain {sd(pl['states_reached'])}   "
+          f"(plain with the {explore:,} exploration steps only: {sd(pe['states_reached'])})")
+    print(f"sub-goal spread (mean pairwise distance): incremental {sd(e['subgoal_spread'])}   "
+          f"plain {sd(pl['subgoal_spread'])}")
     print(f"time {summary['seconds']['total']:.1f} s; wrote {out}/")
 
 
