@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+import tyro
+
 from warp_sro import interrupts, runfolder
 from warp_sro.config import ConfigError, check_int, differences, from_dict
 
@@ -174,6 +176,30 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
         else:
             folder.set_status("running")
         return spec.execute(prepared, folder, opts)
+
+
+def command(name: str, args_cls, argv, body: Callable[[Any], Any], description: str | None = None,
+            stopped: str = "") -> int:
+    """A command that is not a run of a job (sweep, compare, plot, study): argv parsed into
+    ``args_cls`` by tyro (--help: 0, a bad flag: 2), then ``body(args)``, whose int result (or 0)
+    is the exit code; a refusal (ValueError, OSError) is one line and exit 2, a stop (Interrupted,
+    a second Ctrl-C) exit 130 (``stopped``: what to do then)."""
+    try:
+        args = tyro.cli(args_cls, args=list(argv), prog=f"warp-sro {name}", description=description)
+    except SystemExit as err:  # --help (0) or a bad flag (2)
+        return int(err.code or 0)
+    try:
+        code = body(args)
+    except interrupts.Interrupted as err:
+        print(f"warp-sro {name}: {err.message}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"warp-sro {name}: stopped at once (a second Ctrl-C){'; ' + stopped if stopped else ''}", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as err:
+        print(f"warp-sro {name}: error: {err}", file=sys.stderr)
+        return 2
+    return 0 if code is None else int(code)
 
 
 def progress_flag(opts: RunOptions):

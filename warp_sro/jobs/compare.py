@@ -20,13 +20,12 @@ import difflib
 import io
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Annotated
 
 import tyro
 
-from warp_sro import figures, files, numbers, results, stats
+from warp_sro import figures, files, jobs, numbers, results, stats
 from warp_sro.config import flatten
 
 OUT = "runs/compare"
@@ -59,21 +58,15 @@ class CompareArgs:
 
 def main(name: str, argv: list[str]) -> int:
     """``warp-sro compare ...``: the exit code (0, or 2 with the reason)."""
-    try:
-        args = tyro.cli(CompareArgs, args=list(argv), prog=f"warp-sro {name}")
-    except SystemExit as err:  # --help (0) or a bad flag (2)
-        return int(err.code or 0)
-    try:
+    def body(args: CompareArgs):
         result = compare(args.paths, args.by, args.out, every=args.all)
-    except (CompareError, files.DamagedFile, OSError) as err:
-        print(f"warp-sro {name}: error: {err}", file=sys.stderr)
-        return 2
-    if not args.quiet:
-        print(result.text)
-        for note in result.notes:
-            print(f"note: {note}")
-        print(f"wrote {', '.join(str(f) for f in result.files)}")
-    return 0
+        if not args.quiet:
+            print(result.text)
+            for note in result.notes:
+                print(f"note: {note}")
+            print(f"wrote {', '.join(str(f) for f in result.files)}")
+
+    return jobs.command(name, CompareArgs, argv, body)
 
 
 # ---------------------------------------------------------------- the runs to compare

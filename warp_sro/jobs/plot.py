@@ -22,7 +22,7 @@ from typing import Annotated
 
 import tyro
 
-from warp_sro import files, jobs, results
+from warp_sro import jobs, results
 
 # What plot refuses (a path warp_sro.results cannot read, a file missing or damaged): the message names it.
 PlotError = results.ResultsError
@@ -40,11 +40,7 @@ class PlotArgs:
 
 def main(name: str, argv: list[str]) -> int:
     """``warp-sro plot ...``: the exit code (0, or 2 with the reason on one line)."""
-    try:
-        args = tyro.cli(PlotArgs, args=list(argv), prog=f"warp-sro {name}")
-    except SystemExit as err:  # --help (0) or a bad flag (2)
-        return int(err.code or 0)
-    try:
+    def body(args: PlotArgs):
         if not args.runs:
             raise PlotError("name a run folder to redraw (warp-sro plot RUN)")
         for run in args.runs:
@@ -53,10 +49,8 @@ def main(name: str, argv: list[str]) -> int:
                 print(f"{run}: redrew {', '.join(os.path.relpath(f, run) for f in written) or 'nothing'}")
             for note in notes:
                 print(f"note: {note}", file=sys.stderr)
-    except (PlotError, files.DamagedFile, OSError) as err:
-        print(f"warp-sro {name}: error: {err}", file=sys.stderr)
-        return 2
-    return 0
+
+    return jobs.command(name, PlotArgs, argv, body)
 
 
 def plot(path) -> tuple[list[Path], list[str]]:

@@ -25,12 +25,11 @@ rule (``warp_sro.study``): paired differences over seeds, "holds" beyond +2 s.e.
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 import tyro
 
-from warp_sro import figures, results, study
+from warp_sro import figures, jobs, results, study
 from warp_sro.files import write_json, write_text
 from warp_sro.jobs.study_report import RULE, report
 
@@ -54,24 +53,18 @@ class StudyArgs:
 
 
 def main(name: str, argv: list[str]) -> int:
-    try:
-        args = tyro.cli(StudyArgs, args=list(argv), prog=f"warp-sro {name}", description=__doc__.split("\n\n")[0])
-    except SystemExit as err:  # --help (0) or a bad flag (2)
-        return int(err.code or 0)
-    try:
+    def body(args: StudyArgs):
         result = run(args.sweeps, args.out)
-    except (StudyError, ValueError, OSError) as err:
-        print(f"warp-sro {name}: error: {err}", file=sys.stderr)
-        return 2
-    if not args.quiet:
-        for sw in result["sweeps"]:
-            print(f"{sw['name']} ({sw['job']}, {len(sw['loaded'])} of {len(sw['trials'])} trials complete):")
-            for s in _sentences(sw):
-                print(f"  {s}")
-            for note in sw["notes"]:
-                print(f"  note: {note}")
-        print(f"wrote {', '.join(str(f) for f in result['files'])}")
-    return 0
+        if not args.quiet:
+            for sw in result["sweeps"]:
+                print(f"{sw['name']} ({sw['job']}, {len(sw['loaded'])} of {len(sw['trials'])} trials complete):")
+                for s in _sentences(sw):
+                    print(f"  {s}")
+                for note in sw["notes"]:
+                    print(f"  note: {note}")
+            print(f"wrote {', '.join(str(f) for f in result['files'])}")
+
+    return jobs.command(name, StudyArgs, argv, body, description=__doc__.split("\n\n")[0])
 
 
 # ---------------------------------------------------------------- reading sweep folders

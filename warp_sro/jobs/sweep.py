@@ -167,24 +167,11 @@ def _wait_unlocked(folder: Path, seconds: float = 60.0) -> None:
 
 
 def main(name: str, argv: list[str]) -> int:
-    try:
-        opts = tyro.cli(SweepOptions, args=argv, prog="warp-sro sweep",
-                        description=__doc__.split("\n\n")[0])
-    except SystemExit as err:
-        return int(err.code or 0)
-    try:
-        results = sweep(opts)
-    except interrupts.Interrupted as err:
-        print(f"warp-sro sweep: {err.message}", file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:
-        print("warp-sro sweep: stopped at once (a second Ctrl-C); finished trials are kept: rerun the same "
-              "command to continue", file=sys.stderr)
-        return 130
-    except (ValueError, FileNotFoundError, OSError) as err:
-        print(f"warp-sro sweep: error: {err}", file=sys.stderr)
-        return 2
-    return 0 if all(r["status"] == "complete" for r in results) else 1
+    def body(opts: SweepOptions) -> int:
+        return 0 if all(r["status"] == "complete" for r in sweep(opts)) else 1
+
+    return jobs.command(name, SweepOptions, argv, body, description=__doc__.split("\n\n")[0],
+                        stopped="finished trials are kept: rerun the same command to continue")
 
 
 def check_options(opts: SweepOptions) -> None:
