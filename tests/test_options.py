@@ -4,8 +4,9 @@ import warp as wp
 from conftest import poison
 from reference import tabular as ref
 
-from warp_sro import gridworld, kmeans, options, sr
+from warp_sro import gridworld, kmeans, options, pipeline, sr
 from warp_sro.kernels import options as ko
+from warp_sro.paper import protocol
 
 
 def test_q_learning_kernel_matches_reference(device, rng):
@@ -120,3 +121,85 @@ def test_a_device_potential_learns_the_same_options_without_the_host(device, mon
         np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
     with pytest.raises(ValueError, match="potential"):
         options.OptionLearner(w, wp.zeros((1, 2, 5), dtype=float, device=device))
+
+
+# ---------------------------------------------------------------- learnt against exact options
+
+
+def _exact_grid1():
+    w = gridworld.load("grid-1")
+    pot = options.subgoal_potential(sr.exact_sr(w, 0.95), np.array([[10, 90, 40]]))
+    return w, options.exact_options(w, pot, 0.9999)
+
+
+def test_the_exact_solver_gives_value_iterations_options():
+    w, ex = _exact_grid1()
+    a, b = options.policy_and_termination(options.exact_option_q(w, ex.potential, 0.9999))
+    np.testing.assert_array_equal(ex.policy, a)
+    np.testing.assert_array_equal(ex.beta, b)
+    got = options.learn_options(w, ex.potential, options.OptionConfig(solver="exact"))
+    for f in ("q", "policy", "beta", "potential"):
+        np.testing.assert_array_equal(getattr(got, f), getattr(ex, f))
+    with pytest.raises(ValueError, match="solver"):
+        options.OptionConfig(solver="sarsa").validate()
+
+
+def test_option_lengths_follow_every_start_as_a_rollout_does(rng):
+    w = gridworld.load("grid-2")
+    policy = rng.integers(0, 5, (2, 3, w.nstate)).astype(np.int32)
+    beta = (rng.random((2, 3, w.nstate)) < 0.1).astype(np.int32)
+    steps, ends = options.option_lengths(w, policy, beta)
+    for i in range(2):
+        for o in range(3):
+            for s in range(w.nstate):
+                path, ok = options.rollout(w, policy[i, o], beta[i, o], s)
+                assert bool(ends[i, o, s]) == ok, (i, o, s)
+                if ok:
+                    assert steps[i, o, s] == len(path) - 1
+
+
+def test_the_exact_options_are_converged_against_themselves():
+    w, ex = _exact_grid1()
+    q = options.option_quality(w, ex, ex)
+    assert q["all_converged"] and q["terminal_distance"] == [[0.0, 0.0, 0.0]]
+    assert q["optimal_action_share"] == [[1.0, 1.0, 1.0]] and q["never_terminates"] == [[0, 0, 0]]
+    assert q["terminal_states"] == q["terminal_states_exact"] == [[1, 1, 1]]
+
+
+def test_an_option_that_stops_early_is_flagged():
+    w, ex = _exact_grid1()
+    dist = w.distances()
+    early = options.Options(ex.q.copy(), ex.policy.copy(), ex.beta.copy(), ex.potential)
+    far = int(np.argmax(dist[10]))  # the state farthest from option 0's sub-goal: it stops there now
+    early.beta[0, 0, far] = 1
+    on_path = [s for s in range(w.nstate) if dist[10, s] == dist[10, far] // 2][0]
+    early.beta[0, 0, on_path] = 1  # and half-way
+    q = options.option_quality(w, early, ex)
+    assert q["converged"] == [[False, True, True]] and not q["all_converged"]
+    assert q["terminal_states"][0][0] == 3 and q["terminal_distance"][0][0] == dist[10, far]
+    assert q["mean_steps"][0][0] < q["mean_steps_exact"][0][0]
+
+
+def test_an_option_that_loops_is_flagged():
+    w, ex = _exact_grid1()
+    loop = options.Options(ex.q.copy(), ex.policy.copy(), ex.beta.copy(), ex.potential)
+    loop.beta[0, 1] = 0  # never stops: it stands still at its sub-goal (the no-op), or walks into a wall
+    q = options.option_quality(w, loop, ex)
+    assert not q["converged"][0][1] and q["never_terminates"][0][1] == w.nstate
+    assert q["terminal_distance"][0][1] is None and q["mean_steps"][0][1] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env", ["grid-1", "grid-2", "grid-3", "grid-4", "open-20"])
+def test_the_default_options_converge_on_every_shipped_map(env):
+    """SR-options and Eigen-options learnt with the default settings: every option's terminating
+    states within 2 moves of the exact ones and its mean length within 10% of exact."""
+    w = gridworld.load(env)
+    k = protocol(env).k
+    found = pipeline.discover(w, k, sr.SRConfig(updates=1_000_000), nworld=1, seed=0, device="cpu", progress=False)
+    for name in ("sr", "eigen"):
+        q = found.quality[name]
+        assert q["all_converged"], (name, q["terminal_distance"], q["mean_steps"], q["mean_steps_exact"])
+        assert all(d <= options.TERMINATION_TOLERANCE for d in q["terminal_distance"][0])
+        for got, want in zip(q["mean_steps"][0], q["mean_steps_exact"][0]):
+            assert abs(got - want) <= 0.1 * want

@@ -1,9 +1,9 @@
 """Same results: small evaluate, reproduce, incremental and subgoals runs on the CPU give the bytes of
 curves.csv and of the results in summary.json (less the wall times) that the fixture holds.
 
-The fixture (tests/fixtures/outputs.json) was computed once, on the code before the layers were
-re-drawn; a change that means to change results rebuilds it (``python tests/test_outputs.py``) and
-says why in its commit message."""
+The fixture (tests/fixtures/outputs.json) holds the results of the current defaults; a change that
+means to change results rebuilds it (``python tests/test_outputs.py``) and says why in its commit
+message."""
 
 import hashlib
 import json

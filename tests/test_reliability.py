@@ -176,7 +176,8 @@ def test_resuming_a_finished_run_is_refused_and_metrics_never_hold_a_row_twice(t
     (out / "checkpoint.npz").unlink()  # the training starts again from the beginning
     assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 0
     rows = [tuple(r) for r in csv.reader((out / "metrics.csv").open())]
-    assert len(rows) == len(set(rows)) == 1 + 8 * 6, len(rows)
+    assert len(rows) == len(set(rows)), len(rows)
+    assert sum(r[0] == "train_step" for r in rows) == 8 * 6  # every evaluation of every method, once
     before = (out / "metrics.csv").read_bytes(), (out / "curves.csv").read_bytes()
     capsys.readouterr()
     assert cli.main(["evaluate", "--resume", "--out", str(out), "--quiet", "--no-rrd"]) == 2

@@ -20,7 +20,7 @@ from warp_sro.config import to_jsonable
 from warp_sro.evaluate import EvaluateConfig, OptionSet
 from warp_sro.pipeline import Discovery, discover, eigen_subgoals
 
-STAGES = ("sr", "kmeans", "options")  # the timed stages of discovery, in seconds
+STAGES = ("sr", "kmeans", "options", "option_quality")  # the timed stages of discovery, in seconds
 
 
 class StaleDiscovery(files.DamagedFile):
@@ -41,13 +41,14 @@ class FoundOptions:
     sizes: np.ndarray
     sr_error: np.ndarray
     seconds: dict
+    quality: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_discovery(cls, found: Discovery) -> "FoundOptions":
         return cls(OptionSet.from_options(found.options, found.subgoals.sizes),
                    OptionSet.from_options(found.eigen_options), found.subgoals.states,
                    eigen_subgoals(found.eigen_options), found.subgoals.sizes, np.asarray(found.sr_error),
-                   {k: float(found.seconds.get(k, 0.0)) for k in STAGES})
+                   {k: float(found.seconds.get(k, 0.0)) for k in STAGES}, found.quality)
 
     def sets(self) -> dict[str, OptionSet]:
         """The option sets by the names the methods use (``METHODS[m].option_set``)."""
@@ -58,7 +59,8 @@ class FoundOptions:
         return {"sr_policy": self.sr.policy, "sr_beta": self.sr.beta, "sizes": self.sizes, "subgoals": self.subgoals,
                 "eigen_policy": self.eigen.policy, "eigen_beta": self.eigen.beta,
                 "eigen_subgoals": self.eigen_subgoals, "sr_error": self.sr_error,
-                "seconds": np.array([self.seconds.get(k, 0.0) for k in STAGES])}
+                "seconds": np.array([self.seconds.get(k, 0.0) for k in STAGES]),
+                "quality": np.array(json.dumps(self.quality))}
 
     @classmethod
     def from_arrays(cls, d: dict) -> "FoundOptions":
@@ -67,7 +69,7 @@ class FoundOptions:
         return cls(OptionSet(d["sr_policy"], d["sr_beta"], ratio),
                    OptionSet(d["eigen_policy"], d["eigen_beta"], np.ones(d["eigen_policy"].shape[:2], np.float32)),
                    d["subgoals"], d["eigen_subgoals"], sizes, d["sr_error"],
-                   dict(zip(STAGES, (float(x) for x in d["seconds"]))))
+                   dict(zip(STAGES, (float(x) for x in d["seconds"]))), json.loads(str(d["quality"])))
 
     def save(self, path: str | Path, fingerprint: str) -> Path:
         return files.save_npz(path, **self.arrays(), settings=np.array(fingerprint))
@@ -91,6 +93,25 @@ class FoundOptions:
             return cls.from_arrays(d)
         except (KeyError, ValueError, ZeroDivisionError) as err:
             raise files.DamagedFile(f"the option discovery {path} is incomplete ({err}); {fix}") from None
+
+
+def quality_lines(env: str, quality: dict) -> list[str]:
+    """A warning per option set that is not converged (``options.option_quality``): how many of its
+    options, over the seeds, stop away from the exact options' terminating states or differ in
+    length, and what to do."""
+    lines = []
+    for name, q in quality.items():
+        bad = [(w, o) for w, row in enumerate(q["converged"]) for o, ok in enumerate(row) if not ok]
+        if not bad:
+            continue
+        far = [q["terminal_distance"][w][o] for w, o in bad]
+        worst = max((d for d in far if d is not None), default=None)
+        total = sum(len(row) for row in q["converged"])
+        lines.append(f"warning: {env}: {len(bad)} of {total} {name} options (over the seeds) are not converged "
+                     f"against the exact options (terminating states up to "
+                     f"{'an empty set' if worst is None else f'{worst:g} moves'} away, or a mean length off by "
+                     "more than 10%); raise --options.steps, or use --options.solver exact")
+    return lines
 
 
 def fingerprint(cfg: EvaluateConfig, map_digest: str) -> str:

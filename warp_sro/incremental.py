@@ -104,9 +104,10 @@ class IncrementalConfig:
 
 
 def default_option_config() -> OptionConfig:
-    """The option Q-learning of incremental runs when none is given: the defaults with
-    ``OPTION_STEPS`` steps per option."""
-    return OptionConfig(steps=OPTION_STEPS)
+    """The option Q-learning of incremental runs when none is given: ``OPTION_STEPS`` steps per
+    option, step size 0.1 and epsilon 1 -> 0.2 (the authors'; Algorithm 1's options are learnt from
+    the states reached so far, where no exact option is defined to converge to)."""
+    return OptionConfig(steps=OPTION_STEPS, lr=0.1, eps_end=0.2)
 
 
 def parse_start(world: GridWorld, text: str | None, field: str = "start") -> int:

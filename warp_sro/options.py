@@ -13,30 +13,46 @@ import numpy as np
 import warp as wp
 
 from warp_sro import device as _device
-from warp_sro.config import check_float, check_int
+from warp_sro.config import check_choice, check_float, check_int
 from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng
 from warp_sro.kernels import options as _k
 from warp_sro.kernels import schedule as _ks
 from warp_sro.kmeans import gather_rows
 from warp_sro.loops import Progress, Repeater
 
+SOLVERS = ("q-learning", "exact")
+
 
 @dataclasses.dataclass
 class OptionConfig:
-    """Q-learning of the option policies (defaults from the authors' code where it had one).
+    """How the option policies are found.
 
-    lr: Q-learning rate (0.1). gamma: discount (0.9999). eps_start, eps_end: epsilon, linear over
-    the run (1 -> 0.2). steps: transitions per option, summed over its walkers (None: 2,000 per
-    state; the code used 1e6, 2e6, 5e7, 5e7 for grid-1..4 from one walker). walkers: parallel
-    epsilon-greedy walkers per option, sharing its Q table (no resets).
+    solver: "q-learning" (batched tabular Q-learning by walkers, the paper's) or "exact" (value
+    iteration on the known grid model: the options Q-learning converges to, so that a study can
+    separate how good the discovery is from how well the options were learnt).
+
+    Q-learning: lr: step size; gamma: discount (0.9999, the authors'); eps_start, eps_end: epsilon,
+    linear over the run; steps: transitions per option, summed over its walkers (None: 2,000 per
+    state); walkers: parallel walkers per option, sharing its Q table (no resets).
+
+    The defaults learn the exact options on every shipped map (``option_quality`` measures it in
+    every run): the grid is deterministic, so a step size of 1 makes each update the exact Bellman
+    backup Q(s, a) = r + gamma max Q(s', .) of the transition it samples, and uniformly random
+    behaviour (epsilon 1; Q-learning is off-policy) backs up every state-action pair at the rate of
+    the random walk, so Q-learning is asynchronous value iteration and 2,000 transitions per state
+    suffice. The authors' lr 0.1 and epsilon 1 -> 0.2 leave the Eigen-options of grid-3 and grid-4
+    stopping half-way even at their 5e7 transitions per option: an eigenvector's differences are
+    small and, once the walkers turn greedy, the states far from the option's sub-goal are rarely
+    backed up again.
     """
 
-    lr: float = 0.1
+    lr: float = 1.0
     gamma: float = 0.9999
     eps_start: float = 1.0
-    eps_end: float = 0.2
+    eps_end: float = 1.0
     steps: int | None = None
     walkers: int = 32
+    solver: str = "q-learning"  # q-learning or exact
 
     def validate(self, where: str = "options"):
         check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)
@@ -45,6 +61,7 @@ class OptionConfig:
         check_float(f"{where}.eps_end", self.eps_end, 0.0, 1.0)
         check_int(f"{where}.steps", self.steps, 1, 2**40, none_ok=True)
         check_int(f"{where}.walkers", self.walkers, 1, 2**20)
+        check_choice(f"{where}.solver", self.solver, SOLVERS)
 
     def steps_for(self, nstate: int) -> int:
         return int(self.steps) if self.steps is not None else 2000 * nstate
@@ -165,8 +182,13 @@ class OptionLearner:
 
 def learn_options(world: GridWorld, potential, config: OptionConfig | None = None, seed: int = 0, device=None,
                   progress: bool | None = None, on_log=None, log_every: int = 0, stop=None) -> Options:
-    """Learn one option per potential row (nworld, nopt, nstate) by Q-learning on Eq. 3. The potential
-    is a NumPy array or a Warp array (used on its device without a host round trip)."""
+    """One option per potential row (nworld, nopt, nstate), for the reward of Eq. 3: by Q-learning
+    (the potential a NumPy array or a Warp array, used on its device without a host round trip),
+    or with ``config.solver == "exact"`` by value iteration (``exact_options``)."""
+    config = config or OptionConfig()
+    config.validate()
+    if config.solver == "exact":
+        return exact_options(world, potential.numpy() if isinstance(potential, wp.array) else potential, config.gamma)
     learner = OptionLearner(world, potential, config, seed, device)
     hook = (lambda step: on_log(step, learner)) if on_log is not None else None
     learner.run(on_chunk=hook, progress=progress, log_every=log_every, stop=stop)
@@ -231,3 +253,97 @@ def termination_report(world: GridWorld, options: Options, world_index: int = 0)
             local_max[o, s] = bool(np.all(pot[o, world.next_state[end]] <= pot[o, end] + 1e-6))
             length[o, s] = len(path) - 1
     return {"terminates": ok, "ends_at_local_max": local_max, "length": length}
+
+
+def exact_options(world: GridWorld, potential: np.ndarray, gamma: float) -> Options:
+    """The options value iteration gives for the potentials (nworld, nopt, nstate): Q* of
+    r = phi[s'] - phi[s] (``exact_option_q``, float64; kept as float32), its greedy policy and the
+    termination beta = V* <= 0 or the no-op, as the policy kernel reads a learnt Q."""
+    phi = np.asarray(potential, dtype=np.float64)
+    q = exact_option_q(world, phi, gamma)
+    policy, beta = policy_and_termination(q)
+    return Options(q.astype(np.float32), policy, beta, phi.astype(np.float32))
+
+
+def option_lengths(world: GridWorld, policy: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """From every state, the primitive steps each option takes until beta = 1, following its greedy
+    policy (..., nstate) int32; and whether it terminates at all (a deterministic loop does not):
+    (steps, terminates), both (..., nstate). All starts are followed at once (nstate + 1 steps)."""
+    policy, beta = np.asarray(policy), np.asarray(beta)
+    lead = policy.shape[:-1]
+    n = world.nstate
+    flat_pi, flat_beta = policy.reshape(-1, n), beta.reshape(-1, n)
+    rows = np.arange(flat_pi.shape[0])[:, None]
+    s = np.broadcast_to(np.arange(n), flat_pi.shape).copy()
+    steps = np.zeros(flat_pi.shape, dtype=np.int64)
+    for _ in range(n + 1):
+        going = flat_beta[rows, s] == 0
+        if not going.any():
+            break
+        s = np.where(going, world.next_state[s, flat_pi[rows, s]], s)
+        steps += going
+    done = flat_beta[rows, s] == 1
+    return steps.reshape(*lead, n), done.reshape(*lead, n)
+
+
+def set_distance(dist: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Hausdorff distance in moves between two sets of states (bool masks over nstate): the farthest
+    any state of one set is from the other set; 0 for equal sets, inf when exactly one is empty."""
+    if not a.any() and not b.any():
+        return 0.0
+    if not a.any() or not b.any():
+        return float("inf")
+    d = dist[np.ix_(a, b)].astype(np.float64)
+    d[d < 0] = np.inf
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+
+# An option set is converged when, for every option, its terminating states lie within
+# TERMINATION_TOLERANCE moves of the exact ones and its mean length is within LENGTH_TOLERANCE of exact.
+TERMINATION_TOLERANCE = 2
+LENGTH_TOLERANCE = 0.10
+
+
+def option_quality(world: GridWorld, learnt: Options, exact: Options) -> dict:
+    """The learnt options against the exact ones (value iteration on the same potentials), per
+    world and option (nworld, nopt) lists: the number of terminating states (learnt, exact), the
+    distance between the two terminating sets (``set_distance``), the mean steps to termination
+    from every state (learnt, exact; a start whose option never terminates is left out and counted
+    in ``never_terminates``; None where no start terminates, as the distance is None where one set is
+    empty), the share of the states where the exact option acts at which the
+    learnt greedy action is optimal (Q*(s, a) = V*(s) up to rounding), and ``converged``."""
+    dist = world.distances()
+    steps_l, ends_l = option_lengths(world, learnt.policy, learnt.beta)
+    steps_e, ends_e = option_lengths(world, exact.policy, exact.beta)
+    q = exact.q.astype(np.float64)
+    v = q.max(axis=-1)
+    qa = np.take_along_axis(q, learnt.policy[..., None].astype(np.int64), axis=-1)[..., 0]
+    scale = np.maximum(np.abs(q).max(axis=(-1, -2), keepdims=True)[..., 0], 1e-30)
+    optimal = np.isclose(qa, v, rtol=1e-6, atol=0) | (np.abs(qa - v) <= 1e-7 * scale)
+    acts = exact.beta == 0
+    out = {k: [] for k in ("terminal_states", "terminal_states_exact", "terminal_distance", "mean_steps",
+                           "mean_steps_exact", "never_terminates", "optimal_action_share", "converged")}
+    nworld, nopt = learnt.policy.shape[:2]
+    for w in range(nworld):
+        row = {k: [] for k in out}
+        for o in range(nopt):
+            tl, te = learnt.beta[w, o] == 1, exact.beta[w, o] == 1
+            ml = float(steps_l[w, o][ends_l[w, o]].mean()) if ends_l[w, o].any() else None
+            me = float(steps_e[w, o][ends_e[w, o]].mean()) if ends_e[w, o].any() else None
+            d = set_distance(dist, tl, te)
+            d = d if np.isfinite(d) else None
+            share = float(optimal[w, o][acts[w, o]].mean()) if acts[w, o].any() else 1.0
+            row["terminal_states"].append(int(tl.sum()))
+            row["terminal_states_exact"].append(int(te.sum()))
+            row["terminal_distance"].append(d)
+            row["mean_steps"].append(ml)
+            row["mean_steps_exact"].append(me)
+            row["never_terminates"].append(int((~ends_l[w, o]).sum()))
+            row["optimal_action_share"].append(share)
+            row["converged"].append(bool(d is not None and d <= TERMINATION_TOLERANCE and ml is not None
+                                         and me is not None and not (~ends_l[w, o]).any()
+                                         and abs(ml - me) <= LENGTH_TOLERANCE * max(me, 1.0)))
+        for k in out:
+            out[k].append(row[k])
+    out["all_converged"] = bool(np.all(out["converged"]))
+    return out

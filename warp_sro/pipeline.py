@@ -17,7 +17,7 @@ import warp as wp
 from warp_sro import device as _device
 from warp_sro import eigen, gridworld
 from warp_sro.kmeans import KMeansConfig, Subgoals, check_k, find_subgoals
-from warp_sro.options import OptionConfig, Options, learn_options, subgoal_potential
+from warp_sro.options import OptionConfig, Options, exact_options, learn_options, option_quality, subgoal_potential
 from warp_sro.sr import SRConfig, exact_sr, learn_sr, sr_error
 
 
@@ -27,7 +27,8 @@ class Discovery:
 
     sr: (nworld, nstate, nstate) float32; sr_error: (nworld,) relative error to the exact SR;
     subgoals: k-means result; options: SR-options; eigen_options: Eigen-options (or None);
-    seconds: wall time of each stage."""
+    seconds: wall time of each stage; quality: {"sr", "eigen"}: each option set against the exact
+    options of the same potentials (``options.option_quality``)."""
 
     sr: np.ndarray
     sr_error: np.ndarray
@@ -35,6 +36,7 @@ class Discovery:
     options: Options
     eigen_options: Options | None
     seconds: dict
+    quality: dict = dataclasses.field(default_factory=dict)
 
 
 def discover(
@@ -111,7 +113,14 @@ def discover(
     seconds["options"] = time.perf_counter() - t
     sr_opts = _slice(opts, 0, k)
     eig_opts = _slice(opts, k, potential.shape[1]) if eigen_options else None
-    return Discovery(sr, err, subgoals, sr_opts, eig_opts, seconds)
+    # The learnt options against the exact ones (value iteration on the same potentials).
+    t = time.perf_counter()
+    exact = opts if option_config.solver == "exact" else exact_options(world, opts.potential, option_config.gamma)
+    quality = {"sr": option_quality(world, sr_opts, _slice(exact, 0, k))}
+    if eigen_options:
+        quality["eigen"] = option_quality(world, eig_opts, _slice(exact, k, potential.shape[1]))
+    seconds["option_quality"] = time.perf_counter() - t
+    return Discovery(sr, err, subgoals, sr_opts, eig_opts, seconds, quality)
 
 
 def _slice(o: Options, a: int, b: int) -> Options:

@@ -21,6 +21,7 @@ SR_ERROR = "curves/sr_error"  # relative error of the learnt SR against the exac
 SUBGOALS = "map/subgoals"  # sub-goal cells (points)
 CLUSTERS = "map/clusters"  # cluster label of every free cell (image)
 OPTION_RETURN = "curves/option_value"  # per option: mean V of its Q table during learning
+OPTION_QUALITY = "options/quality"  # per option set: .../converged_share, .../optimal_action_share (against exact)
 EVAL_RETURN = "curves/return"  # per method: mean evaluation return (evaluate)
 VISITATION = "visitation"  # state-visitation images (evaluate)
 L1_NORM = "incremental/l1_norm"  # SR L1 norm per state, per iteration (incremental)

@@ -29,7 +29,7 @@ from warp_sro import figures, files, gridworld, interrupts, results, runfolder, 
 from warp_sro import recording as rec
 from warp_sro.checkpoint import Checkpointer
 from warp_sro.config import to_jsonable
-from warp_sro.discovery import FoundOptions, discover_options, fingerprint, map_digest
+from warp_sro.discovery import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
 from warp_sro.evaluate import (
     METHODS,
     EvaluateConfig,
@@ -43,7 +43,7 @@ from warp_sro.evaluate import (
 )
 from warp_sro.evaluator import Evaluator
 from warp_sro.figures.common import mean_band
-from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say
+from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say, warn
 from warp_sro.loops import Progress
 from warp_sro.painter import Painter
 
@@ -135,6 +135,8 @@ class Run:
             raise interrupts.Interrupted(f"{err.message} during option discovery: nothing to keep yet; "
                                          f"{self.resume_command()} starts it again") from None
         found.save(path, self.p.discovery_fingerprint)
+        for line in quality_lines(self.p.cfg.env, found.quality):
+            warn(line)
         return found
 
     def execute(self) -> dict:
@@ -275,9 +277,19 @@ class Run:
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
+        log_quality(log, found.quality)
         files.save_npy(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
+
+
+def log_quality(log: rec.RunLog, quality: dict):
+    """Each option set's share of converged options and of optimal greedy actions (mean over the
+    seeds and options), against the exact options."""
+    log.time(0, "option_quality")
+    for name, q in quality.items():
+        log.scalar(f"{rec.OPTION_QUALITY}/{name}/converged_share", float(np.mean(q["converged"])))
+        log.scalar(f"{rec.OPTION_QUALITY}/{name}/optimal_action_share", float(np.mean(q["optimal_action_share"])))
 
 
 def curves_csv(c: EvaluateConfig, curves: np.ndarray, evals_done: int) -> str:
@@ -316,6 +328,7 @@ def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: FoundOptions, 
         "learners": outcome.learners, "learner_steps_per_s": rate,
         "seconds": seconds, "device": device, "eval_horizon": c.eval_horizon, "steps": c.steps,
         "sr_error": np.asarray(found.sr_error).tolist(),
+        "option_quality": found.quality,
         "subgoals": [world.cells[g].tolist() for g in found.subgoals],
         "eigen_subgoals": [world.cells[g].tolist() for g in found.eigen_subgoals],
     }
@@ -336,7 +349,8 @@ def draw_visitation(painter: Painter, out: Path, world, visits, subgoals, e_vis)
 def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
     """curves.png: each method's mean return over seeds with a +-1 s.e. band (no band with one seed)."""
     labels = [METHODS[m].label for m in c.methods]
-    lines = {lab: mean_band(curves[j]) for j, lab in enumerate(labels)}
+    written = np.vectorize(lambda v: float(f"{v:.6f}"))(curves)  # as curves.csv holds them: plot redraws this figure
+    lines = {lab: mean_band(written[j]) for j, lab in enumerate(labels)}
     painter.draw(figures.curve, bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",
                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds" + (" (band: +-1 s.e. over seeds)" if c.seeds > 1 else ""),

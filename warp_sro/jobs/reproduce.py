@@ -13,6 +13,8 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
+
 from warp_sro import figures, files, interrupts, results, runfolder, sharding, stats
 from warp_sro.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.discovery import FoundOptions
@@ -186,6 +188,21 @@ def draw_figure4c(painter: Painter, out: Path, grids: list[str]):
                                   for g in grids}, out / "figure4c.png")
 
 
+def quality_sentence(quality: dict) -> str:
+    """The option sets against the exact options (value iteration on the same potentials), in one
+    sentence: converged options and mean steps to termination, learnt and exact."""
+    names = {"sr": "SR-options", "eigen": "Eigen-options"}
+    parts = []
+    for name, q in quality.items():
+        ok, total = int(np.sum(q["converged"])), int(np.size(q["converged"]))
+        steps = [x for row in q["mean_steps"] for x in row if x is not None]
+        exact = [x for row in q["mean_steps_exact"] for x in row if x is not None]
+        parts.append(f"{names.get(name, name)} {ok} of {total} converged (mean steps to termination "
+                     f"{np.mean(steps):.1f}, exact {np.mean(exact):.1f})")
+    return ("Options against the exact ones (value iteration on the same potentials, over the seeds): "
+            + "; ".join(parts) + ".") if parts else ""
+
+
 def report(results: dict, v: dict, total_seconds: float) -> str:
     """report.md: the claim, the verdict per grid, the tables and the figures."""
     lines = ["# Successor Options, Figure 4: reproduced", "", f"The paper's claim: {CLAIM}", ""]
@@ -206,6 +223,7 @@ def report(results: dict, v: dict, total_seconds: float) -> str:
         for k, r in sorted(s["methods"].items(), key=lambda kv: -kv[1]["auc"]["mean"]):
             lines.append(f"| {r['label']} | " + " | ".join(stats.fmt(r[key]["mean"], r[key]["se"], digits=3)
                                                            for key in ("auc", "first", "last")) + " |")
+        lines += ["", quality_sentence(s.get("option_quality", {}))]
         lines += ["", f"Best AUC: {METHODS[v[g]['best_auc']].label}; best first evaluation: "
                       f"{METHODS[v[g]['best_first']].label}. (± is one standard error over seeds.)"]
         for key, what in (("auc", "AUC"), ("first", "first evaluation")):

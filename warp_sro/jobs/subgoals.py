@@ -14,8 +14,8 @@ from warp_sro import device as _device
 from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
-from warp_sro.discovery import map_digest
-from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say
+from warp_sro.discovery import map_digest, quality_lines
+from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say, warn
 from warp_sro.kmeans import KMeansConfig, check_k
 from warp_sro.options import OptionConfig, termination_report
 from warp_sro.paper import protocol
@@ -118,6 +118,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     say(opts, "sub-goals [row, col]:", summary["subgoals"])
     say(opts, "cluster sizes:", summary["cluster_sizes"])
     say(opts, f"options terminate from every state: {summary['options_terminate_from_every_state']}")
+    for line in quality_lines(world.name, found.quality):
+        warn(line)
     say(opts, f"time: SR {found.seconds['sr']:.1f} s, k-means {found.seconds['kmeans']:.1f} s, "
               f"options {found.seconds['options']:.1f} s, total {total:.1f} s")
     say(opts, f"wrote {out}/")
@@ -155,6 +157,8 @@ def summary_of(world, found: Discovery, w: int = 0) -> dict:
     if found.eigen_options is not None:
         summary["eigen_subgoals"] = world.cells[eigen_subgoals(found.eigen_options)[w]].tolist()
     summary["options_terminate_from_every_state"] = bool(termination_report(world, found.options, w)["terminates"].all())
+    summary["option_quality"] = {name: {k: (v[w] if isinstance(v, list) else v) for k, v in q.items()}
+                                 for name, q in found.quality.items()}
     return summary
 
 
