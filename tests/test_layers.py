@@ -19,7 +19,7 @@ LAYERS = {
                    "warp_sro.smdp", "warp_sro.evaluate", "warp_sro.evaluator", "warp_sro.incremental",
                    "warp_sro.pipeline", "warp_sro.paper", "warp_sro.reproduce", "warp_sro.fetch",
                    "warp_sro.incremental_baseline"],
-    "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts", "warp_sro.painter",
+    "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
                        "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",
                        "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study",
                        "warp_sro.numbers"],

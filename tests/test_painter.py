@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from warp_sro import cli, figures
-from warp_sro.painter import Painter
+from warp_sro.figures.painter import Painter
 
 EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4",
       "--sr-updates", "20000", "--option-steps", "10000", "--quiet", "--no-rrd"]

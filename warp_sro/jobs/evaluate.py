@@ -43,9 +43,9 @@ from warp_sro.evaluate import (
 )
 from warp_sro.evaluator import Evaluator
 from warp_sro.figures.common import mean_band
+from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say, warn
 from warp_sro.loops import Progress
-from warp_sro.painter import Painter
 
 OUT = "runs/evaluate"
 # Earlier flag names -> today's.
@@ -113,6 +113,7 @@ class Run:
         self.checkpoint = Checkpointer(self.out / CHECKPOINT, json.dumps(to_jsonable(p.cfg), sort_keys=True), fix)
         self.visited = None  # Figure 4b's exploration (visits, metrics, ratios), from start_figures
         self.found = self.ev = self.log = self.bar = None
+        self.curves = None  # {method: (steps, returns (seeds, evals))} once finished, as curves.csv holds them
         self.recording_id, self.steps0 = str(uuid.uuid4()), 0
 
     def resume_command(self, flags: str = "") -> str:
@@ -275,6 +276,8 @@ class Run:
         summary = {**summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device), **extra}
         files.write_json(self.out / "summary.json", summary)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
+        written = as_written(outcome.curves)
+        self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
         log_quality(log, found.quality)
@@ -290,6 +293,12 @@ def log_quality(log: rec.RunLog, quality: dict):
     for name, q in quality.items():
         log.scalar(f"{rec.OPTION_QUALITY}/{name}/converged_share", float(np.mean(q["converged"])))
         log.scalar(f"{rec.OPTION_QUALITY}/{name}/optimal_action_share", float(np.mean(q["optimal_action_share"])))
+
+
+def as_written(curves: np.ndarray) -> np.ndarray:
+    """The returns as curves.csv holds them (6 decimals), so that a figure drawn now and one redrawn
+    from the file are the same."""
+    return np.vectorize(lambda v: float(f"{v:.6f}"))(curves)
 
 
 def curves_csv(c: EvaluateConfig, curves: np.ndarray, evals_done: int) -> str:
@@ -349,7 +358,7 @@ def draw_visitation(painter: Painter, out: Path, world, visits, subgoals, e_vis)
 def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarray, bounds):
     """curves.png: each method's mean return over seeds with a +-1 s.e. band (no band with one seed)."""
     labels = [METHODS[m].label for m in c.methods]
-    written = np.vectorize(lambda v: float(f"{v:.6f}"))(curves)  # as curves.csv holds them: plot redraws this figure
+    written = as_written(curves)  # plot redraws this figure from curves.csv
     lines = {lab: mean_band(written[j]) for j, lab in enumerate(labels)}
     painter.draw(figures.curve, bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",

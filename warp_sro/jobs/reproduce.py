@@ -20,9 +20,9 @@ from warp_sro.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.discovery import FoundOptions
 from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
 from warp_sro.evaluator import Together
+from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
-from warp_sro.painter import Painter
 from warp_sro.paper import PAPER, protocol
 from warp_sro.reproduce import CLAIM, verdicts
 from warp_sro.sr import exact_sr, sr_error
@@ -109,17 +109,23 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     out = folder.out
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
-        results, total = _train(p, folder, opts, painter)
+        results, total, curves = _train(p, folder, opts, painter)
         v = verdicts(results)
         files.write_text(out / "report.md", report(results, v, total))
         files.write_json(out / "verdicts.json", v)
-        draw_figure4c(painter, out, list(results))
+        # Figure 4c from the curves in memory; a grid kept from an earlier run, from its curves.csv.
+        draw_figure4c(painter, out, {g: curves[g] if g in curves else results_of(out / g) for g in results})
     say(opts, f"wrote {out / 'report.md'}")
     return {"grids": results, "verdicts": v, "seconds": total}
 
 
-def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter) -> tuple[dict, float]:
-    """Every grid's discovery, training and evaluation: (the grids' summaries, seconds)."""
+def results_of(gdir: Path) -> dict:
+    return results.read_curves(gdir / "curves.csv")
+
+
+def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter) -> tuple[dict, float, dict]:
+    """Every grid's discovery, training and evaluation: (the grids' summaries, seconds, the curves
+    of the grids trained now)."""
     import contextlib
 
     out = folder.out
@@ -147,7 +153,8 @@ def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: 
     for g in p.grids:
         if g in runs:
             ev_job.print_summary(results[g], p.grids[g].cfg, out / g, opts)
-    return {g: results[g] for g in p.grids}, time.perf_counter() - t0
+    curves = {g: r.curves for g, r in runs.items() if r.curves is not None}
+    return {g: results[g] for g in p.grids}, time.perf_counter() - t0, curves
 
 
 def _train_together(runs: dict, out: Path) -> dict:
@@ -182,10 +189,10 @@ def _train_together(runs: dict, out: Path) -> dict:
     return results
 
 
-def draw_figure4c(painter: Painter, out: Path, grids: list[str]):
-    """figure4c.png: a panel per grid, from the grids' curves.csv."""
-    painter.draw(figures.curve_panels, {g: {METHODS[m].label: xy for m, xy in results.read_curves(out / g / "curves.csv").items()}
-                                  for g in grids}, out / "figure4c.png")
+def draw_figure4c(painter: Painter, out: Path, curves: dict):
+    """figure4c.png: a panel per grid; curves {grid: {method: (steps, returns (seeds, evals))}}."""
+    painter.draw(figures.curve_panels, {g: {METHODS[m].label: xy for m, xy in c.items()} for g, c in curves.items()},
+                 out / "figure4c.png")
 
 
 def quality_sentence(quality: dict) -> str:
@@ -282,7 +289,7 @@ def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
     if not done:
         raise results.ResultsError(f"{run.folder}: no grid folder with curves.csv, nothing to redraw from")
     with Painter() as painter:
-        draw_figure4c(painter, run.folder, done)
+        draw_figure4c(painter, run.folder, {g: results_of(run.folder / g) for g in done})
     return written + [run.folder / "figure4c.png"], notes
 
 
