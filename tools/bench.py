@@ -27,7 +27,8 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warp_sro import device as _device  # noqa: E402
-from warp_sro import gridworld, kmeans, options, sr  # noqa: E402
+from warp_sro import eigen, gridworld, kmeans, options, sr  # noqa: E402
+from warp_sro.paper import protocol  # noqa: E402
 
 BYTES_PER_TD_ELEMENT = 12  # read psi[s', j], read psi[s, j], write psi[s, j] (float32)
 
@@ -170,6 +171,35 @@ def numpy_options(world, nopt, nwalker, nstep, lr=0.1, gamma=0.9999):
     return nopt * nwalker * nstep / timeit_np(run)
 
 
+def bench_options_per_map(dev) -> list[dict]:
+    """Option learning at the default settings on each paper grid: the SR-options' and
+    Eigen-options' potentials of 5 seeds (2k options per seed, from the exact SR and the
+    Laplacian), learnt by Q-learning on ``dev``, beside value iteration on the same potentials
+    (NumPy, the baseline) timed in the same run; and how many learnt options equal the exact ones."""
+    rows = []
+    for g in ("grid-1", "grid-2", "grid-3", "grid-4"):
+        w = gridworld.load(g)
+        k = protocol(g).k
+        rng = np.random.default_rng(0)
+        psi = sr.exact_sr(w, 0.95)
+        goals = np.stack([rng.choice(w.nstate, k, replace=False) for _ in range(5)])
+        eig = eigen.eigen_potentials(w, k)
+        pot = np.concatenate([psi[goals], np.broadcast_to(eig, (5, k, w.nstate))], axis=1).astype(np.float32)
+        cfg = options.OptionConfig()
+        options.learn_options(w, pot[:1, :1], options.OptionConfig(steps=1000), device=dev, progress=False)  # compile
+        t = time.perf_counter()
+        learnt = options.learn_options(w, pot, cfg, device=dev, progress=False)
+        t_learn = time.perf_counter() - t
+        t = time.perf_counter()
+        exact = options.exact_options(w, pot, cfg.gamma)
+        t_exact = time.perf_counter() - t
+        q = options.option_quality(w, learnt, exact)
+        rows.append({"device": str(dev), "grid": g, "options": int(pot.shape[0] * pot.shape[1]),
+                     "transitions_per_option": cfg.steps_for(w.nstate), "learn_s": t_learn, "value_iteration_s": t_exact,
+                     "converged": int(np.sum(q["converged"])), "of": int(np.size(q["converged"]))})
+    return rows
+
+
 def memcpy_gbs(dev, nbytes=1 << 28):
     """Device-to-device copy bandwidth (read + write), the empirical memory-bandwidth ceiling."""
     a = wp.zeros(nbytes // 4, dtype=float, device=dev)
@@ -275,10 +305,12 @@ def main(argv=None):
     p.add_argument("--out", default=os.environ.get("OUT", "runs/bench"), help="folder for bench.json")
     p.add_argument("--protocol", choices=("none", "reduced", "full"), default="none",
                    help="also time the evaluation protocol on the four grids")
-    p.add_argument("--protocol-only", action="store_true", help="time the protocol alone (no kernel rows)")
+    p.add_argument("--protocol-only", action="store_true", help="no kernel rows (the protocol or --options-per-map alone)")
+    p.add_argument("--options-per-map", action="store_true",
+                   help="time option learning at the defaults on each paper grid (beside value iteration)")
     args = p.parse_args(argv)
-    if args.protocol_only and args.protocol == "none":
-        p.error("--protocol-only needs --protocol reduced or full")
+    if args.protocol_only and args.protocol == "none" and not args.options_per_map:
+        p.error("--protocol-only (no kernel rows) needs --protocol reduced or full, or --options-per-map")
     devices = args.devices.split(",") if args.devices else _device.available()
     result = {"host": platform.node(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "numpy": np.__version__,
               "devices": {}, "rows": []}
@@ -293,7 +325,13 @@ def main(argv=None):
         for name in devices:
             bench_protocol(name, "warmup", out)  # untimed: keeps compilation out of the timings
             result["devices"][name]["protocol"] = bench_protocol(name, args.protocol, out)
+    if args.options_per_map:
+        result["options_per_map"] = [r for name in devices for r in bench_options_per_map(_device.get(name))]
     (out / "bench.json").write_text(json.dumps(result, indent=2))
+    for r in result.get("options_per_map", []):
+        print(f"  options {r['device']} {r['grid']}: {r['options']} options x {r['transitions_per_option']:,} "
+              f"transitions: Q-learning {r['learn_s']:.2f} s, value iteration (NumPy) {r['value_iteration_s']:.2f} s; "
+              f"{r['converged']} of {r['of']} equal the exact options")
     for name, info in result["devices"].items():
         print(f"\n[{name}: {info['name']}] sweeps")
         for r in info["sweeps"]["sr_walkers"]:

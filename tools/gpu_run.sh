@@ -8,7 +8,8 @@
 #             (about 190 s; beside the benchmarks it would share the cores with their timings)
 #   TESTS=1   the CUDA tests (pytest -k "cuda or devices", Fetch's left out; $OUT/tests.txt), then
 #             `warp-sro reproduce --device cuda` twice: with an empty kernel cache and with it filled
-#             ($OUT/reproduce.txt: the wall times)
+#             ($OUT/reproduce.txt: the wall times), and option learning per map (tools/bench.py
+#             --options-per-map; $OUT/options_per_map.txt)
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
@@ -40,6 +41,9 @@ if [ "${TESTS:-0}" = 1 ]; then
       | tee -a "$OUT/reproduce.txt"
   done
   cp /tmp/rp_filled/report.md "$OUT/report_cuda.md" 2>/dev/null
+  say "option learning per map"
+  python3 tools/bench.py --devices cuda --options-per-map --protocol-only --out /tmp/bo > "$OUT/options_per_map.txt" 2>&1
+  tail -5 "$OUT/options_per_map.txt"
 fi
 if [ "${BENCH:-0}" = 1 ]; then
   mkdir -p "$OUT/bench"

@@ -36,7 +36,7 @@ PROBES = [
     "warp_sro.jobs.evaluate:Run.end", "warp_sro.jobs.evaluate:Run.finish", "warp_sro.jobs.evaluate:summary_of",
     "warp_sro.jobs.evaluate:Run.wait_writes", "warp_sro.jobs.evaluate:print_summary",
     "warp_sro.jobs.reproduce:verdicts", "warp_sro.jobs.reproduce:report", "warp_sro.jobs.reproduce:draw_figure4c",
-    "warp_sro.painter:Painter.__enter__", "warp_sro.painter:Painter.__exit__", "warp_sro.runfolder:RunFolder.__exit__",
+    "warp_sro.figures.painter:Painter.__enter__", "warp_sro.figures.painter:Painter.__exit__", "warp_sro.runfolder:RunFolder.__exit__",
 ]
 
 SPANS: list[dict] = []
