@@ -284,3 +284,14 @@ def learner_cost(cfg: EvaluateConfig, table: dict | None = None) -> np.ndarray:
     table = table or METHODS
     per_method = [5 + (0 if table[m].option_set is None else cfg.k) for m in cfg.methods]
     return np.repeat(np.asarray(per_method, dtype=np.float64), cfg.seeds * cfg.pairs)
+
+
+def figure4b(world, options: OptionSet, subgoals: np.ndarray, e: float, seed: int, device):
+    """Figure 4b's exploration visits with seed 0's options at options : actions = 1 : 1, 1 : e and
+    1 : 500 (2,000 steps of 256 walkers each, episodes of 100 steps): (visits (3, nstate), their
+    metrics (``visitation_metrics`` of seed 0's sub-goals, with the ratios), the ratios)."""
+    ratios = [1.0, e, 500.0]
+    visits = exploration_visits(world, options, ratios, steps=2000, walkers=256, horizon=100, seed=seed, device=device)
+    metrics = visitation_metrics(world, visits, subgoals)
+    metrics["ratios"] = ratios
+    return visits, metrics, ratios

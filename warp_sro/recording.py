@@ -176,3 +176,12 @@ class RunLog:
         if self.recording is not None:
             rec, self.recording = self.recording, None
             rec.close()
+
+
+def log_option_quality(log: RunLog, quality: dict):
+    """Each option set's share of converged options and of optimal greedy actions (mean over the
+    seeds and options), against the exact options (``options.option_quality``)."""
+    log.time(0, "option_quality")
+    for name, q in quality.items():
+        log.scalar(f"{OPTION_QUALITY}/{name}/converged_share", float(np.mean(q["converged"])))
+        log.scalar(f"{OPTION_QUALITY}/{name}/optimal_action_share", float(np.mean(q["optimal_action_share"])))

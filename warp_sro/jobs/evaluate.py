@@ -34,12 +34,11 @@ from warp_sro.evaluate import (
     METHODS,
     EvaluateConfig,
     boundaries,
-    exploration_visits,
+    figure4b,
     learner_cost,
     option_share,
     shards,
     summarise,
-    visitation_metrics,
 )
 from warp_sro.evaluator import Evaluator
 from warp_sro.figures.common import mean_band
@@ -280,19 +279,10 @@ class Run:
         self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}
         for i, r in enumerate(e_vis):
             log.heatmap(f"{rec.VISITATION}/ratio_{r:g}", world.to_grid(np.log1p(visits[i])), static=True)
-        log_quality(log, found.quality)
+        rec.log_option_quality(log, found.quality)
         files.save_npy(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
-
-
-def log_quality(log: rec.RunLog, quality: dict):
-    """Each option set's share of converged options and of optimal greedy actions (mean over the
-    seeds and options), against the exact options."""
-    log.time(0, "option_quality")
-    for name, q in quality.items():
-        log.scalar(f"{rec.OPTION_QUALITY}/{name}/converged_share", float(np.mean(q["converged"])))
-        log.scalar(f"{rec.OPTION_QUALITY}/{name}/optimal_action_share", float(np.mean(q["optimal_action_share"])))
 
 
 def as_written(curves: np.ndarray) -> np.ndarray:
@@ -315,15 +305,8 @@ def curves_csv(c: EvaluateConfig, curves: np.ndarray, evals_done: int) -> str:
 
 
 def visitation(p: Prepared, found: FoundOptions):
-    """Figure 4b's exploration visits with seed 0's SR-options at options : actions = 1 : 1, 1 : e
-    and 1 : 500: (visits (3, nstate), their metrics, the ratios)."""
-    c = p.cfg
-    e_vis = [1.0, c.e, 500.0]
-    visits = exploration_visits(p.world, found.sr, e_vis, steps=2000, walkers=256,
-                                horizon=100, seed=c.seed, device=p.device)
-    vis = visitation_metrics(p.world, visits, found.subgoals[0])
-    vis["ratios"] = e_vis
-    return visits, vis, e_vis
+    """Figure 4b (``evaluate.figure4b``) with the run's SR-options: (visits, metrics, ratios)."""
+    return figure4b(p.world, found.sr, found.subgoals[0], p.cfg.e, p.cfg.seed, p.device)
 
 
 def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: FoundOptions, vis: dict, rate: float, seconds: dict,
