@@ -477,3 +477,15 @@ def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp
             if (sw / "trials" / name / "summary.json").stat().st_mtime_ns != mtime:
                 problems.append(f"{sig.name}: finished trial {name} was run again")
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.slow
+def test_a_subgoals_sweep_reads_each_trials_subgoals_json(tmp_path):
+    """A subgoals run's results are subgoals.json: its trials are complete with their numbers."""
+    spec = {"job": "subgoals", "config": {"env": "grid-1", "k": 2, "sr": {"updates": 20000},
+                                          "options": {"steps": 10000}}, "grid": {"seed": [0, 1]}}
+    rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
+    assert [r["status"] for r in rows] == ["complete", "complete"]
+    for r in _rows(tmp_path / "sw"):
+        got = json.loads((tmp_path / "sw" / r["folder"] / "subgoals.json").read_text())
+        assert float(r["sr_error"]) == got["sr_error"] and r["terminates"] == str(got["options_terminate_from_every_state"])

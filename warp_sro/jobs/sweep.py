@@ -55,7 +55,7 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import files, interrupts, jobs, runfolder, studies
+from warp_sro import files, interrupts, jobs, results, runfolder, studies
 from warp_sro.config import check_int, from_dict, load_file, to_dict
 from warp_sro.jobs.sweep_spec import (
     Trial,
@@ -86,13 +86,13 @@ class SweepOptions:
 
 
 def _trial_summary(job: str, folder: Path) -> dict | None:
-    if job == "reproduce":
-        grids = {}
-        for g in sorted(p for p in folder.iterdir() if (p / "summary.json").exists()):
-            grids[g.name] = json.loads((g / "summary.json").read_text())
-        return {"grids": grids} if grids else None
-    path = folder / "summary.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    """A trial's results, read by ``warp_sro.results`` (a subgoals run's subgoals.json, a reproduce
+    run's finished grids); None when it has none."""
+    try:
+        found, _ = results.outcomes(results.read_run(folder))
+    except results.ResultsError:
+        return None
+    return {"grids": {o.grid: o.summary for o in found}} if job == "reproduce" else found[0].summary
 
 
 STOP_FILE = ".stop"  # in the sweep folder while the driver asks its trials to stop (SIGINT/SIGTERM)
