@@ -6,7 +6,9 @@ everything else (pass ``record=False`` / ``--no-rrd``). Entity paths are the con
 
 from __future__ import annotations
 
+import contextlib
 import os
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,18 @@ FETCH_LOSS = "fetch/loss"  # successor-feature and PPO losses (fetch)
 FETCH_CLUSTERS = "fetch/clusters"  # end-effector positions coloured by cluster (fetch)
 FETCH_TRAJECTORIES = "fetch/trajectories"  # option roll-outs (fetch)
 
+OPEN = weakref.WeakSet()  # the recordings not closed yet
+
+
+def close_open(timeout: float = 5.0):
+    """Close every recording still open (a run that failed on its way, e.g. a full disk), each
+    within ``timeout`` s, keeping the run's own error: a stream left to its destructor would wait
+    forever for a sink that cannot write."""
+    for r in list(OPEN):
+        with contextlib.suppress(Exception):
+            r.close(timeout)
+
+
 class Recording:
     """A recording saved to ``path`` with a default blueprint (a list of view specs).
 
@@ -56,6 +70,7 @@ class Recording:
         kinds = {"2d": rrb.Spatial2DView, "3d": rrb.Spatial3DView, "series": rrb.TimeSeriesView}
         blueprint = rrb.Blueprint(rrb.Grid(*[kinds[k](origin=o, name=n) for k, o, n in views])) if views else None
         self.stream.save(str(path), default_blueprint=blueprint)
+        OPEN.add(self)
 
     def time(self, step: int, timeline: str = "step"):
         self.stream.set_time(timeline, sequence=int(step))
@@ -94,6 +109,7 @@ class Recording:
         instead of waiting forever."""
         import shutil
 
+        OPEN.discard(self)
         self.stream.flush(timeout_sec=timeout)
         self.stream.disconnect()
         free = shutil.disk_usage(self.path.parent).free if self.path.parent.exists() else 1

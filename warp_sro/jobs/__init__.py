@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import tyro
 
-from warp_sro import interrupts, runfolder
+from warp_sro import interrupts, recording, runfolder
 from warp_sro.config import ConfigError, check_int, differences, from_dict
 
 # command -> (module, help)
@@ -175,7 +175,11 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
             folder.start(rec)
         else:
             folder.set_status("running")
-        return spec.execute(prepared, folder, opts)
+        try:
+            return spec.execute(prepared, folder, opts)
+        except BaseException:
+            recording.close_open()  # a recording the failing run left open, closed within its time-out
+            raise
 
 
 def command(name: str, args_cls, argv, body: Callable[[Any], Any], description: str | None = None,
