@@ -10,6 +10,8 @@
 #             `warp-sro reproduce --device cuda` twice: with an empty kernel cache and with it filled
 #             ($OUT/reproduce.txt: the wall times), and option learning per map (tools/bench.py
 #             --options-per-map; $OUT/options_per_map.txt)
+#   STUDY=1   (full) the grid sweeps of the study, tie_cap and axes, at the full protocol and at
+#             100 pairs, into /tmp/study/<spec>_<gpu> and <spec>_<gpu>_p100; $OUT/study.tgz holds them
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
@@ -69,8 +71,21 @@ if [ "${WARM:-0}" = 1 ]; then
     --device cuda --no-rrd --quiet --force --out /tmp/fwarm > "$OUT/fwarm.log" 2>&1
   say "fetch warm-up rc=$?"
 fi
+gpu=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | grep -o 'H[0-9]00' | tr 'H' 'h')
+if [ "${STUDY:-0}" = 1 ]; then
+  for spec in tie_cap axes; do
+    for pairs in 500 100; do
+      name="${spec}_${gpu}$([ "$pairs" = 100 ] && echo _p100)"
+      sed -e "s/^name = .*/name = \"$name\"/" "warp_sro/studies/$spec.toml" > "/tmp/$name.toml"
+      say "sweep $name"
+      timeout "${LIMIT:-300}" python3 -m warp_sro.cli sweep "/tmp/$name.toml" --out "/tmp/study/$name" --device cuda \
+        --set pairs=$pairs --no-rrd --quiet > "$OUT/$name.log" 2>&1
+      say "sweep rc=$?"
+    done
+  done
+  tar czf "$OUT/study.tgz" --exclude="*.rrd" --exclude="*.npz" -C /tmp/study .
+fi
 if [ -n "${SEEDS:-}" ]; then
-  gpu=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1 | grep -o 'H[0-9]00' | tr 'H' 'h')
   name="fetch_${gpu}_s$(echo "$SEEDS" | tr ',' '_')"
   sed -e "s/^seed = .*/seed = [$SEEDS]/" -e "s/^name = .*/name = \"$name\"/" warp_sro/studies/fetch_seeds.toml > "/tmp/$name.toml"
   say "sweep $name"
