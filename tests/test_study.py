@@ -376,3 +376,31 @@ def test_one_seed_is_written_1_seed_and_decides_nothing(tmp_path, capsys):
     for p in out.glob("*.png"):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
+
+
+def test_before_lists_the_verdicts_that_changed_against_an_earlier_study(tmp_path, capsys):
+    """--before OLD/verdicts.json: the report names each (variant, grid, claim) whose verdict
+    changed, with both paired differences; an unreadable file is refused before anything is written."""
+    good = {"q": 0.2, "sr": 0.5, "sr-nu": 0.6, "sr-ae": 0.8, "eigen": 0.3, "eigen-nu": 0.4}
+    strong_eigen = {**good, "eigen": 0.55, "eigen-nu": 0.65}  # (d) turns from holds to fails
+    trials = [("eval_horizon=None", {"eval_horizon": "None"}), ("eval_horizon=100", {"eval_horizon": 100})]
+    old = fake_sweep(tmp_path / "old" / "tie_cap", "reproduce",
+                     [(n, o, {"grid-1": fake_methods(good, np.random.default_rng(4), seeds=3)}) for n, o in trials],
+                     "tie_cap")
+    new = fake_sweep(tmp_path / "new" / "tie_cap", "reproduce",
+                     [(n, o, {"grid-1": fake_methods(strong_eigen if n == "eval_horizon=100" else good,
+                                                     np.random.default_rng(4), seeds=3)}) for n, o in trials],
+                     "tie_cap")
+    assert cli.main(["study", str(old), "--out", str(tmp_path / "s_old"), "--quiet"]) == 0
+    before = tmp_path / "s_old" / "verdicts.json"
+    assert cli.main(["study", str(new), "--out", str(tmp_path / "s_new"), "--before", str(before), "--quiet"]) == 0
+    md = (tmp_path / "s_new" / "report.md").read_text()
+    section = md[md.index("## Changes against an earlier study"):]
+    assert "### tie_cap: 1 of 8 cells changed" in section
+    row = [r for r in section.splitlines() if r.startswith("| (d) |")]
+    assert len(row) == 1 and "`eval_horizon=100`" in row[0] and "grid-1" in row[0]
+    assert row[0].count("**holds**") == 1 and row[0].count("**fails**") == 1
+    assert "SR-options − Eigen-options: +0.188 ± 0.016 holds" in row[0] and "SR-NU − Eigen-NU: -0.0369" in row[0]
+    (tmp_path / "bad.json").write_text("{not json")
+    assert cli.main(["study", str(new), "--out", str(tmp_path / "s_bad"), "--before", str(tmp_path / "bad.json")]) == 2
+    assert "not a readable verdicts.json" in capsys.readouterr().err and not (tmp_path / "s_bad").exists()

@@ -25,6 +25,7 @@ rule (``warp_sro.study``): paired differences over seeds, "holds" beyond +2 s.e.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import tyro
@@ -49,12 +50,14 @@ class StudyArgs:
     # readings of one question run as two sweeps)
     sweeps: tyro.conf.Positional[tuple[str, ...]]
     out: str = OUT  # where report.md, verdicts.json and the figures go
+    # an earlier study's verdicts.json: the report lists the verdicts that changed against it
+    before: str | None = None
     quiet: bool = False  # do not print the sentences and the files written
 
 
 def main(name: str, argv: list[str]) -> int:
     def body(args: StudyArgs):
-        result = run(args.sweeps, args.out)
+        result = run(args.sweeps, args.out, before=args.before)
         if not args.quiet:
             for sw in result["sweeps"]:
                 print(f"{sw['name']} ({sw['job']}, {len(sw['loaded'])} of {len(sw['trials'])} trials complete):")
@@ -147,10 +150,20 @@ def analyse(sw: dict) -> dict:
     return study.fetch_study(sw["loaded"])
 
 
-def run(paths, out=OUT) -> dict:
-    """Read the sweeps, decide, write report.md, verdicts.json and the figures into ``out``."""
+def run(paths, out=OUT, before: str | None = None) -> dict:
+    """Read the sweeps, decide, write report.md, verdicts.json and the figures into ``out``;
+    ``before``: an earlier study's verdicts.json, whose changed verdicts the report lists."""
     if not paths:
         raise StudyError("name at least one sweep folder (warp-sro study SWEEP ...)")
+    earlier = None
+    if before is not None:
+        try:
+            earlier = json.loads(Path(before).read_text())
+        except (OSError, ValueError) as e:
+            raise StudyError(f"--before {before}: not a readable verdicts.json ({e}); name the verdicts.json an "
+                             "earlier warp-sro study wrote") from None
+        if not isinstance(earlier, dict) or not isinstance(earlier.get("sweeps"), list):
+            raise StudyError(f"--before {before}: not a verdicts.json of warp-sro study (no list of sweeps)")
     sweeps = [read_joined(p) for p in paths]
     seen = {}
     for sw in sweeps:  # figure names: one per sweep
@@ -165,7 +178,7 @@ def run(paths, out=OUT) -> dict:
         sw["study"] = analyse(sw)
         sw["figures"] = draw(sw, out)
         files += [out / f for f in sw["figures"]]
-    write_text(out / "report.md", report(sweeps))
+    write_text(out / "report.md", report(sweeps, earlier, before or ""))
     write_json(out / "verdicts.json", {"rule": RULE, "sweeps": [
         {k: sw[k] for k in ("name", "folder", "job", "seconds", "device", "trials", "notes", "figures")}
         | {"study": sw["study"]} for sw in sweeps]})

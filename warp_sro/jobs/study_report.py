@@ -198,7 +198,45 @@ def _fetch_md(sw: dict) -> list[str]:
     return lines + [""]
 
 
-def report(sweeps: list[dict]) -> str:
+def _claim_parts(sw: dict) -> dict:
+    """(variant name, grid, claim) -> the grid's verdict and its paired differences, for a
+    reproduce sweep's study (as in verdicts.json)."""
+    out = {}
+    for v in sw["study"].get("variants", []):
+        for g, claims in v["grids"].items():
+            for c, r in claims.items():
+                out[(v["name"], g, c)] = r
+    return out
+
+
+def changes_md(sweeps: list[dict], before: dict, source: str) -> list[str]:
+    """The verdicts that differ from an earlier study's (its verdicts.json), per sweep of the same
+    name, variant, grid and claim: the earlier and the new verdict with their paired differences."""
+    earlier = {sw["name"]: sw for sw in before.get("sweeps", []) if sw.get("study", {}).get("kind") == "reproduce"}
+    lines = ["## Changes against an earlier study", "", f"Earlier verdicts: `{source}`. Per sweep of the same name: "
+             "the (variant, grid, claim) cells whose verdict changed, with the paired differences before → now.", ""]
+    matched = False
+    for sw in sweeps:
+        if sw["study"].get("kind") != "reproduce" or sw["name"] not in earlier:
+            continue
+        matched = True
+        old, new = _claim_parts(earlier[sw["name"]]), _claim_parts(sw)
+        common = sorted(set(old) & set(new), key=lambda k: (k[2], k[0], k[1]))
+        changed = [k for k in common if old[k]["verdict"] != new[k]["verdict"]]
+        lines += [f"### {sw['name']}: {len(changed)} of {len(common)} cells changed", ""]
+        if changed:
+            lines += ["| claim | variant | grid | before | now |", "|---|---|---|---|---|"]
+            for k in changed:
+                def cell(r):
+                    return f"**{r['verdict']}**: " + "; ".join(_part_md(p, True) for p in r.get("parts", []))
+                lines.append(f"| ({k[2]}) | `{k[0]}` | {k[1]} | {cell(old[k])} | {cell(new[k])} |")
+            lines.append("")
+    if not matched:
+        lines += ["No sweep of this study has a namesake in the earlier one.", ""]
+    return lines
+
+
+def report(sweeps: list[dict], before: dict | None = None, before_source: str = "") -> str:
     lines = ["# Study: verdicts on the paper's claims over the variants of the sweeps", "", f"The rule. {RULE}", ""]
     for sw in sweeps:
         s = sw["study"]
@@ -214,4 +252,6 @@ def report(sweeps: list[dict]) -> str:
             lines += ["No complete trial: nothing to decide.", ""]
             continue
         lines += {"reproduce": _reproduce_md, "incremental": _incremental_md, "fetch": _fetch_md}[s["kind"]](sw)
+    if before is not None:
+        lines += changes_md(sweeps, before, before_source)
     return "\n".join(lines)
