@@ -17,7 +17,7 @@ LAYERS = {
              "warp_sro.memory"],
     "algorithms": ["warp_sro.gridworld", "warp_sro.sr", "warp_sro.kmeans", "warp_sro.options", "warp_sro.eigen",
                    "warp_sro.smdp", "warp_sro.evaluate", "warp_sro.evaluator", "warp_sro.incremental",
-                   "warp_sro.pipeline", "warp_sro.paper", "warp_sro.reproduce", "warp_sro.fetch",
+                   "warp_sro.pipeline", "warp_sro.paper", "warp_sro.reproduce", "warp_sro.fetch", "warp_sro.envs",
                    "warp_sro.incremental_baseline"],
     "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
                        "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",

@@ -1,0 +1,183 @@
+"""Options as extra actions of an env (paper Section 3.1's options, used as the SMDP learner of
+Section 4.4 uses them): ``OptionsWrapper`` for one env with state-index observations,
+``VectorOptionsWrapper`` for ``GridWorldVectorEnv`` (the options run inside its step kernel), and
+``successor_options``, the Successor Options of a map straight from the project's pipeline.
+
+Choice c < n_actions is the env's primitive action; c = n_actions + k runs option k: from s it
+takes a = pi_k(s), observes s', adds gamma^j r_{t+j} to the return, and stops where
+beta_k(s') = 1, after ``max_option_steps`` primitive steps (default nstate, as
+``SMDPConfig.max_option_steps``) or when the episode ends. The step returns
+R = sum_{j < tau} gamma^j r_{t+j}, with ``info["option_steps"]`` = tau (bootstrap with gamma^tau)
+and ``info["option"]`` = k (-1 for a primitive action).
+
+An option chosen where beta_k(s) = 1 (outside its initiation set): the project's SMDP learner never
+offers it there (``SMDPConfig.option_choice = "initiation"``); were it run, its kernel
+(``kernels/smdp.py``) would take one step of pi_k(s) and then read beta at s' only, and so do these
+wrappers: one step of pi_k(s), then on while beta_k(s') = 0. ``info["action_mask"]`` (single env)
+and ``action_mask()`` say where each option may be chosen (beta_k(s) = 0), for agents that mask.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector.utils import batch_space
+
+from warp_sro.envs.grid import GridWorldVectorEnv, as_world
+from warp_sro.gridworld import NUM_ACTIONS
+from warp_sro.kmeans import find_subgoals
+from warp_sro.options import OptionConfig, Options, exact_options, subgoal_potential
+from warp_sro.pipeline import discover
+from warp_sro.smdp import SMDPConfig
+from warp_sro.sr import SRConfig, exact_sr
+
+GAMMA = SMDPConfig.gamma  # 0.99, the SMDP learner's discount
+
+
+def option_arrays(policy, beta=None, nstate: int | None = None, n_actions: int = NUM_ACTIONS,
+                  world: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """K options as (policy, beta), both (K, nstate) int32, checked.
+
+    ``policy``: a (K, nstate) array of actions with ``beta`` (K, nstate) of 0/1 (1 where the option
+    terminates); or (nworld, K, nstate) arrays and ``world``; or, with beta None, an object with
+    ``.policy`` and ``.beta`` (``warp_sro.options.Options``, ``warp_sro.evaluate.OptionSet``).
+    ``nstate``: the env's states, which the options must cover."""
+    if beta is None:
+        if not (hasattr(policy, "policy") and hasattr(policy, "beta")):
+            raise TypeError("give policy and beta arrays (K, nstate), or an object with .policy and .beta "
+                            "(warp_sro.options.Options, warp_sro.evaluate.OptionSet)")
+        policy, beta = policy.policy, policy.beta
+    policy, beta = np.asarray(policy), np.asarray(beta)
+    if policy.shape != beta.shape:
+        raise ValueError(f"policy {policy.shape} and beta {beta.shape} must have the same shape (K, nstate)")
+    if policy.ndim == 3:
+        if not 0 <= world < policy.shape[0]:
+            raise ValueError(f"world={world}: the option sets hold {policy.shape[0]} world(s), 0..{policy.shape[0] - 1}")
+        policy, beta = policy[world], beta[world]
+    if policy.ndim != 2:
+        raise ValueError(f"options must be (K, nstate) or (nworld, K, nstate) arrays, got shape {policy.shape}")
+    if nstate is not None and policy.shape[1] != nstate:
+        raise ValueError(f"the {policy.shape[0]} options are over {policy.shape[1]} states but the env has {nstate}: "
+                         "build the options on the env's own map (warp_sro.envs.successor_options(map))")
+    if policy.size and (policy.min() < 0 or policy.max() >= n_actions):
+        raise ValueError(f"option policies must be actions 0..{n_actions - 1}, got {policy.min()}..{policy.max()}")
+    if not np.isin(beta, (0, 1)).all():
+        raise ValueError("option terminations beta must be 0 (the option goes on) or 1 (it stops)")
+    return policy.astype(np.int32), beta.astype(np.int32)
+
+
+class OptionsWrapper(gym.Wrapper):
+    """A single env with ``Discrete`` actions and state-index observations (``Discrete(nstate)``,
+    e.g. ``GridWorldEnv(obs="index")``), its action space extended to ``Discrete(n_actions + K)``
+    (see the module docstring). Observation wrappers go outside this one."""
+
+    def __init__(self, env: gym.Env, policy, beta=None, gamma: float = GAMMA, max_option_steps: int | None = None,
+                 world: int = 0):
+        super().__init__(env)
+        if not isinstance(env.observation_space, gym.spaces.Discrete):
+            raise TypeError(f"OptionsWrapper reads the state from the observation, a Discrete(nstate) index; got "
+                            f"{env.observation_space}: make the env with obs='index' and put observation wrappers "
+                            "outside the OptionsWrapper")
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise TypeError(f"OptionsWrapper extends a Discrete action space, got {env.action_space}")
+        self.n_actions = int(env.action_space.n)
+        nstate = int(env.observation_space.n)
+        self.policy, self.beta = option_arrays(policy, beta, nstate, self.n_actions, world)
+        self.nopt = int(self.policy.shape[0])
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma={gamma}: the discount of an option's return is in (0, 1]")
+        self.gamma = float(gamma)
+        self.max_option_steps = int(max_option_steps or nstate)
+        if self.max_option_steps < 1:
+            raise ValueError(f"max_option_steps={max_option_steps}: at least 1 step")
+        self.action_space = gym.spaces.Discrete(self.n_actions + self.nopt)
+        self._s = 0
+
+    def action_mask(self, state: int | None = None) -> np.ndarray:
+        """(n_actions + K,) bool: every action, and the options that may start at ``state``
+        (default: the current state), beta_k(s) = 0."""
+        s = self._s if state is None else int(state)
+        return np.concatenate([np.ones(self.n_actions, bool), self.beta[:, s] == 0])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._s = int(obs)
+        return obs, {**info, "action_mask": self.action_mask()}
+
+    def step(self, action):
+        c = int(action)
+        if not 0 <= c < self.n_actions + self.nopt:
+            raise ValueError(f"action {action!r}: 0..{self.n_actions - 1} are actions, "
+                             f"{self.n_actions}..{self.n_actions + self.nopt - 1} the {self.nopt} options")
+        if c < self.n_actions:
+            obs, reward, terminated, truncated, info = self.env.step(c)
+            ret, tau, k = float(reward), 1, -1
+        else:
+            k = c - self.n_actions
+            ret, disc, tau = 0.0, 1.0, 0
+            while True:
+                obs, reward, terminated, truncated, info = self.env.step(int(self.policy[k, self._s]))
+                self._s = int(obs)
+                ret += disc * float(reward)  # R = sum_j gamma^j r_{t+j}
+                disc *= self.gamma
+                tau += 1
+                if terminated or truncated or self.beta[k, self._s] == 1 or tau >= self.max_option_steps:
+                    break
+        self._s = int(obs)
+        return obs, ret, terminated, truncated, {**info, "option": k, "option_steps": tau,
+                                                 "action_mask": self.action_mask()}
+
+
+class VectorOptionsWrapper(gym.vector.VectorWrapper):
+    """``GridWorldVectorEnv`` with K options as extra actions (``MultiDiscrete`` of 5 + K per
+    world): one launch a step, in which every world runs its own action or option to its end (see
+    the module docstring). Wrap the GridWorldVectorEnv itself; other vector wrappers go outside.
+    info["option"] (-1: an action or a NEXT_STEP reset) and info["option_steps"] are (N,) arrays."""
+
+    def __init__(self, env: GridWorldVectorEnv, policy, beta=None, gamma: float = GAMMA,
+                 max_option_steps: int | None = None, world: int = 0):
+        if not isinstance(env, GridWorldVectorEnv):
+            raise TypeError(f"VectorOptionsWrapper runs the options inside GridWorldVectorEnv's kernel: wrap the "
+                            f"env that gymnasium.make_vec('warp_sro/GridWorld-v0', ...) returns, got {type(env).__name__} "
+                            "(put other vector wrappers outside this one)")
+        super().__init__(env)
+        self.policy, self.beta = option_arrays(policy, beta, env.world.nstate, NUM_ACTIONS, world)
+        self.nopt = int(self.policy.shape[0])
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma={gamma}: the discount of an option's return is in (0, 1]")
+        if max_option_steps is not None and int(max_option_steps) < 1:
+            raise ValueError(f"max_option_steps={max_option_steps}: at least 1 step")
+        self.gamma = float(gamma)
+        self.device_options = env.device_options(self.policy, self.beta, gamma, max_option_steps)
+        self.single_action_space = gym.spaces.Discrete(NUM_ACTIONS + self.nopt)
+        self.action_space = batch_space(self.single_action_space, env.num_envs)
+
+    def action_mask(self) -> np.ndarray:
+        """(N, 5 + K) bool: every action, and where each option may start (beta_k(s) = 0)."""
+        s = self.env.worlds.state.numpy()
+        return np.concatenate([np.ones((len(s), NUM_ACTIONS), bool), (self.beta[:, s] == 0).T], axis=1)
+
+    def step(self, actions):
+        obs, ret, terminated, truncated, info = self.env.step_options(actions, self.device_options)
+        if isinstance(info.get("option_steps"), np.ndarray):
+            a = np.asarray(actions)
+            info["option"] = np.where((a >= NUM_ACTIONS) & (info["option_steps"] > 0), a - NUM_ACTIONS, -1)
+            info["_option"] = np.ones(self.num_envs, bool)
+        return obs, ret, terminated, truncated, info
+
+
+def successor_options(map="grid-1", k: int = 4, seed: int = 0, sr: str = "learnt", device="cpu") -> Options:
+    """The k Successor Options of a map (one world): ``Options`` with policy and beta (1, k, nstate)
+    for the wrappers, and the sub-goals' SR rows as ``potential``.
+
+    sr="learnt": the paper's pipeline (``warp_sro.pipeline.discover``: SR by TD, k-means++ sub-goals,
+    options by Q-learning, at the project's defaults; a few seconds on a CPU). sr="exact": the exact
+    SR (I - gamma P)^-1, the same k-means++, and value-iteration options (``options.exact_options``)."""
+    world = as_world(map)
+    if sr == "learnt":
+        return discover(world, k, seed=seed, device=device, eigen_options=False, progress=False).options
+    if sr != "exact":
+        raise ValueError(f"sr={sr!r}: choose 'learnt' (the pipeline) or 'exact' (exact SR and value iteration)")
+    psi = exact_sr(world, SRConfig.gamma).astype(np.float32)[None]
+    goals = find_subgoals(psi, k, seed=seed, device=device)
+    return exact_options(world, subgoal_potential(psi, goals.states), OptionConfig.gamma)
