@@ -8,12 +8,17 @@ kernel writes observation, reward, success and the episode clock; worlds at 50 s
 place (same-step auto reset: ``info["final_obs"]`` holds the last observation of the finished
 episode).
 
-Every returned tensor is a torch view of a Warp array (``wp.to_torch``, no copy) and is overwritten
-by the next ``step``; clone what you keep.
+This class is the engine, for code that owns the buffers (the project's successor-feature
+collection and PPO, ``warp_sro.fetch.sf`` / ``ppo``): every returned tensor is a torch view of a
+Warp array (``wp.to_torch``, no copy) and is overwritten by the next ``step`` (the reset
+observation included); clone what you keep. Its auto reset is gymnasium's SAME_STEP.
 
-As gymnasium expects of a vector env: ``import warp_sro.fetch`` registers ``warp_sro/FetchReach-v4``
-(``gymnasium.make_vec(id, num_envs=N, device=...)``), ``env.spec`` is the EnvSpec make_vec set
-(the Warp task constants are ``env.fetch_spec``), ``reset(seed=)`` takes per-world seeds,
+gymnasium users get NumPy copies and NEXT_STEP auto reset from ``warp_sro.fetch.gym`` instead:
+``import warp_sro.fetch`` registers ``warp_sro/FetchReach-v4``, and
+``gymnasium.make_vec(id, num_envs=N, device=...)`` builds a ``FetchReachVectorEnv`` around one of
+these; ``gymnasium.make_vec(id, num_envs=N, device=..., torch_views=True)`` builds this class
+itself (the zero-copy opt-in). Here ``env.spec`` is the EnvSpec make_vec set (the Warp task
+constants are ``env.fetch_spec``), ``reset(seed=)`` takes per-world seeds,
 ``info["is_success"]`` is float32 as in FetchReach-v4 and ``render()`` returns one RGB frame per world
 with render_mode="rgb_array".
 
@@ -90,10 +95,12 @@ class FetchReachVec(_Base):
     "_final_info", "elapsed" (nworld,) int32} (see :meth:`step`).
 
     Registered with gymnasium by ``import warp_sro.fetch``:
-    ``gymnasium.make_vec("warp_sro/FetchReach-v4", num_envs=N, device=..., render_mode=...)``
+    ``gymnasium.make_vec("warp_sro/FetchReach-v4", num_envs=N, device=..., torch_views=True)``
     constructs it (``num_envs`` is ``nworld``; ``env.spec`` is then the registered EnvSpec, None when
-    constructed directly). Keyword arguments named as :class:`FetchConfig` fields (``reward_type``,
-    ``max_episode_steps``, ...) set that field; with ``config`` given they must agree with it.
+    constructed directly); without ``torch_views`` make_vec wraps it in the NumPy, NEXT_STEP
+    ``warp_sro.fetch.gym.FetchReachVectorEnv``. Keyword arguments named as :class:`FetchConfig`
+    fields (``reward_type``, ``max_episode_steps``, ...) set that field; with ``config`` given they
+    must agree with it.
     ``render_mode``: None or "rgb_array" (see :meth:`render`); ``width``, ``height``: frame size.
     """
 
@@ -221,13 +228,18 @@ class FetchReachVec(_Base):
         self._seed(seed)
         with self._stream():
             self._reset(self._all)
-            # the reset kernel writes observations and goals but not success: FetchReach-v4's
-            # _is_success on them (in float32, as the observe kernel computes it)
-            d = torch.linalg.vector_norm(self.obs["achieved_goal"] - self.obs["desired_goal"], dim=1)
-            self.success.copy_(d < self.config.distance_threshold)
+            # the reset kernel writes observations and goals but not success
+            self.success.copy_(self.goal_reached(self.obs))
             self.is_success.copy_(self.success)
         self._truncated.zero_()
         return self.obs, {"is_success": self.is_success, "_is_success": self._all_worlds, "elapsed": self.elapsed}
+
+    def goal_reached(self, obs: dict):
+        """FetchReach-v4's ``_is_success`` of observations {"achieved_goal" (n, 3), "desired_goal"
+        (n, 3)}: d < distance_threshold as a bool tensor (n,), in float32 as the observe kernel
+        computes it (for states the observe kernel did not see: reset ones)."""
+        d = torch.linalg.vector_norm(obs["achieved_goal"] - obs["desired_goal"], dim=1)
+        return d < self.config.distance_threshold
 
     def _seed(self, seed):
         if seed is None:
