@@ -15,7 +15,7 @@ from .constants import NUM_ACTIONS
 wp.set_module_options({"enable_backward": False})
 
 # Observation encodings (warp_sro.envs.grid.OBS_MODES).
-OBS_INDEX = wp.constant(0)  # obs = s, the free-state index (the state buffer itself)
+OBS_INDEX = wp.constant(0)  # obs = s, the free-state index
 OBS_ROWCOL = wp.constant(1)  # obs = (row, col) of s
 OBS_ONEHOT = wp.constant(2)  # obs = e_s, one-hot over the free states
 
@@ -43,14 +43,19 @@ class EnvWorlds:
 
 @wp.struct
 class EnvOutputs:
-    obs_rowcol: wp.array2d(dtype=wp.int32)  # (nworld, 2) for OBS_ROWCOL, else (1, 2)
+    # int64 observations and goals, the dtype of gymnasium's Discrete / MultiDiscrete spaces, so that
+    # the host's copy is a memcpy
+    obs_index: wp.array(dtype=wp.int64)  # (nworld,) for OBS_INDEX, else (1,)
+    obs_rowcol: wp.array2d(dtype=wp.int64)  # (nworld, 2) for OBS_ROWCOL, else (1, 2)
     obs_onehot: wp.array2d(dtype=float)  # (nworld, nstate) for OBS_ONEHOT, else (1, 1)
+    goal: wp.array(dtype=wp.int64)  # (nworld,) the episode's goal (info["goal"])
     reward: wp.array(dtype=float)  # (nworld,) reward, or an option's discounted return
     terminated: wp.array(dtype=wp.bool)  # (nworld,)
     truncated: wp.array(dtype=wp.bool)  # (nworld,)
     final_state: wp.array(dtype=wp.int32)  # (nworld,) SAME_STEP: the last state of an episode that ended, else -1
     final_goal: wp.array(dtype=wp.int32)  # (nworld,) SAME_STEP: that episode's goal, else -1
     option_steps: wp.array(dtype=wp.int32)  # (nworld,) primitive steps this step took (0: a NEXT_STEP reset)
+    bad_choice: wp.array(dtype=wp.int32)  # (1,) set to 1 when a choice is out of range (the host raises)
 
 
 @wp.struct
@@ -80,10 +85,12 @@ def draw_task(task: EnvTask, r: wp.uint32):
 
 @wp.func
 def encode(task: EnvTask, cells: wp.array2d(dtype=wp.int32), worldid: int, s_old: int, s: int, out: EnvOutputs):
-    # The observation of s (OBS_INDEX: the state buffer is the observation, nothing to write).
-    if task.obs_mode == OBS_ROWCOL:
-        out.obs_rowcol[worldid, 0] = cells[s, 0]
-        out.obs_rowcol[worldid, 1] = cells[s, 1]
+    # The observation of s.
+    if task.obs_mode == OBS_INDEX:
+        out.obs_index[worldid] = wp.int64(s)
+    elif task.obs_mode == OBS_ROWCOL:
+        out.obs_rowcol[worldid, 0] = wp.int64(cells[s, 0])
+        out.obs_rowcol[worldid, 1] = wp.int64(cells[s, 1])
     elif task.obs_mode == OBS_ONEHOT:
         out.obs_onehot[worldid, s_old] = 0.0  # the row held e_{s_old}
         out.obs_onehot[worldid, s] = 1.0
@@ -98,6 +105,7 @@ def begin_episode(task: EnvTask, cells: wp.array2d(dtype=wp.int32), worlds: EnvW
     worlds.elapsed[worldid] = 0
     worlds.done[worldid] = 0
     worlds.rng[worldid] = r
+    out.goal[worldid] = wp.int64(g)
     encode(task, cells, worldid, s_old, s, out)
 
 
@@ -124,7 +132,7 @@ def _env_step(
     # in:
     next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
     cells: wp.array2d(dtype=wp.int32),  # (nstate, 2)
-    choice: wp.array(dtype=wp.int32),  # (nworld,) c < 5: action; c = 5 + k: option k
+    choice: wp.array(dtype=wp.int64),  # (nworld,) c < 5: action; c = 5 + k: option k
     task: EnvTask,
     opts: EnvOptions,
     # in/out:
@@ -143,8 +151,15 @@ def _env_step(
         out.terminated[worldid] = False
         out.truncated[worldid] = False
         out.option_steps[worldid] = 0
+    elif choice[worldid] < wp.int64(0) or choice[worldid] >= wp.int64(NUM_ACTIONS + opts.nopt):
+        # an invalid choice: this world stays as it was, and the host raises
+        out.bad_choice[0] = 1
+        out.reward[worldid] = 0.0
+        out.terminated[worldid] = False
+        out.truncated[worldid] = False
+        out.option_steps[worldid] = 0
     else:
-        c = choice[worldid]
+        c = int(choice[worldid])
         o = c - NUM_ACTIONS  # the option, when c >= 5
         g = worlds.goal[worldid]
         t = worlds.elapsed[worldid]

@@ -160,7 +160,7 @@ def test_zero_copy_mode_returns_the_device_buffers(device, tiny):
     venv = GridWorldVectorEnv(num_envs=4, map=tiny, device=device, copy=False, start=0, goal=12)
     obs, info = venv.reset(seed=0)
     assert isinstance(obs, wp.array) and obs.device == wp.get_device(device)
-    actions = wp.array(np.full(4, 2, np.int32), dtype=wp.int32, device=device)
+    actions = wp.array(np.full(4, 2), dtype=wp.int64, device=device)
     obs2, rew, term, trunc, _ = venv.step(actions)
     assert obs2.ptr == obs.ptr  # the same buffer, overwritten in place
     np.testing.assert_array_equal(obs2.numpy(), [1, 1, 1, 1])
@@ -224,10 +224,11 @@ def test_clear_errors(tiny):
         GridWorldEnv(map=tiny, start=3, goal=(1, 4))
     with pytest.raises(ValueError, match="obs='pixels'"):
         GridWorldEnv(map=tiny, obs="pixels")
-    venv = GridWorldVectorEnv(num_envs=2, map=tiny)
+    venv = GridWorldVectorEnv(num_envs=2, map=tiny, start=0, goal=12)
     venv.reset(seed=0)
-    with pytest.raises(ValueError, match="out of range"):
-        venv.step(np.array([0, 5]))
+    with pytest.raises(ValueError, match="action 5 of world 1 is out of range"):
+        venv.step(np.array([2, 5]))
+    np.testing.assert_array_equal(venv.step(np.array([0, 0]))[0], [1, 0])  # world 1 stayed where it was
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         venv.step(np.zeros(3, int))
 

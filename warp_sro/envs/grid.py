@@ -187,8 +187,8 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
     copy: True (default) returns NumPy arrays that no later step overwrites (obs int64 for
     "index"/"rowcol", float32 for "onehot"; reward float32). copy=False (opt-in, for code that
     owns the buffers) returns the env's Warp arrays on its device, overwritten by the next step or
-    reset, and takes actions as an int32 Warp array on that device too (not checked there): no host
-    copy at all. gymnasium's wrappers need copy=True.
+    reset, and takes actions as an int64 Warp array on that device too (a world given an action out
+    of range stays put, unreported): no host copy at all. gymnasium's wrappers need copy=True.
     ``reset(seed=s)`` seeds world i's stream as ``rand_init(s, i)``; ``options={"reset_mask": m}``
     resets only the worlds where the bool mask m is True.
     """
@@ -238,20 +238,22 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         w.elapsed, w.done = wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(n, dtype=wp.int32, device=dev)
         w.rng = wp.zeros(n, dtype=wp.uint32, device=dev)
         self.out = o = _k.EnvOutputs()
-        o.obs_rowcol = wp.zeros((n, 2) if obs == "rowcol" else (1, 2), dtype=wp.int32, device=dev)
+        o.obs_index = wp.zeros(n if obs == "index" else 1, dtype=wp.int64, device=dev)
+        o.obs_rowcol = wp.zeros((n, 2) if obs == "rowcol" else (1, 2), dtype=wp.int64, device=dev)
         o.obs_onehot = wp.zeros((n, world.nstate) if obs == "onehot" else (1, 1), dtype=float, device=dev)
         o.reward = wp.zeros(n, dtype=float, device=dev)
         o.terminated, o.truncated = wp.zeros(n, dtype=wp.bool, device=dev), wp.zeros(n, dtype=wp.bool, device=dev)
         o.final_state, o.final_goal = wp.full(n, -1, dtype=wp.int32, device=dev), wp.full(n, -1, dtype=wp.int32, device=dev)
         o.option_steps = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.obs_buffer = {"index": w.state, "rowcol": o.obs_rowcol, "onehot": o.obs_onehot}[obs]
-        self.choice = wp.zeros(n, dtype=wp.int32, device=dev)
+        o.goal, o.bad_choice = wp.zeros(n, dtype=wp.int64, device=dev), wp.zeros(1, dtype=wp.int32, device=dev)
+        self.obs_buffer = {"index": o.obs_index, "rowcol": o.obs_rowcol, "onehot": o.obs_onehot}[obs]
+        self.choice = wp.zeros(n, dtype=wp.int64, device=dev)
         self.reset_mask = wp.ones(n, dtype=wp.int32, device=dev)
         # Host mirrors: on the CPU the device arrays themselves (NumPy views); on a GPU pinned buffers.
         names = ("choice", "reset_mask", "obs", "goal", "reward", "terminated", "truncated", "final_state",
-                 "final_goal", "option_steps")
-        arrays = (self.choice, self.reset_mask, self.obs_buffer, w.goal, o.reward, o.terminated, o.truncated,
-                  o.final_state, o.final_goal, o.option_steps)
+                 "final_goal", "option_steps", "bad_choice")
+        arrays = (self.choice, self.reset_mask, self.obs_buffer, o.goal, o.reward, o.terminated, o.truncated,
+                  o.final_state, o.final_goal, o.option_steps, o.bad_choice)
         self._dev = dict(zip(names, arrays))
         self._host = self._dev if dev.is_cpu else {k: wp.empty(a.shape, a.dtype, device="cpu", pinned=True)
                                                     for k, a in self._dev.items()}
@@ -259,6 +261,7 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         self.no_options = self.device_options(np.zeros((0, world.nstate), np.int32), np.ones((0, world.nstate), np.int32))
         self._launches = {}
         self._seeded = False
+        self._every = np.ones(n, bool)
 
     # --- options (used by warp_sro.envs.options.VectorOptionsWrapper)
     def device_options(self, policy: np.ndarray, beta: np.ndarray, gamma: float = 1.0,
@@ -280,22 +283,19 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
 
     def step_options(self, choices, options: _k.EnvOptions):
         """One step of every world: choice c < 5 an action, c = 5 + k option k of ``options``
-        (``device_options``) run to its end. info["option_steps"]: primitive steps taken (0 on a
-        NEXT_STEP reset); the reward is the discounted return sum_j gamma^j r_{t+j}."""
-        nchoice = NUM_ACTIONS + options.nopt
+        (``device_options``) run to its end. With options, info["option_steps"] holds the primitive
+        steps taken (0 on a NEXT_STEP reset); the reward is the discounted return sum_j gamma^j r_{t+j}.
+        A world given a choice out of range stays as it was, and (copy=True) ValueError is raised."""
         if isinstance(choices, wp.array):
-            if choices.shape != (self.num_envs,) or choices.dtype != wp.int32 or choices.device != self.device:
-                raise ValueError(f"Warp actions must be int32 ({self.num_envs},) on {self.device}, "
+            if choices.shape != (self.num_envs,) or choices.dtype != wp.int64 or choices.device != self.device:
+                raise ValueError(f"Warp actions must be int64 ({self.num_envs},) on {self.device}, "
                                  f"got {choices.dtype.__name__} {choices.shape} on {choices.device}")
             wp.copy(self.choice, choices)
         else:
             a = np.asarray(choices)
-            if a.shape != (self.num_envs,) or not (np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
+            if a.shape != (self.num_envs,) or a.dtype.kind not in "iub":
                 raise ValueError(f"actions must be integers of shape ({self.num_envs},), got {a.dtype} {a.shape}")
-            if a.size and (a.min() < 0 or a.max() >= nchoice):
-                bad = a[(a < 0) | (a >= nchoice)][0]
-                raise ValueError(f"action {bad} is out of range: the actions are 0..{nchoice - 1}")
-            self._np["choice"][:] = a
+            self._np["choice"][:] = a  # the range is checked in the kernel (see below)
             self._upload("choice")
         key = id(options)
         if key not in self._launches:  # a recorded launch: its arguments are packed once
@@ -304,7 +304,7 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
                             outputs=[self.worlds, self.out], device=self.device, record_cmd=True)
             self._launches[key] = (options, cmd)
         self._launches[key][1].launch()
-        return self._outputs(step=True)
+        return self._outputs(step=True, options=options.nopt > 0, nchoice=NUM_ACTIONS + options.nopt)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -341,22 +341,27 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
                 wp.copy(self._host[k], self._dev[k])
             wp.synchronize_device(self.device)
 
-    def _outputs(self, step: bool):
+    def _outputs(self, step: bool, options: bool = False, nchoice: int = NUM_ACTIONS):
         same = step and self.autoreset_mode == AutoresetMode.SAME_STEP
         if not self.copy:
-            info = {"goal": self.worlds.goal, "option_steps": self.out.option_steps}
+            info = {"goal": self.out.goal, "option_steps": self.out.option_steps}
             if same:
                 info.update(final_state=self.out.final_state, final_goal=self.out.final_goal)
             return self.obs_buffer, self.out.reward, self.out.terminated, self.out.truncated, info
-        names = ["obs", "goal", "reward", "terminated", "truncated", "option_steps"] + (
-            ["final_state", "final_goal"] if same else [])
+        names = ["obs", "goal", "reward", "terminated", "truncated"] + (["option_steps"] if options else []) + (
+            ["final_state", "final_goal"] if same else []) + (["bad_choice"] if step else [])
         self._download(names)
         h = self._np
-        obs = h["obs"].astype(np.int64) if self.obs_mode != "onehot" else h["obs"].copy()
-        every = np.ones(self.num_envs, bool)
-        info = {"goal": h["goal"].astype(np.int64), "_goal": every}
-        if step:
-            info.update(option_steps=h["option_steps"].copy(), _option_steps=every.copy())
+        if step and h["bad_choice"][0]:
+            self.out.bad_choice.zero_()
+            h["bad_choice"][0] = 0
+            a = self.choice.numpy()
+            bad = np.flatnonzero((a < 0) | (a >= nchoice))
+            raise ValueError(f"action {a[bad[0]]} of world {bad[0]} is out of range: the actions are 0..{nchoice - 1} "
+                             f"({len(bad)} world(s) given one stayed as they were; the others stepped)")
+        info = {"goal": h["goal"].copy(), "_goal": self._every.copy()}
+        if options:
+            info.update(option_steps=h["option_steps"].copy(), _option_steps=self._every.copy())
         terminated, truncated = h["terminated"].copy(), h["truncated"].copy()
         if same:
             ended = terminated | truncated
@@ -369,7 +374,7 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
                 final_goal = np.where(ended, h["final_goal"], 0).astype(np.int64)
                 info.update(final_obs=final, _final_obs=ended,
                             final_info={"goal": final_goal, "_goal": ended.copy()}, _final_info=ended.copy())
-        return obs, h["reward"].copy(), terminated, truncated, info
+        return h["obs"].copy(), h["reward"].copy(), terminated, truncated, info
 
     def render(self):
         """A frame (H, W, 3) uint8 of every world (``render_mode="rgb_array"``)."""
