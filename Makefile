@@ -18,8 +18,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/warp-sro subgoals --env grid-3 --device cpu --out $(OUT) --force
 
+# The tests spread over the machine's cores (pytest-xdist; worksteal keeps both busy to the end:
+# most tests run one single-threaded process, the slowest wait on subprocesses and Ray).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q -n auto --dist worksteal tests
 
 # Every test not marked slow (under 2 minutes on 2 cores).
 test-fast: $(STAMP)
