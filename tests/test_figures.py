@@ -10,6 +10,7 @@ import pytest
 
 from warp_sro import figures, gridworld
 from warp_sro.figures import common
+from warp_sro.finite_envs import Layout
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -55,6 +56,9 @@ def _calls(world, rng):
          {"start": 0}),
         ("final_subgoals", figures.final_subgoals, (world, [("plain", l1[0], sub), ("incremental", l1[1], [1])]),
          {"start": 0, "goal": ns - 1, "total_steps": 1000}),
+        ("finite_subgoals", figures.finite_subgoals,  # a MiniGrid-like layout: 4 directions per cell
+         (Layout(np.array([list("#..G")]), np.repeat([[0, 1], [0, 2], [0, 3]], 4, axis=0), np.tile(np.arange(4), 3)),
+          np.r_[np.arange(8) % 2, -1, -1, -1, -1], [1, 6], np.arange(12) != 9), {"title": "k = 2"}),
         ("fetch_clusters", figures.fetch_clusters, (goals,), {}),
         ("fetch_trajectories", figures.fetch_trajectories,
          (goals, np.arange(4) % 3, rng.normal(size=(5, 4, 3))), {}),

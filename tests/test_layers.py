@@ -18,11 +18,11 @@ LAYERS = {
     "algorithms": ["warp_sro.gridworld", "warp_sro.sr", "warp_sro.kmeans", "warp_sro.options", "warp_sro.eigen",
                    "warp_sro.smdp", "warp_sro.evaluate", "warp_sro.evaluator", "warp_sro.incremental",
                    "warp_sro.pipeline", "warp_sro.paper", "warp_sro.reproduce", "warp_sro.fetch", "warp_sro.envs",
-                   "warp_sro.incremental_baseline"],
+                   "warp_sro.incremental_baseline", "warp_sro.finite", "warp_sro.finite_envs"],
     "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
                        "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",
                        "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study",
-                       "warp_sro.numbers"],
+                       "warp_sro.numbers", "warp_sro.optionfile"],
     "jobs": ["warp_sro.jobs"],
     "cli": ["warp_sro.cli", "warp_sro.__main__"],
 }

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import cli
+from warp_sro import cli, gridworld, optionfile
 
 SMALL = ["--env", "grid-1", "--k", "2", "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
 
@@ -33,6 +33,12 @@ def test_subgoals_writes_the_run_folder(tmp_path):
     opts = np.load(out / "options.npz")
     assert opts["q"].shape == (2, 121, 5) and opts["beta"].shape == (2, 121)
     assert np.load(out / "sr.npy").shape == (121, 121)
+    # The option sets as files that leave the project, checked against the map they belong to.
+    for name, subgoals in (("sr", res["subgoal_states"]), ("eigen", None)):
+        o = optionfile.load_options(out / f"{name}_options.npz", gridworld.load("grid-1"))
+        assert (o.name, o.env, o.nstate, o.nactions, o.noptions) == (name, "grid-1", 121, 5, 2)
+        np.testing.assert_array_equal(o.policy, opts[f"{'' if name == 'sr' else 'eigen_'}policy"])
+        assert subgoals is None or o.subgoals.tolist() == subgoals
 
 
 def test_same_seed_same_results_on_cpu(tmp_path):

@@ -210,11 +210,52 @@ def exact_option_q(world: GridWorld, potential: np.ndarray, gamma: float, iterat
     return q
 
 
-def policy_and_termination(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """NumPy twin of the policy kernel: greedy action (ties lowest) and beta = V <= 0 or no-op."""
+def model_option_q(next_state: np.ndarray, potential: np.ndarray, gamma: float, prob: np.ndarray | None = None,
+                   stop: bool = False, iterations: int | None = None, tol: float = 1e-12) -> tuple[np.ndarray, int]:
+    """Value iteration on r(s, a, s') = phi[s'] - phi[s] (Eq. 3) for any finite model; returns
+    (Q* (..., nstate, nactions) float64, sweeps run).
+
+    Deterministic: next_state (nstate, nactions) and prob None, Q(s, a) = r + gamma V(s'), as
+    ``exact_option_q`` (the same sweeps, so the same bits), at most nstate + 1 sweeps. Stochastic:
+    successor lists next_state, prob (nstate, nactions, M) (probabilities summing to 1 per (s, a)),
+    Q(s, a) = sum_m p_m (phi[s'_m] - phi[s] + gamma V(s'_m)), swept until no Q moves by more than
+    ``tol`` x max |Q| (at most ``iterations``, default 100,000).
+
+    stop: the option may stop in any state, worth 0: V(s') = max(0, max_a' Q(s', a')) in the backup.
+    The grid world's no-op gives the same (Q(s, noop) = gamma V(s), so V >= 0); an env without a
+    no-op needs it, or an option at a peak it cannot stay on would circle it forever (a value that
+    converges at gamma^2 a sweep: 10^5 sweeps at gamma = 0.9999)."""
+    phi = np.asarray(potential, dtype=np.float64)
+    ns = np.asarray(next_state)
+    if prob is None:
+        if ns.ndim != 2:
+            raise ValueError(f"a deterministic model is next_state (nstate, nactions), got {ns.shape}")
+        reward = phi[..., ns] - phi[..., :, None]
+        cap = iterations or ns.shape[0] + 1
+    else:
+        p = np.asarray(prob, dtype=np.float64)
+        if ns.ndim != 3 or p.shape != ns.shape:
+            raise ValueError(f"a stochastic model is next_state and prob (nstate, nactions, M), got {ns.shape}, {p.shape}")
+        reward = (phi[..., ns] * p).sum(axis=-1) - phi[..., :, None]
+        cap = iterations or 100_000
+    q = np.zeros_like(reward)
+    for sweep in range(1, cap + 1):
+        v = np.maximum(q.max(axis=-1), 0.0) if stop else q.max(axis=-1)
+        new = reward + gamma * (v[..., ns] if prob is None else (v[..., ns] * p).sum(axis=-1))
+        delta = np.abs(new - q).max(initial=0.0)
+        q = new
+        if delta <= (0.0 if prob is None else tol * max(np.abs(q).max(initial=0.0), 1.0)):
+            break
+    return q, sweep
+
+
+def policy_and_termination(q: np.ndarray, noop: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy twin of the policy kernel: greedy action (ties lowest) and beta = V <= 0 or the no-op
+    (action ``noop``; None for an env without one)."""
     a = np.argmax(q, axis=-1).astype(np.int32)
     v = q.max(axis=-1)
-    return a, ((v <= 0) | (a == 0)).astype(np.int32)
+    stop = (v <= 0) if noop is None else ((v <= 0) | (a == noop))
+    return a, stop.astype(np.int32)
 
 
 def rollout(world: GridWorld, policy: np.ndarray, beta: np.ndarray, start: int, max_steps: int | None = None):

@@ -8,6 +8,7 @@ them; every drawing function is re-exported here under its own name (``figures.c
   reproduce);
 - ``incremental``: l1_norms, final_subgoals;
 - ``fetch``: fetch_clusters, fetch_trajectories;
+- ``finite``: finite_subgoals (subgoals --gym);
 - ``compare``: curve_grid, metric_points;
 - ``study``: study_forest, study_verdict_matrix, study_heatmaps, study_seeds, VERDICT_COLOURS.
 
@@ -17,6 +18,7 @@ Every drawing function takes the output path and returns it as a ``Path``.
 from warp_sro.figures.common import save
 from warp_sro.figures.compare import curve_grid, metric_points
 from warp_sro.figures.fetch import fetch_clusters, fetch_trajectories
+from warp_sro.figures.finite import finite_subgoals
 from warp_sro.figures.grid import curve, curve_panels, sr_of_state, subgoal_panels, visitation
 from warp_sro.figures.incremental import final_subgoals, l1_norms
 from warp_sro.figures.study import VERDICT_COLOURS, study_forest, study_heatmaps, study_seeds, study_verdict_matrix
@@ -26,6 +28,7 @@ __all__ = [
     "sr_of_state", "subgoal_panels", "curve", "curve_panels", "visitation",
     "l1_norms", "final_subgoals",
     "fetch_clusters", "fetch_trajectories",
+    "finite_subgoals",
     "curve_grid", "metric_points",
     "study_forest", "study_verdict_matrix", "study_heatmaps", "study_seeds", "VERDICT_COLOURS",
 ]

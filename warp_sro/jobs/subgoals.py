@@ -1,5 +1,6 @@
 """``warp-sro subgoals``: SR -> k-means++ sub-goals -> options (and Eigen-options beside), into a
-run folder: subgoals.json, sr.npy, options.npz, sr_state.png (Figure 2), subgoals.png
+run folder: subgoals.json, sr.npy, options.npz, sr_options.npz and eigen_options.npz (the option
+sets as files that leave the project: ``warp_sro.optionfile``), sr_state.png (Figure 2), subgoals.png
 (Figure 4a), metrics.csv and run.rrd."""
 
 from __future__ import annotations
@@ -11,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder
+from warp_sro import figures, files, gridworld, interrupts, optionfile, palette, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.discovery import map_digest, quality_lines
-from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say, warn
+from warp_sro.finite import FiniteConfig
+from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say, subgoals_gym, warn
 from warp_sro.kmeans import KMeansConfig, check_k
 from warp_sro.options import OptionConfig, termination_report
 from warp_sro.paper import protocol
@@ -33,10 +35,12 @@ ALIASES = {
 
 @dataclasses.dataclass
 class Config:
-    """Sub-goal discovery on one map."""
+    """Sub-goal discovery on one map, or on a finite gymnasium env (--gym)."""
 
     env: str = "grid-3"  # grid-1..grid-4, open-N / open-RxC, or a map file
-    k: int | None = None  # sub-goals (options); None: the paper's for the grid
+    gym: str | None = None  # a gymnasium id with Discrete spaces (FrozenLake-v1, Taxi-v4, MiniGrid-FourRooms-v0), instead of --env
+    gym_kwargs: str = ""  # the gym env's keyword arguments: KEY=VALUE[,KEY=VALUE...], e.g. map_name=8x8,is_slippery=False
+    k: int | None = None  # sub-goals (options); None: the paper's for the grid (4 on a gym env)
     sr_state: str | None = None  # ROW,COL of the state whose SR is drawn (None: the central cell)
     eigen: bool = True  # learn Eigen-options beside (--no-eigen skips them)
     seed: int = 0  # random seed
@@ -44,6 +48,7 @@ class Config:
     sr: SRConfig = dataclasses.field(default_factory=SRConfig)
     kmeans: KMeansConfig = dataclasses.field(default_factory=KMeansConfig)
     options: OptionConfig = dataclasses.field(default_factory=OptionConfig)
+    finite: FiniteConfig = dataclasses.field(default_factory=FiniteConfig)  # --gym: the random walk and its SR
 
 
 @dataclasses.dataclass
@@ -69,7 +74,9 @@ def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
     return int(world.state_index[r, c])
 
 
-def prepare(cfg: Config) -> Prepared:
+def prepare(cfg: Config):
+    if cfg.gym:
+        return subgoals_gym.prepare(cfg)
     world = gridworld.load(cfg.env)
     c = dataclasses.replace(cfg, env=resolve_env(cfg.env), k=cfg.k if cfg.k is not None else protocol(cfg.env).k)
     try:
@@ -88,6 +95,8 @@ def prepare(cfg: Config) -> Prepared:
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
+    if isinstance(p, subgoals_gym.Prepared):
+        return subgoals_gym.execute(p, folder, opts)
     c, world, out = p.cfg, p.world, folder.out
     recording = None
     if opts.rrd:
@@ -175,6 +184,10 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
         arrays.update(eigen_q=e.q[w], eigen_policy=e.policy[w], eigen_beta=e.beta[w], eigen_potential=e.potential[w])
         panels.append(("Eigen-options (sub-goals)", None, eigen_subgoals(e)[w]))
     files.save_npz(out / "options.npz", **arrays)
+    export_map_options(out / "sr_options.npz", world, "sr", found.options, sg.states[w], w)
+    if found.eigen_options is not None:
+        export_map_options(out / "eigen_options.npz", world, "eigen", found.eigen_options,
+                           eigen_subgoals(found.eigen_options)[w], w)
     figures.sr_of_state(world, found.sr[w, sr_state], sr_state, out / "sr_state.png")
     figures.subgoal_panels(world, panels, out / "subgoals.png", suptitle=f"{world.name}: k = {len(cells)}")
     log.image(rec.CLUSTERS, palette.label_rgb(world, sg.labels[w]), static=True)
@@ -182,10 +195,20 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
                  labels=[f"g{i}" for i in range(len(cells))], static=True)
 
 
+def export_map_options(path: Path, world, name: str, options, subgoals, w: int = 0) -> Path:
+    """An option set of a map as an options file (``warp_sro.optionfile``) that leaves the project."""
+    return optionfile.save_options(
+        path, options.policy[w], options.beta[w], subgoals, name=name, env=world.name, digest=map_digest(world),
+        nactions=gridworld.NUM_ACTIONS, arrays={"potential": options.potential[w], "cells": world.cells},
+        actions=list(gridworld.ACTIONS), states="the free cells of the map in row-major order ([row, col]: cells)")
+
+
 def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
     """sr_state.png and subgoals.png again from subgoals.json and sr.npy."""
     p = run.folder
     c = results.config_of(Config, run)
+    if c.gym:
+        return subgoals_gym.redraw(c, run)
     results.need(p, "subgoals.json", "sr.npy")
     world = results.world_of(c.env, p)
     summary = results.read_json(p / "subgoals.json", "the sub-goals")

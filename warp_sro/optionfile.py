@@ -1,0 +1,165 @@
+"""Options that leave the project: one documented file per option set, checked when it is loaded.
+
+The file is a plain NumPy ``.npz`` (any NumPy reads it; no pickles):
+
+- ``policy`` (K, nstate) int32: option k's action in state s (0 <= a < nactions);
+- ``beta`` (K, nstate) int32: 1 where option k terminates in state s, else 0;
+- ``subgoals`` (K,) int32: the state each option heads for (-1: none given);
+- any further arrays the writer adds (e.g. ``potential`` (K, nstate) float32, ``cells`` (nstate, 2));
+- ``metadata``: a JSON string: ``format`` ("warp-sro-options"), ``version`` (1), ``name`` (the
+  option set: "sr", "eigen"), ``env`` (the map name or gymnasium id the options belong to),
+  ``digest`` (SHA-256 of that map or env: ``discovery.map_digest``, ``finite.env_digest``),
+  ``nstate``, ``nactions``, ``noptions``, ``arrays`` (the extra arrays' names) and whatever else the
+  writer adds (``actions``: the action names, ``states``: how states are numbered, ...).
+
+It is written atomically (``files.atomic``: a temporary file renamed into place) with fixed zip
+times, so the same options give the same bytes. ``load_options`` refuses a damaged file, an
+unknown format or version, arrays whose shapes or values disagree with the metadata, and, given
+the env or map it is for, options that belong to another one."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from warp_sro import files, finite
+from warp_sro.discovery import map_digest
+from warp_sro.gridworld import GridWorld
+
+FORMAT = "warp-sro-options"
+VERSION = 1
+ARRAYS = ("policy", "beta", "subgoals")  # the arrays every file has, besides metadata
+
+
+class OptionFileError(files.DamagedFile):
+    """An options file that cannot be used: damaged, of an unknown version, or for another env."""
+
+
+@dataclasses.dataclass
+class OptionFile:
+    """A loaded option set: policy, beta (K, nstate) int32; subgoals (K,) int32 (-1: none); name,
+    env, digest, nstate, nactions from the metadata; arrays: the extra arrays; metadata: all of it."""
+
+    policy: np.ndarray
+    beta: np.ndarray
+    subgoals: np.ndarray
+    name: str
+    env: str
+    digest: str
+    nstate: int
+    nactions: int
+    arrays: dict = dataclasses.field(default_factory=dict)
+    metadata: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def noptions(self) -> int:
+        return int(self.policy.shape[0])
+
+
+def digest_of(target) -> tuple[str, str]:
+    """(name, digest) of what options belong to: a GridWorld (``map_digest``), a finite gymnasium env
+    (``finite.env_digest``) or a digest given as text (name: the digest's first 12 characters)."""
+    if isinstance(target, GridWorld):
+        return target.name, map_digest(target)
+    if isinstance(target, str):
+        if len(target) != 64 or any(c not in "0123456789abcdef" for c in target):
+            raise ValueError(f"expect = {target!r}: give the GridWorld or gymnasium env the options are for, or its "
+                             "SHA-256 digest (64 hex digits)")
+        return target[:12], target
+    return finite.env_name(target), finite.env_digest(target)
+
+
+def _write(path: Path, arrays: dict):
+    # np.savez's layout (one .npy per array) with fixed times: the same options give the same bytes.
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for key, value in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, buf.getvalue())
+
+
+def save_options(path: str | Path, policy, beta, subgoals=None, *, name: str, env: str, digest: str, nactions: int,
+                 arrays: dict | None = None, **metadata) -> Path:
+    """Write an option set (see the module's docstring); returns the path. policy, beta (K, nstate);
+    subgoals (K,) or None; arrays: extra arrays; metadata: extra JSON-able fields."""
+    policy, beta = np.asarray(policy), np.asarray(beta)
+    if policy.ndim != 2 or beta.shape != policy.shape:
+        raise ValueError(f"policy and beta must be (K, nstate) alike, got {policy.shape} and {beta.shape}")
+    k, nstate = policy.shape
+    subgoals = np.full(k, -1) if subgoals is None else np.asarray(subgoals).reshape(-1)
+    arrays = dict(arrays or {})
+    clash = sorted(set(arrays) & {*ARRAYS, "metadata"})
+    if clash:
+        raise ValueError(f"extra arrays may not be named {', '.join(clash)}")
+    meta = {"format": FORMAT, "version": VERSION, "name": str(name), "env": str(env), "digest": str(digest),
+            "nstate": int(nstate), "nactions": int(nactions), "noptions": int(k), "arrays": sorted(arrays), **metadata}
+    data = {"policy": policy.astype(np.int32), "beta": beta.astype(np.int32), "subgoals": subgoals.astype(np.int32),
+            **{key: np.asarray(v) for key, v in arrays.items()}, "metadata": np.array(json.dumps(meta, sort_keys=True))}
+    check(data, meta, Path(path))  # what is written can be read back
+    return files.atomic(Path(path), lambda tmp: _write(tmp, data))
+
+
+def check(d: dict, meta: dict, path: Path):
+    """Refuse (OptionFileError) arrays whose shapes or values disagree with the metadata."""
+    def bad(why):
+        raise OptionFileError(f"options file {path}: {why}; write it again with warp_sro.optionfile.save_options "
+                              "(or rerun warp-sro subgoals)")
+
+    for key in ("nstate", "nactions", "noptions"):
+        if not isinstance(meta.get(key), int) or meta[key] < (0 if key == "noptions" else 1):
+            bad(f"metadata {key} = {meta.get(key)!r} is not a count")
+    k, n, na = meta["noptions"], meta["nstate"], meta["nactions"]
+    for key, shape in (("policy", (k, n)), ("beta", (k, n)), ("subgoals", (k,))):
+        if key not in d:
+            bad(f"no {key} array")
+        a = d[key]
+        if a.shape != shape or a.dtype.kind not in "iu":
+            bad(f"{key} is {a.dtype} {a.shape}, expected integers {shape} (noptions = {k}, nstate = {n})")
+    if d["policy"].size and (d["policy"].min() < 0 or d["policy"].max() >= na):
+        bad(f"policy holds actions {d['policy'].min()}..{d['policy'].max()}, outside 0..{na - 1}")
+    if not np.isin(d["beta"], (0, 1)).all():
+        bad("beta holds values other than 0 and 1")
+    if d["subgoals"].size and (d["subgoals"].min() < -1 or d["subgoals"].max() >= n):
+        bad(f"subgoals hold states outside -1..{n - 1}")
+    missing = [a for a in meta.get("arrays", []) if a not in d]
+    if missing:
+        bad(f"the arrays {', '.join(missing)} named in its metadata are missing")
+
+
+def load_options(path: str | Path, expect=None) -> OptionFile:
+    """The option set in ``path``, checked (see the module's docstring). expect: the GridWorld, finite
+    gymnasium env or digest the options must belong to (None: not checked)."""
+    path = Path(path)
+    fix = "write it again (rerun warp-sro subgoals)"
+    if not path.is_file():
+        raise FileNotFoundError(f"no options file at {path}")
+    d = files.load_npz(path, "the options file", fix)
+    try:
+        meta = json.loads(str(d.pop("metadata")))
+    except (KeyError, ValueError):
+        meta = None
+    if not isinstance(meta, dict):
+        raise OptionFileError(f"{path} is not a warp-sro options file (no JSON metadata); {fix}")
+    if meta.get("format") != FORMAT:
+        raise OptionFileError(f"{path} is not a warp-sro options file (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise OptionFileError(f"{path} is an options file of version {meta.get('version')!r}; this warp-sro reads "
+                              f"version {VERSION}: use the warp-sro that wrote it, or {fix}")
+    check(d, meta, path)
+    if expect is not None:
+        name, digest = digest_of(expect)
+        if meta.get("digest") != digest:
+            raise OptionFileError(f"{path.name} belongs to {meta.get('env')} (digest {str(meta.get('digest'))[:12]}...); "
+                                  f"this env is {name} (digest {digest[:12]}...): load the options made for {name}, "
+                                  f"or make them with warp-sro subgoals")
+    extra = {key: d[key] for key in d if key not in ARRAYS}
+    return OptionFile(d["policy"].astype(np.int32), d["beta"].astype(np.int32), d["subgoals"].astype(np.int32),
+                      str(meta["name"]), str(meta["env"]), str(meta["digest"]), meta["nstate"], meta["nactions"],
+                      extra, meta)
