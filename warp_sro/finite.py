@@ -63,10 +63,10 @@ class FiniteConfig:
     (TD(0) on the same transitions, the paper's; both are computed and their difference reported);
     td_epochs: TD passes over the transitions (alpha from sr.alpha to sr.alpha_final over them)."""
 
-    transitions: int = 200_000
-    envs: int = 8
-    sr_source: str = "exact"
-    td_epochs: int = 4
+    transitions: int = 200_000  # random-walk transitions collected, over all copies of the env
+    envs: int = 8  # copies of the env stepped together (a gymnasium sync vector env)
+    sr_source: str = "exact"  # the SR of the sub-goals: exact ((I - gamma P)^-1 of the walk's model) or td
+    td_epochs: int = 4  # TD(0) passes over the transitions (alpha from --sr.alpha to --sr.alpha-final)
 
     def validate(self, where: str = "finite"):
         check_int(f"{where}.transitions", self.transitions, 1, 2**31 - 1)

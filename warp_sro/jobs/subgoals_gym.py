@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.jobs import RunOptions, progress_flag, say, warn
 from warp_sro.kmeans import check_k
+from warp_sro.sr import check_memory
 
 DEFAULT_K = 4  # sub-goals on a gymnasium env when --k is not given (the paper's k belongs to its grids)
 
@@ -72,7 +74,9 @@ def prepare(cfg) -> Prepared:
         check_k(c.k, nstate)
     except ValueError as err:
         raise ConfigError("k", c.k, str(err).split(": ", 1)[-1]) from None
-    return Prepared(c, kwargs, nstate, nactions, digest, layout, str(_device.get(c.device)))
+    dev = _device.get(c.device)
+    check_memory(types.SimpleNamespace(nstate=nstate, name=c.gym), 1, dev, field="gym")  # the SR: nstate^2
+    return Prepared(c, kwargs, nstate, nactions, digest, layout, str(dev))
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
