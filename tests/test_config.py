@@ -30,7 +30,9 @@ def _fields(cls, prefix=""):
 @pytest.mark.parametrize("job", list(jobs.JOBS))
 def test_every_field_has_a_flag_and_every_flag_a_field(job):
     mod = jobs.get(job)
-    fields = _fields(mod.config) | _fields(jobs.RunOptions)
+    # a job's command line takes --resume only if it resumes, --workers and --address only if it shards
+    hidden = ({"resume"} if not mod.resumable else set()) | ({"workers", "address"} if not mod.sharded else set())
+    fields = _fields(mod.config) | (_fields(jobs.RunOptions) - hidden)
     flags = cli.flags(job)
     as_flag = {"--" + f.replace("_", "-") for f in fields}
     positive = {f for f in flags if not f.startswith("--no-") or f[5:] and "--" + f[5:] not in flags}

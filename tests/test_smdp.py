@@ -376,3 +376,14 @@ def test_new_choices_are_validated():
     defaults = smdp.SMDPConfig()
     assert (defaults.tie_rule_train, defaults.tie_rule_eval, defaults.option_choice) == ("lowest", "lowest",
                                                                                        "initiation")
+
+
+def test_the_choice_types_are_the_kernels_choices():
+    """SMDPConfig's Literal types (what the command line lists) name exactly the kernels' rules."""
+    import typing
+
+    from warp_sro import smdp as smdp_mod
+    from warp_sro.kernels import smdp as smdp_kernels
+
+    assert typing.get_args(smdp_mod.TieRule) == smdp_kernels.TIE_RULES
+    assert typing.get_args(smdp_mod.OptionChoice) == smdp_kernels.OPTION_CHOICES

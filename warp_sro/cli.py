@@ -84,29 +84,37 @@ def parse(job: str, argv: list[str]):
             break
     config_file, argv = _take_option(argv, "--config")
     base = from_dict(spec.config, load_file(config_file)) if config_file else spec.config()
-    opts_base = jobs.RunOptions()
     if "--resume" in argv and not config_file:
         out, _ = _take_option(list(argv), "--out")
         out = out or spec.out
         if (Path(out) / "config.json").exists():
             base, _ = jobs.load_saved(job, Path(out))
 
-    Args = args_class(job)
-    args = tyro.cli(Args, args=argv, default=Args(base, opts_base), prog=f"warp-sro {job}")
-    return args.cfg, args.run
+    Args, Run = args_class(job, with_run=True)
+    args = jobs.parse_args(Args, argv, default=Args(base, Run()), prog=f"warp-sro {job}")
+    return args.cfg, jobs.RunOptions(**dataclasses.asdict(args.run))
 
 
-def args_class(job: str):
-    """The dataclass tyro parses: the job's settings and the run options, both without a flag
-    prefix (--pairs, --out; nested settings keep theirs: --sr.gamma)."""
+def args_class(job: str, with_run: bool = False):
+    """The dataclass tyro parses: the job's settings and the run options it takes
+    (``jobs.run_options_class``), both without a flag prefix (--pairs, --out; nested settings keep
+    theirs: --sr.gamma). With ``with_run``: (that class, its run-options class)."""
     spec = jobs.get(job)
+    Run = jobs.run_options_class(spec)
     Args = dataclasses.make_dataclass("Args", [("cfg", Annotated[spec.config, tyro.conf.arg(name="")]),
-                                               ("run", Annotated[jobs.RunOptions, tyro.conf.arg(name="")])])
-    aliases = spec.aliases
-    Args.__doc__ = jobs.JOBS[job][1] + (f". Earlier flag names that still work: {', '.join(aliases)}; "
-                                        "--config FILE loads settings from TOML, YAML or a run's config.json."
-                                        if aliases else "")
-    return Args
+                                               ("run", Annotated[Run, tyro.conf.arg(name="")])])
+    Args.__doc__ = description(job)
+    return (Args, Run) if with_run else Args
+
+
+def description(job: str) -> str:
+    """The paragraph above a job's flags in ``--help``."""
+    spec = jobs.get(job)
+    text = jobs.JOBS[job][1][0].upper() + jobs.JOBS[job][1][1:] + "."
+    text += "\n\nWith --config FILE the settings come from TOML, YAML or a run's config.json; flags after it override them."
+    if spec.aliases:
+        text += f"\n\nEarlier flag names that still work: {', '.join(spec.aliases)}."
+    return text
 
 
 def flags(job: str) -> set[str]:
@@ -119,9 +127,11 @@ def flags(job: str) -> set[str]:
     def walk(p):
         for action in p._actions:
             out.update(o for o in action.option_strings if o.startswith("--"))
-            for sub in getattr(action, "choices", None) or {}:
-                if hasattr(action.choices[sub], "_actions"):
-                    walk(action.choices[sub])
+            choices = getattr(action, "choices", None)
+            if isinstance(choices, dict):  # subparsers (a Literal's choices are a list of values)
+                for sub in choices.values():
+                    if hasattr(sub, "_actions"):
+                        walk(sub)
 
     walk(parser)
     return out - {"--help"}

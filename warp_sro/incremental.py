@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import typing
 
 import numpy as np
 import warp as wp
@@ -71,7 +72,7 @@ class IncrementalConfig:
     reach_threshold: float = 1.0  # a state is reached when its SR L1 norm |psi(s)|_1 exceeds this
     gamma: float = 0.95  # SR discount, in [0, 1)
     alpha: float = 0.1  # SR TD(0) learning rate, constant, in (0, 1] (the code: 0.1)
-    option_starts: str = "reached"  # where option-learning walkers start: reached (states reached so far) or all
+    option_starts: typing.Literal["reached", "all"] = "reached"  # where option-learning walkers start: reached (states reached so far) or all
 
     def validate(self, world: GridWorld | None = None, where: str = "incremental"):
         """Every field in its allowed range, named ``incremental.<field>``; with ``world``, also k

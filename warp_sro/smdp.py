@@ -9,6 +9,7 @@ Methods differ only in data: their option set and their exploration ratio.
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 import numpy as np
 import warp as wp
@@ -22,6 +23,11 @@ from warp_sro.kernels import smdp as _k
 
 # Exploration schemes by name (the values are the kernels' constants).
 SCHEMES = {"uniform": int(_kc.SCHEME_UNIFORM), "nu": int(_kc.SCHEME_NU), "ae": int(_kc.SCHEME_AE)}
+
+# The choices of the kernels' TIE_RULES and OPTION_CHOICES as types, so that the command line lists
+# them (tests/test_smdp.py checks that the two agree).
+TieRule = typing.Literal["lowest", "random", "lowest-move"]
+OptionChoice = typing.Literal["initiation", "no-immediate"]
 
 
 @dataclasses.dataclass
@@ -57,9 +63,9 @@ class SMDPConfig:
     goal_reward: float = 10.0
     train_horizon: int = 1000
     max_option_steps: int | None = None
-    tie_rule_train: str = "lowest"  # greedy ties in training: lowest (index; no-op first), random (learner's RNG) or lowest-move (lowest non-no-op)
-    tie_rule_eval: str = "lowest"  # greedy ties in evaluation: lowest, random (own stream from the learner's RNG state) or lowest-move
-    option_choice: str = "initiation"  # where an option may be chosen: initiation (beta(s) = 0) or no-immediate (also not if its first step stays put or ends it)
+    tie_rule_train: TieRule = "lowest"  # greedy ties in training: lowest (index; no-op first), random (learner's RNG) or lowest-move (lowest non-no-op)
+    tie_rule_eval: TieRule = "lowest"  # greedy ties in evaluation: lowest, random (own stream from the learner's RNG state) or lowest-move
+    option_choice: OptionChoice = "initiation"  # where an option may be chosen: initiation (beta(s) = 0) or no-immediate (also not if its first step stays put or ends it)
 
     def validate(self, where: str = "smdp"):
         check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)

@@ -20,22 +20,13 @@ from warp_sro.loops import Progress, Repeater
 
 @dataclasses.dataclass
 class SRConfig:
-    """TD(0) settings for the SR.
+    """TD(0) settings for the successor representation of the uniform random policy."""
 
-    gamma: discount. The authors' code used 1, which has no finite SR; 0.95 is our default.
-    alpha, alpha_final: learning rate, linear from ``alpha`` to ``alpha_final`` over the run
-        (set them equal for the constant 0.1 of the authors' code).
-    updates: TD updates per world (transitions, summed over walkers). The code used 1e7 from a
-        single walk; with many walkers far fewer steps are needed for the same accuracy.
-    walkers: independent random walkers per world (uniform random start, no resets); they all
-        update the world's one SR matrix.
-    """
-
-    gamma: float = 0.95
-    alpha: float = 0.1
-    alpha_final: float = 0.001
-    updates: int = 4_000_000
-    walkers: int = 64
+    gamma: float = 0.95  # discount (the authors' code used 1, which has no finite SR)
+    alpha: float = 0.1  # learning rate at the start, linear to alpha_final (equal: the authors' constant 0.1)
+    alpha_final: float = 0.001  # learning rate at the end of the run
+    updates: int = 4_000_000  # TD updates per world, summed over walkers (the authors' code: 1e7 from one walk)
+    walkers: int = 64  # random walkers per world (uniform random starts, no resets), all updating its one SR
 
     def validate(self, where: str = "sr"):
         check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (gamma = 1 has no finite SR)")

@@ -36,6 +36,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+import typing
 
 import torch
 from torch import nn
@@ -56,9 +57,9 @@ class SFConfig:
     updates: int = 3000  # gradient steps
     target_update: int = 250  # copy psi into the target network every this many updates
     recon_weight: float = 1.0  # weight of the reconstruction loss (what trains phi)
-    phi_kind: str = "tanh"  # "tanh": autoencoder code; "soft": softmax state aggregation
+    phi_kind: typing.Literal["tanh", "soft"] = "tanh"  # "tanh": autoencoder code; "soft": softmax state aggregation
     aggregation_weight: float = 0.5  # weight of the aggregation loss (soft phi only)
-    phi_inputs: str = "position"  # "position": observation[:3] (the gripper); "all": the 10-d observation
+    phi_inputs: typing.Literal["position", "all"] = "position"  # "position": observation[:3] (the gripper); "all": the 10-d observation
 
     def validate(self, where: str = "sf"):
         """Every field in its allowed range (a ConfigError naming ``where.field``, the value and the range)."""

@@ -11,12 +11,16 @@ config. A new job is one module plus its row in ``JOBS``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
+import importlib.util
+import io
 import json
 import sys
+import textwrap
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Any, Callable
 
 import tyro
 
@@ -31,6 +35,31 @@ JOBS = {
     "incremental": ("warp_sro.jobs.incremental", "Incremental Successor Options (Algorithm 1, Figures 5 and 6)"),
     "fetch": ("warp_sro.jobs.fetch", "Deep Successor Options on batched Fetch-Reach (Figure 7)"),
 }
+
+# pyproject's optional extras -> the modules of theirs that the code imports; a job that needs one
+# names it in NEEDS, and it is checked before the job's module loads (so before any folder exists).
+EXTRAS = {"fetch": ("torch", "mujoco", "mujoco_warp"), "sweep": ("ray",)}
+NEEDS = {"fetch": "fetch"}
+
+
+class MissingExtra(ValueError):
+    """A feature whose optional extra is not installed; the message is the one line to act on."""
+
+
+def _installed(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def require(extra: str, what: str) -> None:
+    """Refuse ``what`` (e.g. "warp-sro fetch") in one line naming the extra when a module of it is
+    not installed."""
+    missing = [m for m in EXTRAS[extra] if not _installed(m)]
+    if missing:
+        raise MissingExtra(f"{what} needs the {extra} extra ({', '.join(missing)} not installed): "
+                           f"pip install 'warp-sro[{extra}]'")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,7 +88,7 @@ class Job:
 class RunOptions:
     """How a run is run (not part of the experiment, so not in config.json's "config")."""
 
-    out: str | None = None  # output folder (default: runs/JOB)
+    out: str | None = None  # output folder (None: runs/JOB)
     force: bool = False  # move a previous run in --out into --out/.previous and start again
     resume: bool = False  # continue the interrupted run in --out, with its config.json
     rrd: bool = True  # write the rerun recording run.rrd (--no-rrd: metrics.csv still has every number)
@@ -68,9 +97,35 @@ class RunOptions:
     address: str | None = None  # Ray cluster for --workers (None: a local Ray on this machine; "auto"; "ray://...")
 
 
+# The run options a job's command line shows: --resume only where the job resumes, --workers and
+# --address only where it shards (Suppress: not on the command line, the default kept).
+@dataclasses.dataclass
+class _NoResume(RunOptions):
+    resume: Annotated[bool, tyro.conf.Suppress] = False
+
+
+@dataclasses.dataclass
+class _OneProcess(RunOptions):
+    workers: Annotated[int, tyro.conf.Suppress] = 1
+    address: Annotated[str | None, tyro.conf.Suppress] = None
+
+
+@dataclasses.dataclass
+class _OneProcessNoResume(_OneProcess):
+    resume: Annotated[bool, tyro.conf.Suppress] = False
+
+
+def run_options_class(spec: Job) -> type:
+    """The RunOptions (sub)class whose flags ``warp-sro JOB`` takes (its fields are RunOptions')."""
+    return {(True, True): RunOptions, (False, True): _NoResume, (True, False): _OneProcess,
+            (False, False): _OneProcessNoResume}[(spec.resumable, spec.sharded)]
+
+
 def module(job: str):
     if job not in JOBS:
         raise ValueError(f"unknown job {job!r}; choose one of: {', '.join(JOBS)}")
+    if job in NEEDS:
+        require(NEEDS[job], f"warp-sro {job}")
     return importlib.import_module(JOBS[job][0])
 
 
@@ -157,6 +212,8 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
     if opts.workers > 1 and not spec.sharded:
         raise ValueError(f"--workers {opts.workers}: warp-sro {spec.name} runs in one process; --workers is for "
                          "evaluate and reproduce (use warp-sro sweep for many runs)")
+    if opts.workers > 1:
+        require("sweep", f"--workers {opts.workers}")
     prepared = spec.prepare(cfg)  # validation and resolution: nothing is written before it passes
     maps = dict(getattr(prepared, "maps", {}) or {})
     if record is not None and "maps" in record:
@@ -182,6 +239,55 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
             raise
 
 
+# Help-screen group titles that read badly as tyro makes them ("<prefix> options"), with a
+# replacement of the same width (so that the box around the group keeps its shape).
+RETITLE = {"options options": "option policies"}
+
+
+def tidy_help(text: str) -> str:
+    """tyro's help screen with the group titles of RETITLE replaced and the description (the
+    lines outside the groups' boxes, which tyro prints unwrapped) wrapped to the boxes' width."""
+    for old, new in RETITLE.items():
+        text = text.replace(old, new)
+    lines = text.split("\n")
+    boxed = [len(line) for line in lines if line[:1] in ("╭", "│", "╰", " ")]
+    width = max(boxed, default=80) or 80
+    out = []
+    for line in lines:
+        if len(line) > width and line[:1] not in ("╭", "│", "╰", " "):
+            out.extend(textwrap.wrap(line, width, break_on_hyphens=False))
+        else:
+            out.append(line)
+    return "\n".join(out)
+
+
+class _Capture(io.StringIO):
+    """A stand-in for stdout that tyro formats for as it would for the real one (its encoding
+    decides the box characters, isatty the colours)."""
+
+    def __init__(self, real):
+        super().__init__()
+        self._real = real
+
+    @property
+    def encoding(self):
+        return getattr(self._real, "encoding", "utf-8")
+
+    def isatty(self):
+        return bool(getattr(self._real, "isatty", lambda: False)())
+
+
+def parse_args(args_cls, argv, **kwargs):
+    """``tyro.cli(args_cls, args=argv, ...)`` with the help screen tidied (``tidy_help``)."""
+    buf = _Capture(sys.stdout)
+    try:
+        with contextlib.redirect_stdout(buf):
+            return tyro.cli(args_cls, args=list(argv), **kwargs)
+    finally:
+        sys.stdout.write(tidy_help(buf.getvalue()))
+        sys.stdout.flush()
+
+
 def command(name: str, args_cls, argv, body: Callable[[Any], Any], description: str | None = None,
             stopped: str = "") -> int:
     """A command that is not a run of a job (sweep, compare, plot, study): argv parsed into
@@ -189,7 +295,7 @@ def command(name: str, args_cls, argv, body: Callable[[Any], Any], description: 
     is the exit code; a refusal (ValueError, OSError) is one line and exit 2, a stop (Interrupted,
     a second Ctrl-C) exit 130 (``stopped``: what to do then)."""
     try:
-        args = tyro.cli(args_cls, args=list(argv), prog=f"warp-sro {name}", description=description)
+        args = parse_args(args_cls, argv, prog=f"warp-sro {name}", description=description)
     except SystemExit as err:  # --help (0) or a bad flag (2)
         return int(err.code or 0)
     try:

@@ -188,6 +188,7 @@ def sweep(opts: SweepOptions) -> list[dict]:
     Everything is checked first (options, spec, maps, resources, and with Ray up, that a trial
     fits the cluster); only then is the sweep folder opened. SIGINT/SIGTERM stop the trials,
     results.csv is written for what exists, and ``Interrupted`` says to rerun the command."""
+    jobs.require("sweep", "warp-sro sweep")
     check_options(opts)
     if isinstance(opts.spec, str) and not Path(opts.spec).exists():
         if opts.spec in studies.NAMES:  # a study shipped with the package: `warp-sro sweep tie_cap`
