@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     ?= runs/demo
 
-.PHONY: demo test test-fast lint bench clean-venv
+.PHONY: demo test test-fast lint bench docs notebook clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -32,6 +32,21 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python tools/bench.py --out runs/bench
+
+# The docs extra (mkdocs-material, mkdocstrings, nbclient), on top of the set-up above.
+DOCS_STAMP := $(VENV)/.installed-docs
+$(DOCS_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/pip install -q -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+# The docs site in site/: a broken link, a missing anchor or an undocumented public member of an
+# API page fails the build (--strict). The command-line reference is generated from the jobs' --help.
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
+# The notebooks under examples/: committed without outputs (checked), then executed in a temporary folder.
+notebook: $(DOCS_STAMP)
+	$(BIN)/python tools/run_notebooks.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -3,6 +3,7 @@ extra refused in one line that names it (with no run folder left), and help scre
 each job's choices and only the flags it takes."""
 
 import importlib.metadata
+import json
 import re
 import subprocess
 import sys
@@ -112,3 +113,13 @@ def test_string_choices_are_listed(capsys, monkeypatch):
 def test_a_choice_outside_the_list_is_refused_by_the_parser(capsys):
     assert cli.main(["evaluate", "--smdp.tie-rule-train", "highest"]) == 2
     assert "highest" in capsys.readouterr().err
+
+
+def test_committed_notebooks_carry_no_outputs():
+    notebooks = sorted((ROOT / "examples").glob("*.ipynb"))
+    assert notebooks
+    for path in notebooks:
+        nb = json.loads(path.read_text())
+        dirty = [i for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"
+                 and (c.get("outputs") or c.get("execution_count") is not None)]
+        assert not dirty, f"{path.name}: outputs committed in cells {dirty}; clear them"

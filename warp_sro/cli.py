@@ -113,7 +113,7 @@ def description(job: str) -> str:
     text = jobs.JOBS[job][1][0].upper() + jobs.JOBS[job][1][1:] + "."
     text += "\n\nWith --config FILE the settings come from TOML, YAML or a run's config.json; flags after it override them."
     if spec.aliases:
-        text += f"\n\nEarlier flag names that still work: {', '.join(spec.aliases)}."
+        text += f"\n\nOlder flag names that also work: {', '.join(spec.aliases)}."
     return text
 
 

@@ -76,6 +76,8 @@ class ProtocolConfig:
         self.methods = tuple(m.strip() for part in self.methods for m in str(part).split(",") if m.strip())
 
     def validate_protocol(self, methods: dict | None = None):
+        """Raise ``ConfigError`` for a protocol setting outside its range or a method not in
+        ``methods`` (default: ``METHODS``), naming it."""
         table = methods or METHODS
         if not self.methods:
             raise ConfigError("methods", "", f"name at least one of {', '.join(table)}")
@@ -117,6 +119,8 @@ class EvaluateConfig(ProtocolConfig):
         return c
 
     def validate(self, world: gridworld.GridWorld | None = None, methods: dict | None = None):
+        """Raise ``ConfigError`` for any setting outside its range, naming it; with ``world``, also
+        the settings that depend on the map."""
         self.validate_protocol(methods)
         check_int("steps", self.steps, 1, INT32_MAX, none_ok=True)
         if self.steps is not None and self.steps < self.evals:
@@ -147,6 +151,8 @@ class OptionSet:
 
     @classmethod
     def from_options(cls, options: Options, sizes: np.ndarray | None = None) -> "OptionSet":
+        """The option set of learnt ``Options``; ``sizes`` (nseed, K): the cluster sizes, which give
+        AE its size ratio (size / mean size per seed; 1 without them)."""
         ratio = (np.ones(options.policy.shape[:2]) if sizes is None
                  else sizes / np.asarray(sizes, np.float64).mean(axis=1, keepdims=True))
         return cls(options.policy.astype(np.int32), options.beta.astype(np.int32), ratio.astype(np.float32))

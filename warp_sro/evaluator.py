@@ -78,6 +78,7 @@ class Evaluator:
         self.snapshots = {}  # evaluation index -> the learners' Snapshot right after it (keep_snapshots)
 
     def boundaries(self) -> np.ndarray:
+        """Primitive step after which each evaluation runs, (evals,) int64."""
         return boundaries(self.cfg)
 
     @property
@@ -225,6 +226,8 @@ class Together:
 
     def add(self, ev: "Evaluator", on_eval: Callable[[int], None] | None = None,
             on_done: Callable[[], None] | None = None):
+        """Train ``ev`` with the others from now on (on its own CUDA stream on a GPU);
+        ``on_eval(i)`` is called after its evaluation i is read, ``on_done()`` when it finishes."""
         dev = ev.learners.device
         stream = None
         if dev.is_cuda:

@@ -247,7 +247,9 @@ def step(table: wp.array, state: wp.array, action: wp.array, state_out: wp.array
 
     Args:
         table: (nstate, 5) int32 transition table (``GridWorld.device_table``).
-        state, action: (nworld, nwalker) int32 on the table's device.
+        state: (nworld, nwalker) int32 on the table's device.
+        action: (nworld, nwalker) int32 on the table's device.
+        state_out: where to write the next states (a new array if None).
     """
     if state.shape != action.shape or state.ndim != 2:
         raise ValueError(f"state {state.shape} and action {action.shape} must both be (nworld, nwalker)")

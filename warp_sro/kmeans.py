@@ -23,6 +23,7 @@ class KMeansConfig:
     iterations: int = 100
 
     def validate(self, where: str = "kmeans"):
+        """Raise ``ConfigError`` naming the first setting outside its range (``where``: its prefix)."""
         check_int(f"{where}.restarts", self.restarts, 1, 4096)
         check_int(f"{where}.iterations", self.iterations, 1, 100_000)
 
@@ -40,6 +41,7 @@ class KMeansResult:
 
 
 def check_k(k: int, n: int, what: str = "states"):
+    """Raise ``ValueError`` unless k is an integer in [1, n] (n: the number of ``what``)."""
     if not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"k = {k!r}: the number of clusters (options) must be an integer >= 1")
     if k > n:

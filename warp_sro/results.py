@@ -42,10 +42,12 @@ def read_json(path, what: str) -> dict:
 
 
 def is_run(p) -> bool:
+    """Whether folder ``p`` holds a run (a config.json)."""
     return (Path(p) / "config.json").is_file()
 
 
 def is_sweep(p) -> bool:
+    """Whether folder ``p`` holds a sweep (a sweep.json)."""
     return (Path(p) / "sweep.json").is_file()
 
 
@@ -200,6 +202,8 @@ def wall_time(p) -> float | None:
 
 @dataclasses.dataclass
 class Trial:
+    """One trial of a sweep: its name, overrides, run folder, status and error."""
+
     name: str
     overrides: dict
     folder: Path  # trial_folder's
@@ -214,6 +218,8 @@ class Trial:
 
 @dataclasses.dataclass
 class Sweep:
+    """A sweep folder as read: its job, spec, device, wall time and trials."""
+
     folder: Path
     job: str | None
     spec: dict

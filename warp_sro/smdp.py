@@ -68,6 +68,7 @@ class SMDPConfig:
     option_choice: OptionChoice = "initiation"  # where an option may be chosen: initiation (beta(s) = 0) or no-immediate (also not if its first step stays put or ends it)
 
     def validate(self, where: str = "smdp"):
+        """Raise ``ConfigError`` naming the first setting outside its range (``where``: its prefix)."""
         check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)
         check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True)
         check_float(f"{where}.eps_start", self.eps_start, 0.0, 1.0)
@@ -266,6 +267,7 @@ class SMDPLearners:
         return self.device.stream.record_event() if self.device.is_cuda else None
 
     def evaluate_result(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last evaluation's greedy return and steps of every learner, host copies (L,) each."""
         return self._returns.numpy().copy(), self._steps.numpy().copy()
 
     # -- checkpoints: every array of the learners' state, and the step counter

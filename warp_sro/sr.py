@@ -29,6 +29,7 @@ class SRConfig:
     walkers: int = 64  # random walkers per world (uniform random starts, no resets), all updating its one SR
 
     def validate(self, where: str = "sr"):
+        """Raise ``ConfigError`` naming the first setting outside its range (``where``: its prefix)."""
         check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True, hint=" (gamma = 1 has no finite SR)")
         check_float(f"{where}.alpha", self.alpha, 0.0, 1.0, lo_open=True)
         check_float(f"{where}.alpha_final", self.alpha_final, 0.0, 1.0, lo_open=True)

@@ -21,6 +21,8 @@ from warp_sro.loops import Progress
 
 @dataclasses.dataclass
 class PPOConfig:
+    """PPO for the option policies (one network, the option as an input)."""
+
     horizon: int = 25  # env steps of one option episode (the env is truncated there)
     rollout: int | None = None  # steps per world per PPO iteration (None: horizon, one option episode per world)
     # 8 epochs at lr 1e-3 (the authors: lr 3e-4): the CPU default has only 8 PPO iterations; on a
@@ -115,14 +117,17 @@ class OptionPolicy(nn.Module):
         return torch.cat([(obs - self.obs_mean) / self.obs_std, nn.functional.one_hot(option, self.k).float()], -1)
 
     def dist(self, obs, option):
+        """The Gaussian action distribution of ``option`` (N,) at ``obs`` (N, 10)."""
         x = self._x(obs, option)
         return torch.distributions.Normal(self.pi(x), self.log_std[option].exp())
 
     def value(self, obs, option):
+        """The value estimate of ``option`` at ``obs``, (N,)."""
         return self.v(self._x(obs, option)).squeeze(-1)
 
     @torch.no_grad()
     def act(self, obs, option, deterministic: bool = False):
+        """(action, its log-probability, value) at ``obs``; the mean action if ``deterministic``."""
         dist = self.dist(obs, option)
         a = dist.mean if deterministic else dist.sample()
         return a, dist.log_prob(a).sum(-1), self.value(obs, option)
@@ -139,6 +144,7 @@ class OptionReward:
 
     @torch.no_grad()
     def raw(self, obs, next_obs, option):
+        """psi_g . (phi(s') - phi(s)) before scaling and clipping, (N,)."""
         return (self.centres[option] * (self.sf.phi(next_obs) - self.sf.phi(obs))).sum(-1)
 
     @torch.no_grad()

@@ -49,6 +49,8 @@ INPUTS = {"position": 3, "all": None}  # how many leading observation entries ph
 
 @dataclasses.dataclass
 class SFConfig:
+    """Successor-feature network and its TD training (see the module's docstring)."""
+
     feature_dim: int = 10  # size of phi and psi (the authors: 10)
     hidden: int = 64  # hidden width of phi, psi and the decoder
     gamma: float = 0.99  # discount of the successor features
@@ -105,13 +107,16 @@ class SuccessorFeatures(nn.Module):
         return (obs[..., :n] - self.obs_mean[:n]) / self.obs_std[:n]
 
     def set_normaliser(self, obs, min_std: float = 1e-3):
+        """Fix the observation normaliser to the mean and std (at least ``min_std``) of ``obs`` (N, 10)."""
         self.obs_mean.copy_(obs.mean(0))
         self.obs_std.copy_(obs.std(0).clamp_min(min_std))
 
     def phi(self, obs):
+        """phi(s), (N, feature_dim), from observations (N, 10)."""
         return self.phi_net(self.normalise(obs))
 
     def psi(self, obs):
+        """psi(s), (N, feature_dim); phi is detached, so only the psi head learns from it."""
         return self.psi_net(self.phi(obs).detach())
 
     def forward(self, obs):

@@ -122,6 +122,7 @@ def run_options_class(spec: Job) -> type:
 
 
 def module(job: str):
+    """The module of a command, imported once its extra is checked (``require``)."""
     if job not in JOBS:
         raise ValueError(f"unknown job {job!r}; choose one of: {', '.join(JOBS)}")
     if job in NEEDS:
@@ -318,9 +319,11 @@ def progress_flag(opts: RunOptions):
 
 
 def say(opts: RunOptions, *args):
+    """Print unless ``--quiet``."""
     if not opts.quiet:
         print(*args, flush=True)
 
 
 def warn(*args):
+    """Print on stderr."""
     print(*args, file=sys.stderr, flush=True)
