@@ -92,16 +92,19 @@ def test_version_flag(capsys):
 
 
 def test_readme_command_lines_still_parse():
-    """Every `warp-sro JOB ...` line of the README parses to a config that validates."""
-    text = (ROOT / "README.md").read_text()
-    lines = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)[^`]*)`", text))
-    assert len(lines) >= 5
+    """Every `warp-sro JOB ...` line of the README and the docs pages parses to a config that validates."""
+    lines = set()
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        found = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)(?: [^`]*)?)`",
+                                page.read_text()))
+        assert page.name != "README.md" or len(found) >= 5
+        lines |= found
     import warp as wp
 
     for line in sorted(lines):
         argv = line.split()[1:]
         job = argv[0]
-        if "--config" in argv:  # names a file of the reader's
+        if "--config" in argv or any(re.fullmatch(r"[A-Z_]+", a) for a in argv):  # the reader's file, a placeholder
             continue
         cfg, opts = cli.parse(job, argv[1:])
         if "--e" in argv and argv[argv.index("--e") + 1] == "-1":  # the README's example of a refusal
@@ -113,14 +116,25 @@ def test_readme_command_lines_still_parse():
         jobs.module(job).prepare(cfg)
 
 
-def test_python_api_example_in_the_readme_runs():
-    """The README's "Python API" example, run as written."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Python API", 1)[1]
+def _python_example(page: Path, heading: str) -> dict:
+    """Run the first ```python block after ``heading`` on ``page`` as written; its variables."""
+    section = page.read_text().split(heading, 1)[1]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     scope = {}
-    exec(compile(code, "README.md", "exec"), scope)
-    res = scope["result"]
+    exec(compile(code, str(page.relative_to(ROOT)), "exec"), scope)
+    return scope
+
+
+def test_python_api_example_in_the_readme_runs():
+    """The README's "Python API" example, run as written."""
+    res = _python_example(ROOT / "README.md", "## Python API")["result"]
+    assert set(res["methods"]) == {"q", "sr-nu", "sr-ae"}
+    assert res["curves"].shape == (3, 2, 8) and np.isfinite(res["curves"]).all()
+
+
+def test_python_api_example_in_the_docs_runs():
+    """docs/getting-started.md's example (options of your own beside SR-options), run as written."""
+    res = _python_example(ROOT / "docs" / "getting-started.md", "## The Python API in one example")["result"]
     assert set(res["methods"]) == {"q", "sr-nu", "corners-nu"}
     assert res["curves"].shape == (3, 2, 8) and np.isfinite(res["curves"]).all()
 

@@ -202,7 +202,7 @@ def test_read_only_out_is_a_clear_error(tmp_path, capsys):
 @pytest.mark.slow
 def test_a_full_disk_fails_clearly_and_does_not_hang(tmp_path):
     # --no-rrd: rerun-sdk's stream, once its file sink has failed, can hold the process at exit
-    # (a known limit, README: Reliability); the recording is closed with a time-out on the error.
+    # (a known limit, docs/reliability.md); the recording is closed with a time-out on the error.
     with _mounted(tmp_path / "full", "size=96k") as full:
         r = subprocess.run([sys.executable, "-m", "warp_sro.cli", *SG, "--no-rrd", "--out", str(full / "run")],
                            capture_output=True, text=True, timeout=240)
