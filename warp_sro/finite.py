@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import typing
 
 import gymnasium as gym
 import numpy as np
@@ -51,6 +52,7 @@ __all__ = ["FiniteConfig", "Walk", "random_walk", "EmpiricalModel", "empirical_m
            "option_termination", "FiniteDiscovery", "discover_finite", "Layout", "MiniGridStates", "SpaceError",
            "check_spaces", "env_digest", "env_name", "grid_layout", "make_env", "make_vec"]
 SR_SOURCES = ("exact", "td")
+SRSource = typing.Literal["exact", "td"]  # SR_SOURCES as a type: the command line lists them
 
 
 @dataclasses.dataclass
@@ -65,10 +67,11 @@ class FiniteConfig:
 
     transitions: int = 200_000  # random-walk transitions collected, over all copies of the env
     envs: int = 8  # copies of the env stepped together (a gymnasium sync vector env)
-    sr_source: str = "exact"  # the SR of the sub-goals: exact ((I - gamma P)^-1 of the walk's model) or td
+    sr_source: SRSource = "exact"  # the SR of the sub-goals: exact ((I - gamma P)^-1 of the walk's model) or td
     td_epochs: int = 4  # TD(0) passes over the transitions (alpha from --sr.alpha to --sr.alpha-final)
 
     def validate(self, where: str = "finite"):
+        """Raise ConfigError naming the first setting out of range (``where`` prefixes its name)."""
         check_int(f"{where}.transitions", self.transitions, 1, 2**31 - 1)
         check_int(f"{where}.envs", self.envs, 1, 4096)
         check_choice(f"{where}.sr_source", self.sr_source, SR_SOURCES)
@@ -174,6 +177,8 @@ class EmpiricalModel:
 
 
 def empirical_model(walk: Walk) -> EmpiricalModel:
+    """The walk's model: P(s'|s) under the uniform random policy and P(s'|s,a), counts over visits
+    (a state the walk never acted in keeps a zero row, reported as unreached)."""
     S, A = walk.nstate, walk.nactions
     s, a, s2 = (x.astype(np.int64) for x in (walk.state, walk.action, walk.next_state))
     visits = np.bincount(s, minlength=S)

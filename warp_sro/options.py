@@ -8,6 +8,7 @@ The same machinery serves Eigen-options: their potential is an eigenvector e, r 
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 import numpy as np
 import warp as wp
@@ -21,6 +22,7 @@ from warp_sro.kmeans import gather_rows
 from warp_sro.loops import Progress, Repeater
 
 SOLVERS = ("q-learning", "exact")
+Solver = typing.Literal["q-learning", "exact"]  # SOLVERS as a type: the command line lists them
 
 
 @dataclasses.dataclass
@@ -52,9 +54,10 @@ class OptionConfig:
     eps_end: float = 1.0
     steps: int | None = None
     walkers: int = 32
-    solver: str = "q-learning"  # q-learning or exact
+    solver: Solver = "q-learning"  # q-learning or exact
 
     def validate(self, where: str = "options"):
+        """Raise ConfigError naming the first setting out of range (``where`` prefixes its name)."""
         check_float(f"{where}.lr", self.lr, 0.0, 1.0, lo_open=True)
         check_float(f"{where}.gamma", self.gamma, 0.0, 1.0, hi_open=True)
         check_float(f"{where}.eps_start", self.eps_start, 0.0, 1.0)
@@ -64,6 +67,7 @@ class OptionConfig:
         check_choice(f"{where}.solver", self.solver, SOLVERS)
 
     def steps_for(self, nstate: int) -> int:
+        """Transitions per option: ``steps``, or 2,000 per state of the map where it is None."""
         return int(self.steps) if self.steps is not None else 2000 * nstate
 
 
@@ -173,6 +177,7 @@ class OptionLearner:
         return self
 
     def result(self) -> Options:
+        """The options learnt so far: greedy policy and termination (max_a Q <= 0) of the current Q."""
         shape = self.q.shape[:3]
         policy = wp.empty(shape, dtype=wp.int32, device=self.device)
         beta = wp.empty(shape, dtype=wp.int32, device=self.device)

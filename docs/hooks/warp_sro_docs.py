@@ -65,8 +65,7 @@ _DIRECTIVE = re.compile(r"^:::\s+(warp_sro[\w.]*)", re.M)
 # Methods of the protocols the classes implement, documented by gymnasium and torch.
 PROTOCOL = {"reset", "step", "render", "close", "close_extras", "forward", "state_dict", "load_state_dict"}
 # Undocumented members in modules that are being written now; remove each once it has a docstring.
-PENDING = {"warp_sro.envs.grid.task_states", "warp_sro.options.OptionConfig.validate",
-           "warp_sro.options.OptionConfig.steps_for", "warp_sro.options.OptionLearner.result"}
+PENDING = {"warp_sro.envs.grid.task_states"}
 _loader = None
 
 
