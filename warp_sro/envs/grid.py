@@ -295,6 +295,8 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
             a = np.asarray(choices)
             if a.shape != (self.num_envs,) or a.dtype.kind not in "iub":
                 raise ValueError(f"actions must be integers of shape ({self.num_envs},), got {a.dtype} {a.shape}")
+            if not self.copy and not self.device.is_cpu:
+                wp.synchronize_device(self.device)  # the last step's upload may still read the pinned buffer
             self._np["choice"][:] = a  # the range is checked in the kernel (see below)
             self._upload("choice")
         key = id(options)
