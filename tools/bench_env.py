@@ -29,7 +29,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warp_sro import device as _device  # noqa: E402
 from warp_sro.envs import ENV_ID, GridWorldVectorEnv, VectorOptionsWrapper, successor_options  # noqa: E402
-from warp_sro.kernels import env as _k  # noqa: E402
 
 NACTIONS = 64  # distinct random action arrays, cycled (drawing them is not part of the env's time)
 
@@ -56,13 +55,11 @@ def bench_device(name, n, map_name, min_time):
     actions = [rng.integers(0, 5, n) for _ in range(NACTIONS)]
     rows = []
 
-    # the raw kernel: the env's step launch recorded once and replayed, actions already on the device
+    # the raw kernel: the env's step launch recorded once and replayed, the actions already on the device
     raw = GridWorldVectorEnv(num_envs=n, map=map_name, device=dev, copy=False)
     raw.reset(seed=0)
     wp.copy(raw.choice, wp.array(actions[0], dtype=wp.int64, device=dev))
-    cmd = wp.launch(_k._env_step, dim=n, inputs=[raw.table, raw.cells, raw.choice, raw.task, raw.no_options],
-                    outputs=[raw.worlds, raw.out], device=dev, record_cmd=True)
-    rows.append(("raw step kernel (recorded launch)", rate(cmd.launch, n, min_time, sync)))
+    rows.append(("raw step kernel (recorded launch)", rate(raw.launch, n, min_time, sync)))
 
     zero = GridWorldVectorEnv(num_envs=n, map=map_name, device=dev, copy=False)
     zero.reset(seed=0)

@@ -299,14 +299,21 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
                 wp.synchronize_device(self.device)  # the last step's upload may still read the pinned buffer
             self._np["choice"][:] = a  # the range is checked in the kernel (see below)
             self._upload("choice")
+        self.launch(options)
+        return self._outputs(step=True, options=options.nopt > 0, nchoice=NUM_ACTIONS + options.nopt)
+
+    def launch(self, options: _k.EnvOptions | None = None):
+        """The step kernel alone: every world steps on the actions already in ``self.choice`` (int64,
+        on the device), the outputs stay in ``self.out``; no check, no copy (a recorded launch, whose
+        arguments were packed once)."""
+        options = options if options is not None else self.no_options
         key = id(options)
-        if key not in self._launches:  # a recorded launch: its arguments are packed once
+        if key not in self._launches:
             cmd = wp.launch(_k._env_step, dim=self.num_envs,
                             inputs=[self.table, self.cells, self.choice, self.task, options],
                             outputs=[self.worlds, self.out], device=self.device, record_cmd=True)
             self._launches[key] = (options, cmd)
         self._launches[key][1].launch()
-        return self._outputs(step=True, options=options.nopt > 0, nchoice=NUM_ACTIONS + options.nopt)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
