@@ -73,3 +73,93 @@ def test_fmt():
     assert stats.fmt(1.25, 0.0, sign=True) == "+1.25 ± 0"
     assert stats.fmt(0.81234, 0.03412, digits=2) == "0.81 ± 0.03"
     assert stats.fmt(0.81234, None, digits=1) == "0.8 (1 seed)"
+
+
+# ---------------------------------------------------------------- intervals, IQM, bootstrap
+
+import numpy as np  # noqa: E402
+
+from warp_sro import bootstrap  # noqa: E402
+
+
+def test_t_interval_by_hand():
+    x = [1.0, 2.0, 3.0, 4.0, 5.0]  # mean 3, s.d. sqrt(2.5), s.e. sqrt(0.5)
+    assert stats.t_quantile(5) == pytest.approx(2.776445105, abs=1e-9)  # t_{0.975, 4}, from a table
+    lo, hi = stats.t_interval(x)
+    half = 2.776445105 * math.sqrt(0.5)
+    assert lo == pytest.approx(3 - half) and hi == pytest.approx(3 + half)
+    assert stats.interval_of(3.0, math.sqrt(0.5), 5) == pytest.approx((lo, hi))
+    assert stats.t_quantile(2) == pytest.approx(12.7062047, abs=1e-6)
+
+
+def test_one_seed_has_no_interval():
+    assert stats.t_interval([0.5]) is None and stats.t_quantile(1) is None
+    assert stats.interval_of(0.5, None, 1) is None
+    e = bootstrap.estimate([0.5], "iqm")
+    assert e.point == 0.5 and e.low is None and e.high is None and e.ci is None
+    assert bootstrap.improvement([1.0], [0.0]).low is None
+    assert bootstrap.profile([0.5], [0.0, 1.0])["low"] is None
+
+
+def test_excludes_zero():
+    assert stats.excludes_zero((0.1, 0.3)) == 1 and stats.excludes_zero((-0.3, -0.1)) == -1
+    assert stats.excludes_zero((-0.1, 0.3)) == 0 and stats.excludes_zero(None) == 0
+
+
+def test_iqm_of_a_known_array():
+    # 8 values: the middle 50 % are 3, 4, 5, 6 -> 4.5; an outlier does not move it
+    assert stats.iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5
+    assert stats.iqm([1, 2, 3, 4, 5, 6, 7, 1000]) == 4.5
+    assert math.isnan(stats.iqm([]))
+
+
+def test_probability_of_improvement_by_hand():
+    # X = (1, 2, 3), Y = (2, 2): pairs X > Y: 3 > 2 twice; ties: 2 = 2 twice -> (2 + 0.5 * 2) / 6 = 0.5
+    assert bootstrap.improvement([1.0, 2.0, 3.0], [2.0, 2.0]).point == pytest.approx(0.5)
+    # X above Y everywhere: 1
+    assert bootstrap.improvement([5.0, 6.0], [1.0, 2.0]).point == 1.0
+    # two strata: 1 and 0 -> 0.5
+    assert bootstrap.improvement([[5.0, 6.0], [0.0, 0.0]], [[1.0, 2.0], [1.0, 1.0]]).point == 0.5
+
+
+def test_performance_profile_by_hand():
+    p = bootstrap.profile([0.1, 0.4, 0.6, 0.9], [0.0, 0.5, 1.0])
+    np.testing.assert_array_equal(p["fraction"], [1.0, 0.5, 0.0])
+    assert np.all(p["low"] <= p["fraction"]) and np.all(p["fraction"] <= p["high"])
+
+
+def test_bootstrap_is_reproducible_and_covers_the_point():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(10, 3))
+    a, b = bootstrap.estimate(x, "iqm"), bootstrap.estimate(x, "iqm")
+    assert a == b and a.low < a.point < a.high
+    m = bootstrap.estimate(x, "mean")
+    assert m.point == pytest.approx(x.mean()) and m.low < m.point < m.high
+    # strata of different sizes: the mean of the strata's means
+    assert bootstrap.estimate([[1.0, 1.0, 1.0], [3.0]], "mean").point == 2.0
+    d = bootstrap.paired_interval([1.0, 2.0, 3.0, 4.0, 5.0], [0.0] * 5)
+    assert d.point == 3.0 and 1.0 <= d.low < 3.0 < d.high <= 5.0
+
+
+def test_against_rliable_metrics():
+    metrics = pytest.importorskip("rliable.metrics")
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(7, 4)), rng.normal(0.3, size=(7, 4))
+    assert stats.iqm(x) == metrics.aggregate_iqm(x)
+    assert bootstrap.estimate(x, "iqm").point == metrics.aggregate_iqm(x)
+    assert bootstrap.estimate(x, "mean").point == pytest.approx(metrics.aggregate_mean(x))
+    assert bootstrap.improvement(x, y).point == pytest.approx(metrics.probability_of_improvement(x, y))
+
+
+def test_bootstrap_intervals_against_rliable():
+    try:
+        from rliable import library
+    except Exception as err:  # rliable needs arch, which fails to import against some pandas versions
+        pytest.skip(f"rliable.library does not import: {err}")
+    from rliable import metrics
+
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(10, 3))
+    _, cis = library.get_interval_estimates({"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=2000)
+    ours = bootstrap.estimate(x, "iqm")
+    assert ours.low == pytest.approx(cis["x"][0, 0], abs=0.1) and ours.high == pytest.approx(cis["x"][1, 0], abs=0.1)

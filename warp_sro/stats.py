@@ -1,9 +1,17 @@
 """Every statistic the project reports, defined once: means over seeds, standard errors, paired
 differences, the "clear difference" rule, and how a mean and its error are written.
 
-One convention for a single seed: a standard error (or deviation) needs at least two seeds, so
-with one it is ``None`` (JSON null; written "1 seed" in tables), never 0 and never NaN.
-A NumPy-only module below the algorithms, so that every layer may use it.
+One convention for a single seed: a standard error (or deviation, or interval) needs at least two
+seeds, so with one it is ``None`` (JSON null; written "1 seed" in tables), never 0 and never NaN.
+
+Intervals are 95 % intervals as the field reports them (Agarwal et al., NeurIPS 2021, "Deep RL at
+the edge of the statistical precipice"): a Student-t interval of a mean at n - 1 degrees of freedom
+(``t_interval``: the quantile from ``scipy.stats.t.ppf``, 2.78 at 4 d.o.f., not 2), the
+interquartile mean (``iqm``: ``scipy.stats.trim_mean`` with 25 % cut at each end, which is what
+rliable's ``aggregate_iqm`` computes), and stratified bootstrap intervals, probability of
+improvement and performance profiles in ``warp_sro.bootstrap``. NumPy and SciPy only (rliable is
+not a dependency: it pulls in arch, pandas and statsmodels; tests compare against it where it
+imports). A module below the algorithms, so that every layer may use it.
 """
 
 from __future__ import annotations
@@ -11,6 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import stats as _sp
+
+LEVEL = 0.95  # every interval's coverage
 
 
 def _values(x) -> np.ndarray:
@@ -58,7 +69,8 @@ def summary(x) -> tuple[float, float | None, int]:
 
 
 def paired(a, b) -> dict:
-    """a - b per seed (the same seeds and pairs on both sides): {"mean", "se", "n", "per_seed"}."""
+    """a - b per seed (the same seeds and pairs on both sides): {"mean", "se", "n", "per_seed"}
+    (its Student-t interval: ``t_interval(d["per_seed"])``)."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1 or a.size == 0:
         raise ValueError(f"paired differences need the same seeds on both sides (got {a.shape} and {b.shape})")
@@ -67,8 +79,49 @@ def paired(a, b) -> dict:
 
 
 def clear(mean: float, err: float | None) -> bool:
-    """A clear difference: |mean| > 2 standard errors (never with one seed)."""
+    """The earlier rule of a clear difference: |mean| > 2 standard errors (never with one seed).
+    Verdicts now come from ``t_interval`` (``excludes_zero``); this one is kept to say which
+    verdicts the change of rule moves."""
     return err is not None and math.isfinite(mean) and abs(mean) > 2 * err
+
+
+def t_quantile(n: int, level: float = LEVEL) -> float | None:
+    """The two-sided Student-t quantile for a mean of n values (n - 1 degrees of freedom): 2.776 for
+    n = 5 at 95 %; None for fewer than two values."""
+    return float(_sp.t.ppf(0.5 + level / 2, n - 1)) if n > 1 else None
+
+
+def t_interval(x, level: float = LEVEL) -> tuple[float, float] | None:
+    """(low, high): mean ± t_{n-1} · s.e., the Student-t interval of the mean; None for fewer than two
+    values."""
+    x = _values(x)
+    if x.size < 2:
+        return None
+    m, h = float(x.mean()), t_quantile(x.size, level) * se(x)
+    return m - h, m + h
+
+
+def interval_of(mean: float, err: float | None, n: int, level: float = LEVEL) -> tuple[float, float] | None:
+    """The Student-t interval from a mean, its standard error and n (the values themselves not at
+    hand); None for fewer than two values or no error."""
+    if err is None or n < 2 or not math.isfinite(mean):
+        return None
+    h = t_quantile(n, level) * err
+    return mean - h, mean + h
+
+
+def excludes_zero(ci: tuple[float, float] | None) -> int:
+    """+1 when the interval lies above 0, -1 when below, 0 when it holds 0 (or there is none)."""
+    if ci is None:
+        return 0
+    return 1 if ci[0] > 0 else -1 if ci[1] < 0 else 0
+
+
+def iqm(x) -> float:
+    """Interquartile mean: the mean of the middle 50 % (``scipy.stats.trim_mean(x, 0.25)``, as
+    rliable's ``aggregate_iqm``); NaN for no values."""
+    x = _values(x)
+    return float(_sp.trim_mean(x, 0.25)) if x.size else float("nan")
 
 
 def decimals(err: float | None, mean: float | None = None) -> int:
