@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import cli, evaluate
+from warp_sro import cli, evaluate, results
 
 SMALL = ["--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", "--evals", "8",
          "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
@@ -25,6 +25,13 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
         assert len(auc["per_seed"]) == 2 and auc["se"] >= 0
         per = [np.mean([float(r["return"]) for r in rows if r["method"] == m and int(r["seed"]) == k]) for k in (0, 1)]
         np.testing.assert_allclose(auc["per_seed"], per, rtol=1e-5)
+    r = results.read_returns(out)  # every learner's return; curves.csv holds their mean over pairs
+    assert r.returns.shape == (8, 6, 2, 20) and r.returns.dtype == np.float32
+    assert r.methods == list(evaluate.METHODS) and r.steps.tolist() == [500 * (i + 1) for i in range(8)]
+    assert r.seeds.tolist() == [0, 1] and r.starts.shape == r.goals.shape == (2, 20)
+    curves = results.read_curves(out / "curves.csv")
+    for j, m in enumerate(r.methods):
+        np.testing.assert_allclose(r.returns[:, j].mean(axis=2).T, curves[m][1], atol=1e-6)
     for f in ("curves.png", "visitation.png", "run.rrd", "config.json"):
         assert (out / f).stat().st_size > 0
     assert not (out / "checkpoint.npz").exists()
@@ -70,6 +77,7 @@ def test_ctrl_c_stops_at_a_safe_point_and_resumes_to_the_same_result(tmp_path, m
     monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
     assert cli.main(["evaluate", "--resume", str(part), "--quiet", "--no-rrd"]) == 0
     assert (full / "curves.csv").read_bytes() == (part / "curves.csv").read_bytes()
+    assert (full / "returns.npz").read_bytes() == (part / "returns.npz").read_bytes()
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -30,9 +30,9 @@ RUNS = {
 }
 # The files of each run whose bytes are compared (JSON files less their timings).
 FILES = {
-    "evaluate": ["curves.csv", "summary.json"],
+    "evaluate": ["curves.csv", "summary.json", "returns.npz"],
     "reproduce": ["grid-1/curves.csv", "grid-1/summary.json", "grid-2/curves.csv", "grid-2/summary.json",
-                  "verdicts.json"],
+                  "verdicts.json", "grid-1/returns.npz", "grid-2/returns.npz"],
     "incremental": ["summary.json"],
     "subgoals": ["subgoals.json"],
 }

@@ -206,3 +206,23 @@ def test_headline_numbers_of_each_job():
     inc = {"equal_budget": {"incremental": {"states_reached": {"per_seed": [10, 12]}}}}
     assert [k for k, _, _ in numbers.incremental_numbers(inc)] == ["incremental"]
     assert math.isclose(next(numbers.subgoals_numbers({"sr_error": 0.25}))[2]["sr_error"][0], 0.25)
+
+
+def test_read_returns_reads_what_the_evaluate_job_writes(tmp_path):
+    from warp_sro import files
+
+    assert results.read_returns(tmp_path) is None  # a run without one (an earlier version's)
+    r = np.arange(2 * 3 * 2 * 4, dtype=np.float32).reshape(2, 3, 2, 4)
+    files.save_arrays(tmp_path / "returns.npz", returns=r, methods=np.array(["q", "sr", "sr-ae"]),
+                      steps=np.array([10, 20]), seeds=np.arange(2))
+    got = results.read_returns(tmp_path)
+    assert got.methods == ["q", "sr", "sr-ae"] and got.steps.tolist() == [10, 20]
+    np.testing.assert_array_equal(got.of("sr"), r[:, 1])
+    np.testing.assert_allclose(got.auc("sr-ae"), r[:, 2].mean(axis=0))
+    files.save_arrays(tmp_path / "returns.npz", returns=r, methods=np.array(["q"]), steps=np.array([10, 20]),
+                      seeds=np.arange(2))
+    with pytest.raises(ResultsError, match="do not match"):
+        results.read_returns(tmp_path)
+    (tmp_path / "returns.npz").write_bytes(b"not a zip")
+    with pytest.raises(ResultsError, match="damaged"):
+        results.read_returns(tmp_path / "returns.npz")

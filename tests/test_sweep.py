@@ -154,6 +154,7 @@ def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
     assert cli.main([*EV, "--out", str(three), "--workers", "3", "--no-rrd"]) == 0
     for other in (two, three):
         assert (other / "curves.csv").read_bytes() == (one / "curves.csv").read_bytes()
+        assert (other / "returns.npz").read_bytes() == (one / "returns.npz").read_bytes()
         assert _same_summary(other / "summary.json", one / "summary.json")
     assert json.loads((two / "summary.json").read_text())["workers"] == 2
 
@@ -178,6 +179,7 @@ def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
     assert cli.main(["evaluate", "--resume", str(part), "--workers", "2", "--quiet", "--no-rrd"]) == 0
     assert (part / "curves.csv").read_bytes() == (one / "curves.csv").read_bytes()
     assert _same_summary(part / "summary.json", one / "summary.json")
+    assert (part / "returns.npz").read_bytes() == (one / "returns.npz").read_bytes()
 
 
 @pytest.mark.slow

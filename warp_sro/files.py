@@ -6,8 +6,10 @@ off a training loop's path, in order."""
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +48,22 @@ def write_text(path: str | Path, text: str) -> Path:
 def save_npz(path: str | Path, compressed: bool = True, **arrays) -> Path:
     save = np.savez_compressed if compressed else np.savez
     return atomic(Path(path), lambda tmp: save(tmp, **arrays))
+
+
+def save_arrays(path: str | Path, **arrays) -> Path:
+    """An npz file (compressed) whose bytes depend on the arrays only: ``np.savez`` stamps each
+    member with the time of writing, this writes them with a fixed date (so that a resumed run's
+    file and an uninterrupted run's are the same bytes). Read it with ``np.load``."""
+    def write(tmp):
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            for name, a in arrays.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.asarray(a), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                z.writestr(info, buf.getvalue())
+
+    return atomic(Path(path), write)
 
 
 def save_npy(path: str | Path, array) -> Path:

@@ -7,6 +7,9 @@
   first of the places sweep.json names that holds ``config.json``;
 - ``curves.csv``: rows ``method, seed, eval, step, return``, every method with every seed at every
   evaluation.
+- ``returns.npz`` (evaluate runs and reproduce grids of this version on): every learner's greedy
+  return, ``returns`` float32 (evals, methods, seeds, pairs), with ``methods``, ``steps``, ``seeds``,
+  ``starts``, ``goals`` (``read_returns``); runs without one are read from curves.csv alone.
 
 Every refusal is a ``ResultsError`` whose message names the path, what is missing or damaged and
 what to do.
@@ -331,6 +334,50 @@ def read_curves(path, methods=()) -> dict:
     if absent:
         raise damaged(last, f"the file ends without rows of {', '.join(absent)} (config.json's methods)")
     return out
+
+
+RETURNS_KEYS = ("returns", "methods", "steps", "seeds")
+
+
+@dataclasses.dataclass
+class Returns:
+    """returns.npz: every learner's greedy return at every evaluation."""
+
+    returns: np.ndarray  # float32 (evals, methods, seeds, pairs)
+    methods: list[str]
+    steps: np.ndarray  # int64 (evals,)
+    seeds: np.ndarray  # int64 (seeds,)
+    starts: np.ndarray | None = None  # int32 (seeds, pairs): state indices
+    goals: np.ndarray | None = None
+
+    def of(self, method: str) -> np.ndarray:
+        """One method's returns: (evals, seeds, pairs)."""
+        return self.returns[:, self.methods.index(method)]
+
+    def auc(self, method: str) -> np.ndarray:
+        """Each learner's AUC (the mean of its returns over the evaluations): (seeds, pairs)."""
+        return self.of(method).astype(np.float64).mean(axis=0)
+
+
+def read_returns(path) -> Returns | None:
+    """A run's returns.npz (``path``: the file or the folder holding it); None where there is none
+    (a run of an earlier version, or unfinished); a ResultsError naming the file when it is damaged
+    or its arrays do not agree."""
+    path = Path(path)
+    path = path / "returns.npz" if path.is_dir() else path
+    if not path.is_file():
+        return None
+    try:
+        d = files.load_npz(path, "the per-learner returns", _fix(path))
+    except files.DamagedFile as err:
+        raise ResultsError(str(err)) from None
+    lacking = [k for k in RETURNS_KEYS if k not in d]
+    r = d.get("returns")
+    if lacking or r is None or r.ndim != 4 or r.shape[:3] != (d["steps"].size, d["methods"].size, d["seeds"].size):
+        raise ResultsError(f"{path} is damaged (" + (f"no {', '.join(lacking)}" if lacking else
+                           f"returns {getattr(r, 'shape', None)} do not match its steps, methods and seeds")
+                           + f"); {_fix(path)}")
+    return Returns(r, [str(m) for m in d["methods"]], d["steps"], d["seeds"], d.get("starts"), d.get("goals"))
 
 
 def pooled_curves(folders) -> dict:

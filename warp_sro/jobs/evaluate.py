@@ -2,7 +2,10 @@
 
 Files: config.json, status.json, discovery.npz (the option sets, so a resumed run does not
 rediscover them), checkpoint.npz (while unfinished), curves.csv, metrics.csv, summary.json,
-curves.png, visitation.png, run.rrd (+ run.2.rrd, ... after resumes: one recording, in segments).
+returns.npz, curves.png, visitation.png, run.rrd (+ run.2.rrd, ... after resumes: one recording, in
+segments).
+
+returns.npz: every learner's greedy return at every evaluation (``warp_sro.jobs.evaluate_files``).
 
 Exactness: a checkpoint holds every learner array and the step counter, written at safe points
 (every ``checkpoint_every`` evaluations, and when SIGINT/SIGTERM stops the run); training does not
@@ -11,9 +14,7 @@ depend on where it was split, so a resumed run ends byte-identical to an uninter
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import os
 import shutil
@@ -44,6 +45,7 @@ from warp_sro.evaluator import Evaluator
 from warp_sro.figures.common import mean_band
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say, warn
+from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
 from warp_sro.loops import Progress
 
 OUT = "runs/evaluate"
@@ -69,6 +71,7 @@ class Outcome:
     curves: np.ndarray
     share: np.ndarray
     learners: int
+    returns: np.ndarray | None = None  # every learner's greedy return: (evals, methods * seeds * pairs)
 
 
 @dataclasses.dataclass
@@ -198,7 +201,8 @@ class Run:
         trained = ev.learners.steps_done - self.steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
         self.write_curves(ev.curves, ev.evals_done)
-        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec)), self.found, self.log, rate)
+        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec), ev.returns), self.found, self.log,
+                              rate)
         self.checkpoint.delete()
         return summary
 
@@ -239,7 +243,8 @@ class Run:
             for j, m in enumerate(c.methods):
                 log.scalar(f"{rec.EVAL_RETURN}/{m}", float(merged[j, :, i].mean()))
         self.write_curves(merged, c.evals)
-        summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total), found, log,
+        summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total,
+                                      np.concatenate([r["returns"] for r in shard_results], axis=1)), found, log,
                               total * c.steps / max(wall, 1e-9), workers=len(parts))
         for f in self.out.glob("checkpoint.shard-*.npz"):
             f.unlink()
@@ -274,6 +279,8 @@ class Run:
         visits, vis, e_vis = self.visited
         summary = {**summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device), **extra}
         files.write_json(self.out / "summary.json", summary)
+        if outcome.returns is not None:
+            write_returns(self.out / RETURNS, c, world, outcome.returns)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         written = as_written(outcome.curves)
         self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}
@@ -283,25 +290,6 @@ class Run:
         files.save_npy(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
-
-
-def as_written(curves: np.ndarray) -> np.ndarray:
-    """The returns as curves.csv holds them (6 decimals), so that a figure drawn now and one redrawn
-    from the file are the same."""
-    return np.vectorize(lambda v: float(f"{v:.6f}"))(curves)
-
-
-def curves_csv(c: EvaluateConfig, curves: np.ndarray, evals_done: int) -> str:
-    """curves.csv: a row per (method, seed, evaluation) with its mean return over pairs."""
-    bounds = boundaries(c)
-    buf = io.StringIO()
-    w = csv.writer(buf)  # csv's default "\r\n" line ends
-    w.writerow(["method", "seed", "eval", "step", "return"])
-    for j, m in enumerate(c.methods):
-        for s in range(c.seeds):
-            for i in range(evals_done):
-                w.writerow([m, s, i, int(bounds[i]), f"{curves[j, s, i]:.6f}"])
-    return buf.getvalue()
 
 
 def visitation(p: Prepared, found: FoundOptions):

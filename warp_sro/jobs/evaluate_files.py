@@ -1,0 +1,52 @@
+"""The result files of an evaluate run (a reproduce run's grid) that are written from its arrays:
+curves.csv and returns.npz.
+
+returns.npz (read by ``warp_sro.results.read_returns``): every learner's greedy return at every
+evaluation, ``returns`` float32 (evals, methods, seeds, pairs), with ``methods`` (the method names),
+``steps`` (int64 (evals,): the training step after which each evaluation ran), ``seeds`` (int64: the
+seed indices, as curves.csv's seed column) and ``starts``, ``goals`` (int32 (seeds, pairs): the
+pairs' state indices). curves.csv's return is its mean over pairs. The evaluations before a
+checkpoint are in the checkpoint (the evaluator's ``returns``), and shards' returns are joined in
+learner order, so a resumed or sharded run writes the bytes of one uninterrupted process
+(``files.save_arrays``: no time stamps in the file).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from warp_sro import files
+from warp_sro.evaluate import EvaluateConfig, boundaries, sample_pairs
+
+RETURNS = "returns.npz"
+
+
+def write_returns(path: Path, c: EvaluateConfig, world, returns: np.ndarray) -> Path:
+    """returns.npz (see the module's docstring) from the learners' returns (evals, learners)."""
+    starts, goals = sample_pairs(world, c.pairs, c.seeds, c.seed)
+    per = np.asarray(returns, dtype=np.float32).reshape(c.evals, len(c.methods), c.seeds, c.pairs)
+    return files.save_arrays(path, returns=per, methods=np.array(c.methods), steps=boundaries(c),
+                             seeds=np.arange(c.seeds, dtype=np.int64), starts=starts, goals=goals)
+
+
+def as_written(curves: np.ndarray) -> np.ndarray:
+    """The returns as curves.csv holds them (6 decimals), so that a figure drawn now and one redrawn
+    from the file are the same."""
+    return np.vectorize(lambda v: float(f"{v:.6f}"))(curves)
+
+
+def curves_csv(c: EvaluateConfig, curves: np.ndarray, evals_done: int) -> str:
+    """curves.csv: a row per (method, seed, evaluation) with its mean return over pairs."""
+    bounds = boundaries(c)
+    buf = io.StringIO()
+    w = csv.writer(buf)  # csv's default "\r\n" line ends
+    w.writerow(["method", "seed", "eval", "step", "return"])
+    for j, m in enumerate(c.methods):
+        for s in range(c.seeds):
+            for i in range(evals_done):
+                w.writerow([m, s, i, int(bounds[i]), f"{curves[j, s, i]:.6f}"])
+    return buf.getvalue()
