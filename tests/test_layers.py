@@ -22,7 +22,7 @@ LAYERS = {
     "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
                        "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",
                        "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study",
-                       "warp_sro.numbers", "warp_sro.optionfile"],
+                       "warp_sro.numbers", "warp_sro.optionfile", "warp_sro.tracking"],
     "jobs": ["warp_sro.jobs"],
     "cli": ["warp_sro.cli", "warp_sro.__main__"],
 }

@@ -128,12 +128,14 @@ class RunLog:
     """Where a run's scalars and images go: every scalar to ``metrics.csv`` (phase, step, name,
     value: a tidy table pandas reads) and, when a recording is open, to run.rrd as well, so that
     ``--no-rrd`` loses no number. ``time(step, phase)`` sets the step and phase of what follows.
-    With neither a folder nor a recording, it discards everything (in-memory runs)."""
+    With neither a folder nor a recording, it discards everything (in-memory runs). ``trackers``
+    (``warp_sro.tracking``: TensorBoard, W&B) get every scalar too, with its phase and step."""
 
     FIELDS = ("phase", "step", "name", "value")
 
-    def __init__(self, metrics_path: str | Path | None = None, recording: Recording | None = None):
+    def __init__(self, metrics_path: str | Path | None = None, recording: Recording | None = None, trackers=()):
         self.recording = recording
+        self.trackers = list(trackers)
         self.path = Path(metrics_path) if metrics_path is not None else None
         self.phase, self.step = "", 0
         self._file = None
@@ -165,6 +167,8 @@ class RunLog:
             self._file.write(f"{self.phase},{self.step},{name},{float(value)!r}\n")
         if self.recording is not None:
             self.recording.scalar(name, value)
+        for t in self.trackers:
+            t.scalar(self.phase, self.step, name, value)
 
     def flush(self):
         """Write what was logged to the files now (at a checkpoint), and queue the fsync that makes
@@ -177,6 +181,8 @@ class RunLog:
             synced = in_background(_fsync_and_close, os.dup(self._file.fileno()))  # its own fd: the file may close first
         if self.recording is not None:
             self.recording.flush()
+        for t in self.trackers:
+            t.flush()
         return synced
 
     def __getattr__(self, name):
@@ -189,6 +195,9 @@ class RunLog:
         if self._file is not None:
             self._file.close()
             self._file = None
+        trackers, self.trackers = self.trackers, []
+        for t in trackers:
+            t.close()
         if self.recording is not None:
             rec, self.recording = self.recording, None
             rec.close()

@@ -24,7 +24,7 @@ from typing import Annotated, Any, Callable
 
 import tyro
 
-from warp_sro import interrupts, recording, runfolder
+from warp_sro import interrupts, recording, runfolder, tracking
 from warp_sro.config import ConfigError, check_int, differences, from_dict
 
 # command -> (module, help)
@@ -38,7 +38,8 @@ JOBS = {
 
 # pyproject's optional extras -> the modules of theirs that the code imports; a job that needs one
 # names it in NEEDS, and it is checked before the job's module loads (so before any folder exists).
-EXTRAS = {"fetch": ("torch", "mujoco", "mujoco_warp"), "sweep": ("ray",)}
+EXTRAS = {"fetch": ("torch", "mujoco", "mujoco_warp"), "sweep": ("ray",), "tensorboard": ("tensorboard",),
+          "wandb": ("wandb",)}
 NEEDS = {"fetch": "fetch"}
 
 
@@ -92,6 +93,8 @@ class RunOptions:
     force: bool = False  # move a previous run in --out into --out/.previous and start again
     resume: bool = False  # continue the interrupted run in --out, with its config.json
     rrd: bool = True  # write the rerun recording run.rrd (--no-rrd: metrics.csv still has every number)
+    tensorboard: bool = True  # TensorBoard event files of metrics.csv's scalars in tb/ (where tensorboard is installed)
+    wandb: bool = False  # log metrics.csv's scalars to Weights & Biases too (the wandb extra; WANDB_MODE=offline)
     quiet: bool = False  # no progress bars
     workers: int = 1  # evaluate, reproduce: split the learners over N Ray workers (CPU cores or GPUs)
     address: str | None = None  # Ray cluster for --workers (None: a local Ray on this machine; "auto"; "ray://...")
@@ -215,6 +218,8 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
                          "evaluate and reproduce (use warp-sro sweep for many runs)")
     if opts.workers > 1:
         require("sweep", f"--workers {opts.workers}")
+    if opts.wandb:
+        require("wandb", "--wandb")
     prepared = spec.prepare(cfg)  # validation and resolution: nothing is written before it passes
     maps = dict(getattr(prepared, "maps", {}) or {})
     if record is not None and "maps" in record:
@@ -311,6 +316,13 @@ def command(name: str, args_cls, argv, body: Callable[[Any], Any], description: 
         print(f"warp-sro {name}: error: {err}", file=sys.stderr)
         return 2
     return 0 if code is None else int(code)
+
+
+def run_log(out: Path, rec: "recording.Recording | None", opts: RunOptions, job: str = "") -> recording.RunLog:
+    """A run's log: metrics.csv in ``out``, the recording, and the trackers the run options ask
+    for (TensorBoard events in ``out/tb``, W&B)."""
+    trackers = tracking.open_trackers(out, tensorboard=opts.tensorboard, wandb=opts.wandb, job=job)
+    return recording.RunLog(Path(out) / "metrics.csv", rec, trackers)
 
 
 def progress_flag(opts: RunOptions):

@@ -44,7 +44,7 @@ from warp_sro.evaluate import (
 from warp_sro.evaluator import Evaluator
 from warp_sro.figures.common import mean_band
 from warp_sro.figures.painter import Painter
-from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, say, warn
+from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
 from warp_sro.loops import Progress
 
@@ -266,7 +266,7 @@ class Run:
                 ("series", rec.EVAL_RETURN, "return (mean over pairs and seeds)"),
                 ("2d", rec.VISITATION, "exploration visits"),
             ])
-        log = rec.RunLog(self.out / "metrics.csv", recording)
+        log = run_log(self.out, recording, self.opts, "evaluate")
         log.truncate_after("train_step", int(boundaries(self.p.cfg)[evals_done - 1]) if evals_done else 0)
         return log
 

@@ -35,7 +35,7 @@ from warp_sro.fetch import subgoals as sg
 from warp_sro.fetch.env import FetchReachVec
 from warp_sro.fetch.ppo import PPOConfig
 from warp_sro.fetch.sf import SFConfig
-from warp_sro.jobs import Job, RunOptions, progress_flag
+from warp_sro.jobs import Job, RunOptions, progress_flag, run_log
 
 OUT = "runs/fetch"
 # Short flag names for fields of the stage configs -> their full names (both are accepted).
@@ -139,7 +139,7 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
             ("3d", rec.FETCH_TRAJECTORIES, "option roll-outs"),
             ("series", rec.FETCH_LOSS, "losses and option returns"),
         ])
-    log = rec.RunLog(out / "metrics.csv", recording)
+    log = run_log(out, recording, opts, "fetch")
     try:
         env = FetchReachVec(cfg.worlds, p.device, seed=cfg.seed)
         tdev = env.action.device

@@ -25,7 +25,7 @@ from warp_sro.config import ConfigError, check_int, check_seed
 from warp_sro.discovery import map_digest
 from warp_sro.incremental import IncrementalConfig, Iteration, default_option_config, parse_start, subgoal_spread
 from warp_sro.incremental_baseline import Comparison, compare, method_summary
-from warp_sro.jobs import Job, RunOptions, resolve_env
+from warp_sro.jobs import Job, RunOptions, resolve_env, run_log
 from warp_sro.kmeans import KMeansConfig
 from warp_sro.options import OptionConfig
 from warp_sro.recording import (
@@ -191,7 +191,7 @@ def _interrupted(err: interrupts.Interrupted, folder: runfolder.RunFolder, done:
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     cfg, world, out = p.cfg, p.world, folder.out
     c = cfg.incremental
-    log = rec.RunLog(out / "metrics.csv", _recording(folder, opts))
+    log = run_log(out, _recording(folder, opts), opts, "incremental")
     done = [0]
 
     def on_iteration(i, it: Iteration):

@@ -17,7 +17,7 @@ from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.discovery import map_digest, quality_lines
 from warp_sro.finite import FiniteConfig
-from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, say, subgoals_gym, warn
+from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, run_log, say, subgoals_gym, warn
 from warp_sro.kmeans import KMeansConfig, check_k
 from warp_sro.options import OptionConfig, termination_report
 from warp_sro.paper import protocol
@@ -105,7 +105,7 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
             ("series", rec.SR_ERROR, "SR error"), ("series", rec.OPTION_RETURN, "option values"),
         ])
         recording.image(rec.MAP, palette.label_rgb(world, np.full(world.nstate, -1)), static=True)
-    log = rec.RunLog(out / "metrics.csv", recording)
+    log = run_log(out, recording, opts, "subgoals")
     t0 = time.perf_counter()
     try:
         found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device, c.eigen,

@@ -18,7 +18,7 @@ from warp_sro import device as _device
 from warp_sro import figures, files, finite, interrupts, optionfile, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
-from warp_sro.jobs import RunOptions, progress_flag, say, warn
+from warp_sro.jobs import RunOptions, progress_flag, run_log, say, warn
 from warp_sro.kmeans import check_k
 from warp_sro.sr import check_memory
 
@@ -83,7 +83,7 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     c, out = p.cfg, folder.out
     recording = rec.Recording(out / "run.rrd", "warp_sro_subgoals", views=[
         ("series", rec.SR_ERROR, "SR error (TD against exact)")]) if opts.rrd else None
-    log = rec.RunLog(out / "metrics.csv", recording)
+    log = run_log(out, recording, opts, "subgoals")
 
     def on_sr(step, psi, err):
         log.time(step, "sr_step")

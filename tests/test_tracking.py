@@ -1,0 +1,156 @@
+"""Trackers (warp_sro.tracking): TensorBoard event files in a run's tb/ hold the scalars of its
+metrics.csv at the same steps, read back by tensorboard's own event reader; --no-tensorboard and
+an environment without tensorboard write none; a resumed run writes no step twice; W&B in offline
+mode gets the same scalars."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warp_sro import cli, evaluate, tracking
+
+SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet",
+      "--no-rrd"]
+EV = ["evaluate", "--env", "grid-1", "--pairs", "5", "--seeds", "2", "--steps", "2000", "--evals", "6",
+      "--checkpoint-every", "2", "--sr-updates", "50000", "--option-steps", "20000", "--quiet", "--no-rrd"]
+
+needs_tb = pytest.mark.skipif(not tracking.installed("tensorboard"), reason="tensorboard is not installed")
+
+
+def metrics(out: Path) -> list[tuple[str, int, float]]:
+    return [(r["name"], int(r["step"]), float(r["value"])) for r in csv.DictReader((out / "metrics.csv").open())]
+
+
+def events(out: Path) -> list[tuple[str, int, float]]:
+    """Every scalar of the run's event files, by tensorboard's reader."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(out / tracking.TB_FOLDER))
+    acc.Reload()
+    return [(tag, e.step, e.value) for tag in acc.Tags()["scalars"] for e in acc.Scalars(tag)]
+
+
+def same(a, b):
+    a, b = sorted(a), sorted(b)
+    assert [(n, s) for n, s, _ in a] == [(n, s) for n, s, _ in b]
+    np.testing.assert_allclose([v for *_, v in a], [v for *_, v in b], rtol=1e-6)  # float32 in the events
+
+
+@needs_tb
+def test_tensorboard_events_hold_the_scalars_of_metrics_csv(tmp_path):
+    out = tmp_path / "sg"
+    assert cli.main([*SG, "--out", str(out)]) == 0
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    assert metrics(out)
+    same(events(out), metrics(out))
+
+
+def test_no_tensorboard_writes_no_events(tmp_path):
+    out = tmp_path / "sg"
+    assert cli.main([*SG, "--no-tensorboard", "--out", str(out)]) == 0
+    assert metrics(out) and not (out / "tb").exists()
+
+
+def test_without_tensorboard_installed_the_run_works_and_writes_no_events(tmp_path):
+    code = ("import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] == 'tensorboard':\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, Block())\nfrom warp_sro.cli import main\n"
+            f"sys.exit(main({[*SG, '--out', str(tmp_path / 'sg')]!r}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    assert metrics(tmp_path / "sg") and not (tmp_path / "sg" / "tb").exists()
+
+
+@needs_tb
+def test_a_reopened_log_skips_the_steps_its_events_hold(tmp_path):
+    tb = tracking.TensorBoard(tmp_path)
+    for step in (1, 2, 3):
+        tb.scalar("train_step", step, "x", step / 10)
+    tb.close()
+    tb = tracking.TensorBoard(tmp_path)
+    assert tb.seen == {("x", 1), ("x", 2), ("x", 3)}
+    for step in (2, 3, 4, 5):
+        tb.scalar("train_step", step, "x", step / 10)
+    tb.close()
+    assert len(list((tmp_path / "tb").glob("events.out.tfevents.*"))) == 2
+    same(events(tmp_path), [("x", s, s / 10) for s in (1, 2, 3, 4, 5)])
+
+
+@needs_tb
+@pytest.mark.slow
+def test_a_resumed_evaluate_writes_every_step_once(tmp_path, monkeypatch):
+    part = tmp_path / "part"
+    calls = {"n": 0}
+    original = evaluate.SMDPLearners.train
+
+    def train(self, nstep, per_launch=256, stop=None):
+        calls["n"] += int((self.spec.goal >= 0).all())
+        if calls["n"] == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, nstep, 64, stop)
+
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", train)
+    assert cli.main([*EV, "--out", str(part)]) == 130
+    monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
+    assert cli.main(["evaluate", "--resume", "--out", str(part), "--quiet", "--no-rrd"]) == 0
+    assert len(list((part / "tb").glob("events.out.tfevents.*"))) == 2
+    logged = events(part)
+    assert len(logged) == len({(n, s) for n, s, _ in logged})  # no step twice
+    same(logged, metrics(part))
+
+
+def wandb_history(path: Path) -> list[dict]:
+    """The history rows of a W&B run file (``run-ID.wandb``: LevelDB's log format after a 7-byte
+    header, a protobuf Record per entry)."""
+    import struct
+
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data, pos, buf, rows = path.read_bytes(), 7, b"", []
+    assert data[:4] == b":W&B"
+    while pos + 7 <= len(data):
+        if 32768 - pos % 32768 < 7:  # a block's tail too short for a header is padding
+            pos += 32768 - pos % 32768
+            continue
+        _, length, kind = struct.unpack("<IHB", data[pos:pos + 7])
+        chunk, pos = data[pos + 7:pos + 7 + length], pos + 7 + length
+        if kind == 0:
+            break
+        buf = chunk if kind in (1, 2) else buf + chunk
+        if kind in (1, 4):
+            r = pb.Record()
+            r.ParseFromString(buf)
+            if r.WhichOneof("record_type") == "history":
+                rows.append({i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in r.history.item})
+    return rows
+
+
+@pytest.mark.skipif(not tracking.installed("wandb"), reason="wandb is not installed (pip install 'warp-sro[wandb]')")
+def test_wandb_offline_gets_the_scalars(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path / "wandb"))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    (tmp_path / "wandb").mkdir()
+    out = tmp_path / "sg"
+    assert cli.main([*SG, "--wandb", "--no-tensorboard", "--out", str(out)]) == 0
+    runs = list((tmp_path / "wandb" / "wandb").glob("offline-run-*/run-*.wandb"))
+    assert len(runs) == 1
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    phases = {r["phase"] for r in rows}
+    logged = []
+    for h in wandb_history(runs[0]):
+        axis = [k for k in h if k in phases]  # a row is one (phase, step) of metrics.csv (or W&B's own)
+        if not axis:
+            assert all(k.startswith("_") for k in h), h
+            continue
+        (phase,) = axis
+        logged += [(k, int(h[phase]), float(v)) for k, v in h.items() if not k.startswith("_") and k != phase]
+    same(logged, metrics(out))
