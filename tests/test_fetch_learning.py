@@ -322,8 +322,8 @@ def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
     assert summary["ppo_env_steps"] == 50  # one iteration of 10 worlds x 5 steps
     # the study reads a real summary (its test fixture is hand-made): per seed the headline of k,
     # the PPO reward of the last iteration per option
-    from warp_sro import study
-    seed = study.fetch_seed(summary, 2)
+    from warp_sro import study_fetch
+    seed = study_fetch.fetch_seed(summary, 2)
     assert seed["k"] == 2 and seed["own_cluster_psi"] == summary["options_mostly_in_own_cluster_psi"]
     last = summary["ppo_reward_first_last"][1]
     assert seed["numbers"]["PPO reward (last, lowest option)"] == pytest.approx(min(last))

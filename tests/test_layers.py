@@ -21,7 +21,7 @@ LAYERS = {
                    "warp_sro.incremental_baseline", "warp_sro.finite", "warp_sro.finite_envs"],
     "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
                        "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",
-                       "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study",
+                       "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study", "warp_sro.study_fetch",
                        "warp_sro.numbers", "warp_sro.optionfile", "warp_sro.tracking"],
     "jobs": ["warp_sro.jobs"],
     "cli": ["warp_sro.cli", "warp_sro.__main__"],

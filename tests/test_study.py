@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warp_sro import cli, stats, study
+from warp_sro import cli, stats, study, study_fetch
 
 METHODS = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")
 
@@ -115,12 +115,40 @@ def fetch_summary(rng, good: bool, k=4) -> dict:
 # ---------------------------------------------------------------- the rule
 
 
-def test_verdict_is_two_standard_errors_each_way():
-    assert study.verdict(1.0, 0.4) == "holds"
-    assert study.verdict(-1.0, 0.4) == "fails"
-    assert study.verdict(0.7, 0.4) == "tie" and study.verdict(-0.7, 0.4) == "tie"
-    assert study.verdict(0.0, 0.0) == "tie"
+def test_verdict_is_the_95_percent_t_interval_each_way():
+    # 5 seeds: t(0.975, 4) = 2.776; holds / fails when the interval mean ± 2.776 s.e. excludes 0
+    assert study.verdict(1.2, 0.4, n=5) == "holds" and study.verdict(-1.2, 0.4, n=5) == "fails"
+    assert study.verdict(1.0, 0.4, n=5) == "tie" and study.verdict(-1.0, 0.4, n=5) == "tie"
+    assert study.verdict(1.0, 0.4, n=200) == "holds"  # many seeds: t -> 1.97
+    assert study.verdict(0.0, 0.0, n=5) == "tie"
     assert study.verdict(1.0, 0.0, n=1) == "tie"  # one seed: no standard error, no verdict
+    j = study.judged(1.0, 0.4, 5)  # 2.5 s.e.: beyond 2 (the earlier rule holds), within 2.776 (a tie now)
+    assert j["verdict"] == "tie" and j["verdict_2se"] == "holds" and j["t"] == pytest.approx(2.776445, abs=1e-6)
+    assert j["ci"] == pytest.approx([1.0 - 2.776445105 * 0.4, 1.0 + 2.776445105 * 0.4])
+    assert study.judged(1.0, None, 1) == {"verdict": "tie", "ci": None, "t": None, "verdict_2se": "tie"}
+
+
+def test_a_verdict_that_changes_between_the_rules_is_listed_in_the_report():
+    from warp_sro.jobs import study_report
+
+    # SR-AE minus SR-NU on a grid: 2.5 s.e. above 0 over 5 seeds: holds by 2 s.e., a tie by t(4) = 2.78
+    d = np.array([0.0, 0.4, 0.05, 0.45, 0.1])
+    m, se = d.mean(), d.std(ddof=1) / np.sqrt(5)
+    assert 2 < m / se < 2.776
+    auc = {"q": np.zeros(5), "sr": np.zeros(5), "sr-nu": np.full(5, 1.0), "sr-ae": 1.0 + d, "eigen": np.zeros(5),
+           "eigen-nu": np.zeros(5)}
+    summary = {"methods": {k: {"auc": {"per_seed": v.tolist(), "mean": float(v.mean())},
+                               "first": {"per_seed": v.tolist(), "mean": float(v.mean())}} for k, v in auc.items()}}
+    s = study.reproduce_study([{"name": "t0", "overrides": {}, "grids": {"grid-1": summary}}])
+    a = s["variants"][0]["grids"]["grid-1"]["a"]
+    assert a["verdict"] == "tie" and a["verdict_2se"] == "holds"
+    assert a["parts"][0]["ci"][0] < 0 < a["parts"][0]["ci"][1]
+    sw = {"name": "sw", "study": s}
+    changes = study_report.rule_changes([sw])
+    assert {(x["variant"], x["grid"], x["claim"], x["before"], x["now"]) for x in changes} >= {
+        ("t0", "grid-1", "a", "holds", "tie")}
+    md = "\n".join(study_report.rule_changes_md([sw]))
+    assert "Verdicts the t rule changes" in md and "t(0.975, 4) = 2.78" in md
     d = stats.paired([3.0, 4.0, 5.0], [1.0, 1.5, 3.5])  # differences 2, 2.5, 1.5
     assert d["mean"] == pytest.approx(2.0) and d["se"] == pytest.approx(0.5 / np.sqrt(3)) and d["n"] == 3
     with pytest.raises(ValueError, match="same seeds"):
@@ -233,7 +261,7 @@ def test_incremental_and_fetch_studies():
     assert inc["trials"][0]["claims"]["subgoal_spread"]["verdict"] == "holds"
     assert "fails under `incremental.horizon=200`" in inc["sentences"]["states_reached"]
 
-    f = study.fetch_study([{"name": f"seed={s}", "overrides": {"seed": s}, "config": {"seed": s, "k": 4},
+    f = study_fetch.fetch_study([{"name": f"seed={s}", "overrides": {"seed": s}, "config": {"seed": s, "k": 4},
                             "summary": fetch_summary(rng, good=s != 2)} for s in range(4)])
     assert [x["own_cluster_psi"] for x in f["seeds"]] == [4, 4, 3, 4] and f["split"] and not f["bimodal"]
     assert f["bad"] == ["seed=2"] and f["seeds"][2]["reward_peaks_own"] == 3
@@ -253,10 +281,10 @@ def test_incremental_and_fetch_studies():
 
 
 def test_two_modes_need_a_lower_bin_between_them_and_chance_separation_is_two_in_c_n_b():
-    assert not study.bimodal_counts([0, 0, 0, 0, 4, 3])  # 4 seeds at 4 of 5, 3 at 5 of 5: adjacent, one mode
-    assert study.bimodal_counts([0, 0, 3, 0, 0, 3]) and study.bimodal_counts([2, 0, 1, 0, 0, 1])
-    assert not study.bimodal_counts([0, 3, 3, 0]) and not study.bimodal_counts([0, 0, 0, 0, 0, 7])
-    assert study.chance_of_separation(3, 4) == 2 / 35 and study.chance_of_separation(1, 1) == 1.0
+    assert not study_fetch.bimodal_counts([0, 0, 0, 0, 4, 3])  # 4 seeds at 4 of 5, 3 at 5 of 5: adjacent, one mode
+    assert study_fetch.bimodal_counts([0, 0, 3, 0, 0, 3]) and study_fetch.bimodal_counts([2, 0, 1, 0, 0, 1])
+    assert not study_fetch.bimodal_counts([0, 3, 3, 0]) and not study_fetch.bimodal_counts([0, 0, 0, 0, 0, 7])
+    assert study_fetch.chance_of_separation(3, 4) == 2 / 35 and study_fetch.chance_of_separation(1, 1) == 1.0
     # brute force over the labellings of 7 distinct values: 2 of the 35 put the 4 bad on one side
     import itertools
     hits = sum(max(b) < min(set(range(7)) - set(b)) or min(b) > max(set(range(7)) - set(b))
@@ -400,7 +428,7 @@ def test_before_lists_the_verdicts_that_changed_against_an_earlier_study(tmp_pat
     row = [r for r in section.splitlines() if r.startswith("| (d) |")]
     assert len(row) == 1 and "`eval_horizon=100`" in row[0] and "grid-1" in row[0]
     assert row[0].count("**holds**") == 1 and row[0].count("**fails**") == 1
-    assert "SR-options − Eigen-options: +0.188 ± 0.016 holds" in row[0] and "SR-NU − Eigen-NU: -0.0369" in row[0]
+    assert "SR-options − Eigen-options: +0.188 ± 0.016 [+0.119, +0.258] holds" in row[0] and "SR-NU − Eigen-NU: -0.0369" in row[0]
     (tmp_path / "bad.json").write_text("{not json")
     assert cli.main(["study", str(new), "--out", str(tmp_path / "s_bad"), "--before", str(tmp_path / "bad.json")]) == 2
     assert "not a readable verdicts.json" in capsys.readouterr().err and not (tmp_path / "s_bad").exists()

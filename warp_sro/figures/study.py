@@ -35,13 +35,14 @@ def verdict_handles(used):
                    mfc="white" if v == "tie" else VERDICT_COLOURS[v]) for v in VERDICT_COLOURS if v in used]
 
 
-def study_forest(panels: dict, path, suptitle: str = "", xlabel: str = "paired difference (± 2 s.e.)"):
+def study_forest(panels: dict, path, suptitle: str = "", xlabel: str = "paired difference (95 % t interval)"):
     """A forest plot: a panel per entry of ``panels`` (a grid), a row per variant (the same rows in
-    every panel, top to bottom), a point per part of the claim (marker by part) with its ± 2 s.e.
-    bar, coloured by its verdict; a zero line; an optional note beside a point (the rival).
+    every panel, top to bottom), a point per part of the claim (marker by part) with its 95 %
+    interval (``ci``; without one: ± 2 s.e.), coloured by its verdict; a zero line; an optional note
+    beside a point (the rival).
 
-    panels: {panel title: [(row label, [{"name", "mean", "se", "verdict", "note"?}])]}; a point whose
-    mean is None (not measured) is left out."""
+    panels: {panel title: [(row label, [{"name", "mean", "se", "ci"?, "verdict", "note"?}])]}; a point
+    whose mean is None (not measured) is left out."""
     titles = list(panels)
     rows = [lab for lab, _ in panels[titles[0]]] if titles else []
     nparts = max((len(pts) for p in panels.values() for _, pts in p) if panels else [1], default=1)
@@ -65,7 +66,9 @@ def study_forest(panels: dict, path, suptitle: str = "", xlabel: str = "paired d
                 y = y0 + (span / 2 - span * (j + 0.5) / len(pts)) if len(pts) > 1 else y0
                 col = VERDICT_COLOURS.get(pt["verdict"], "k")
                 used.add(pt["verdict"])
-                err = None if pt.get("se") is None else 2 * pt["se"]  # one seed: no bar
+                ci = pt.get("ci")
+                err = ([[pt["mean"] - ci[0]], [ci[1] - pt["mean"]]] if ci is not None else
+                       None if pt.get("se") is None else 2 * pt["se"])  # one seed: no bar
                 ax.errorbar(pt["mean"], y, xerr=err, fmt=PART_MARKERS[j % len(PART_MARKERS)], color=col,
                             ecolor=col, capsize=2.5, ms=5, lw=1.4, mfc=col if pt["verdict"] != "tie" else "white")
                 if pt.get("note"):

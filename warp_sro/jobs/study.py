@@ -9,7 +9,7 @@ to --out (default ``runs/study``):
   device and wall time of every trial and of the sweep;
 - ``verdicts.json``: the same numbers and verdicts;
 - PNG figures: reproduce sweeps: ``<sweep>_claim_<a..d>.png`` (forest plots: the paired
-  differences ± 2 s.e. per grid and variant, coloured by verdict) and ``<sweep>_verdicts.png``;
+  differences with their 95 % t intervals per grid and variant, coloured by verdict) and ``<sweep>_verdicts.png``;
   incremental sweeps: ``<sweep>_differences.png`` (env x horizon x episodes) and
   ``<sweep>_forest.png``; fetch sweeps: ``<sweep>_seeds.png``.
 
@@ -18,8 +18,9 @@ evaluation, (c) NU/AE beat uniform sampling, (d) SR-options beat Eigen-options u
 sampling. Incremental sweeps: incremental minus plain SR-options at an equal budget (states
 reached, sub-goal spread). Fetch sweeps: per seed, options ending mostly in their own cluster, the
 reward-peak diagnostic and the clusters' geometry; good against bad seeds where they split. The
-rule (``warp_sro.study``): paired differences over seeds, "holds" beyond +2 s.e., "fails" beyond
--2 s.e., "tie" between.
+rule (``warp_sro.study``): paired differences over seeds, "holds" when their 95 % Student-t interval
+(n - 1 d.o.f.) lies above 0, "fails" when below, "tie" otherwise; report.md lists the verdicts that
+differ under the earlier rule (beyond ± 2 s.e.).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import figures, jobs, results, study
+from warp_sro import figures, jobs, results, study, study_fetch
 from warp_sro.files import write_json, write_text
 from warp_sro.jobs.study_report import RULE, report
 
@@ -147,7 +148,7 @@ def analyse(sw: dict) -> dict:
         return study.reproduce_study(sw["loaded"])
     if sw["job"] == "incremental":
         return study.incremental_study(sw["loaded"])
-    return study.fetch_study(sw["loaded"])
+    return study_fetch.fetch_study(sw["loaded"])
 
 
 def run(paths, out=OUT, before: str | None = None) -> dict:
@@ -215,7 +216,8 @@ def draw(sw: dict, out: Path) -> list[str]:
             rival = spec["parts"][0][1] is None
             for g in grids:
                 panels[g] = [(v["label"], [{"name": "SR-AE − best other" if rival else p["label"],
-                                            "mean": p.get("mean"), "se": p.get("se"), "verdict": p["verdict"],
+                                            "mean": p.get("mean"), "se": p.get("se"), "ci": p.get("ci"),
+                                            "verdict": p["verdict"],
                                             "note": f"vs {study.LABELS.get(p['b'], p['b'])}" if rival and p.get("b")
                                             else None}
                                            for p in (v["grids"].get(g) or {}).get(c, {}).get("parts", [])])
@@ -223,8 +225,8 @@ def draw(sw: dict, out: Path) -> list[str]:
             f = f"{tag}_claim_{c}.png"
             what = {"auc": "AUC", "first": "first evaluation"}[spec["parts"][0][2]]
             figures.study_forest(panels, out / f, suptitle=f"{sw['name']}: ({c}) {spec['title']}; paired "
-                                 "differences over seeds, ± 2 s.e., colour = verdict (hollow: tie)",
-                                 xlabel=f"paired difference in {what} (± 2 s.e.)")
+                                 "differences over seeds, 95 % t intervals, colour = verdict (hollow: tie)",
+                                 xlabel=f"paired difference in {what} (95 % t interval)")
             files.append(f)
         cols = [f"({c}) {g}" for c in study.CLAIMS for g in grids]
         cells = {(v["label"], f"({c}) {g}"): v["grids"][g][c]["verdict"] for v in variants for c in study.CLAIMS
@@ -254,11 +256,12 @@ def draw(sw: dict, out: Path) -> list[str]:
                                    "an equal budget (paired over seeds, mean ± s.e.), colour = verdict")
             files.append(f)
         panels = {spec["short"]: [(r["label"], [{"name": spec["short"], "mean": r["claims"][m]["mean"],
-                                                 "se": r["claims"][m]["se"], "verdict": r["claims"][m]["verdict"]}])
+                                                 "se": r["claims"][m]["se"], "ci": r["claims"][m].get("ci"),
+                                                 "verdict": r["claims"][m]["verdict"]}])
                                   for r in rows] for m, spec in study.INCREMENTAL_CLAIMS.items()}
         f = f"{tag}_forest.png"
         figures.study_forest(panels, out / f, suptitle=f"{sw['name']}: incremental minus plain SR-options "
-                             "(equal budget), paired over seeds, ± 2 s.e.", xlabel="difference (± 2 s.e.)")
+                             "(equal budget), paired over seeds, 95 % t intervals", xlabel="difference (95 % t interval)")
         files.append(f)
     else:
         seeds = s["seeds"]

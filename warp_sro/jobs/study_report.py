@@ -5,10 +5,13 @@ from __future__ import annotations
 
 from warp_sro import stats, study
 
-RULE = ("Paired differences over seeds (the same seeds and pairs for every method): mean of the per-seed "
-        "differences, s.e. = sd(ddof=1) / sqrt(n). holds: > 2 s.e. in the claimed direction; fails: > 2 s.e. in "
-        "the opposite direction; tie otherwise. A claim of several parts holds on a grid when every part holds "
-        "(fails when any fails); over grids: holds when it holds on every grid, fails when it fails on any.")
+RULE = ("Paired differences over seeds (the same seeds and pairs for every method): mean of the n per-seed "
+        "differences, s.e. = sd(ddof=1) / sqrt(n), and its 95 % Student-t interval mean ± t(0.975, n − 1) · s.e. "
+        "(t = 2.78 for 5 seeds, 12.7 for 2). holds: the interval lies above 0 (the claimed direction); fails: it "
+        "lies below 0; tie otherwise (and with one seed). A claim of several parts holds on a grid when every part "
+        "holds (fails when any fails); over grids: holds when it holds on every grid, fails when it fails on any. "
+        "Earlier studies used ± 2 s.e. in place of the interval: the section \"Verdicts the t rule changes\" lists "
+        "the cells where the two rules differ.")
 
 
 def _cell_md(r: dict) -> str:
@@ -27,7 +30,11 @@ def _part_md(p: dict, with_name: bool, name: str | None = None) -> str:
         text = f"n/a (no {', '.join(p.get('missing', []))})"
     else:
         vs = f" vs {study.LABELS.get(p['b'], p['b'])}" if not with_name and p.get("b") else ""
-        text = f"{stats.fmt(p['mean'], p['se'], sign=True)}{vs} " + (p["verdict"] if with_name else f"**{p['verdict']}**")
+        ci = p.get("ci")
+        d = stats.decimals(p["se"], p["mean"])
+        ci = f" [{ci[0]:+.{d}f}, {ci[1]:+.{d}f}]" if ci else ""
+        text = f"{stats.fmt(p['mean'], p['se'], sign=True)}{ci}{vs} " + (p["verdict"] if with_name else
+                                                                         f"**{p['verdict']}**")
     return f"{name or p['label']}: {text}" if with_name else text
 
 
@@ -60,7 +67,8 @@ def _reproduce_md(sw: dict) -> list[str]:
         lines.append(f"| `{v['label']}` | " + " | ".join(_cell_md(v["claims"][c]) for c in study.CLAIMS) + " |")
     lines += ["", "### Across variants", ""] + [f"- {t}" for t in s["sentences"].values()] + [""]
     lines += ["### Paired differences per grid", "",
-              "Mean of the per-seed differences ± one standard error, and the verdict on the grid.", ""]
+              "Mean of the per-seed differences ± one standard error [its 95 % t interval], and the verdict on the "
+              "grid.", ""]
     for c, spec in study.CLAIMS.items():
         parts = spec["parts"]
         if parts[0][1] is None:
@@ -236,6 +244,54 @@ def changes_md(sweeps: list[dict], before: dict, source: str) -> list[str]:
     return lines
 
 
+def _why(p: dict) -> str:
+    """Why a part's verdict differs between the rules: |mean| / s.e. against 2 and t(n − 1)."""
+    ratio = abs(p["mean"]) / p["se"] if p.get("se") else float("inf")
+    t = p.get("t") or stats.t_quantile(p["n"])
+    return (f"{p['label']} ({p['key']}): {stats.fmt(p['mean'], p['se'], sign=True)}, n = {p['n']}: |mean| = "
+            f"{ratio:.2f} s.e., beyond 2 but within t(0.975, {p['n'] - 1}) = {t:.2f}")
+
+
+def rule_changes(sweeps: list[dict]) -> list[dict]:
+    """Every (sweep, variant, grid, claim) whose verdict differs between the t rule and ± 2 s.e.
+    (incremental sweeps: (sweep, trial, "", claim)): {"sweep", "variant", "grid", "claim", "now",
+    "before", "why"}."""
+    out = []
+    for sw in sweeps:
+        s = sw["study"]
+        if s.get("kind") == "reproduce":
+            for v in s["variants"]:
+                for g, claims in v["grids"].items():
+                    for c, r in claims.items():
+                        if r.get("verdict_2se", r["verdict"]) != r["verdict"]:
+                            why = [_why(p) for p in r["parts"] if p.get("verdict_2se", p["verdict"]) != p["verdict"]]
+                            out.append({"sweep": sw["name"], "variant": v["label"], "grid": g, "claim": c,
+                                        "now": r["verdict"], "before": r["verdict_2se"], "why": why})
+        elif s.get("kind") == "incremental":
+            for r in s["trials"]:
+                for c, x in r["claims"].items():
+                    if x.get("verdict_2se", x["verdict"]) != x["verdict"]:
+                        out.append({"sweep": sw["name"], "variant": r["label"], "grid": r.get("env") or "",
+                                    "claim": c, "now": x["verdict"], "before": x["verdict_2se"],
+                                    "why": [_why({**x, "label": "incremental − plain", "key": c})]})
+    return out
+
+
+def rule_changes_md(sweeps: list[dict]) -> list[str]:
+    changes = rule_changes(sweeps)
+    lines = ["## Verdicts the t rule changes", "",
+             "The cells (sweep, variant, grid, claim) whose verdict under the 95 % t interval differs from the "
+             "earlier rule's (beyond ± 2 s.e.). The t quantile at n − 1 degrees of freedom is larger than 2 (2.78 at "
+             "4 d.o.f., 5 seeds), so a difference between 2 and t standard errors from 0 was a holds or fails "
+             f"before and is a tie now. {len(changes)} cell{'s' * (len(changes) != 1)} change.", ""]
+    if changes:
+        lines += ["| sweep | variant | grid | claim | before (± 2 s.e.) | now (t interval) | why |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {x['sweep']} | `{x['variant']}` | {x['grid']} | ({x['claim']}) | {x['before']} | **{x['now']}** "
+                  f"| {'<br>'.join(x['why'])} |" for x in changes]
+    return lines + [""]
+
+
 def report(sweeps: list[dict], before: dict | None = None, before_source: str = "") -> str:
     lines = ["# Study: verdicts on the paper's claims over the variants of the sweeps", "", f"The rule. {RULE}", ""]
     for sw in sweeps:
@@ -252,6 +308,7 @@ def report(sweeps: list[dict], before: dict | None = None, before_source: str = 
             lines += ["No complete trial: nothing to decide.", ""]
             continue
         lines += {"reproduce": _reproduce_md, "incremental": _incremental_md, "fetch": _fetch_md}[s["kind"]](sw)
+    lines += rule_changes_md(sweeps)
     if before is not None:
         lines += changes_md(sweeps, before, before_source)
     return "\n".join(lines)
