@@ -12,6 +12,7 @@ import pytest
 
 from warp_sro import cli
 from warp_sro.jobs import compare as cmp
+from warp_sro.jobs import compare_stats as cs
 
 TINY = ["--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4", "--sr-updates", "20000",
         "--option-steps", "10000", "--quiet", "--no-rrd"]
@@ -194,3 +195,49 @@ def test_a_truncated_curves_csv_is_refused_naming_the_file_and_line(runs, tmp_pa
     lines = text.count(b"\n")
     assert err.splitlines() == [err.strip()] and err.startswith("warp-sro compare: error: ")
     assert f"{run}/curves.csv, line {lines}: the last row" in err and f"--resume --out {run}" in err
+
+
+# ---------------------------------------------------------------- intervals, IQM, improvement, profiles
+
+
+@pytest.mark.slow
+def test_intervals_iqm_improvement_and_profiles(runs, tmp_path, capsys):
+    from warp_sro import bootstrap, stats
+
+    paths = [runs["a"], runs["b"], runs["c"]]
+    # t: the mean and its Student-t interval (3 d.o.f. for 4 pooled seeds), by hand
+    c = cmp.compare(paths, out=tmp_path / "t", ci="t")
+    x = _per_seed_auc(runs["a"], "sr-ae") + _per_seed_auc(runs["b"], "sr-ae")
+    point, ci, n = _row(c, "sr-ae", e=5.0).est["auc"]
+    m, se = np.mean(x), np.std(x, ddof=1) / 2
+    assert n == 4 and point == pytest.approx(m, rel=1e-5)
+    np.testing.assert_allclose(ci, [m - 3.182446305 * se, m + 3.182446305 * se], rtol=1e-5, atol=1e-7)
+    lo, hi = _row(c, "sr-ae", e=10.0).est["auc"][1]  # one run of 2 seeds: t(0.975, 1) = 12.7
+    y = _per_seed_auc(runs["c"], "sr-ae")
+    assert hi - lo == pytest.approx(2 * 12.70620474 * np.std(y, ddof=1) / np.sqrt(2), rel=1e-5)
+    rows = list(csv.DictReader((tmp_path / "t" / "compare.csv").open()))
+    assert {"auc_mean", "auc_low", "auc_high"} <= set(rows[0]) and "auc_se" not in rows[0]
+    md = (tmp_path / "t" / "compare.md").read_text()
+    assert "95 % Student-t interval" in md and "## Probability of improvement" in md
+    assert "![performance profiles](compare_profile.png)" in md
+    # iqm: the bootstrap's (the default interval of the IQM), reproducible
+    c = cmp.compare(paths, out=tmp_path / "iqm", stat="iqm")
+    point, ci, n = _row(c, "sr-ae", e=5.0).est["auc"]
+    e = bootstrap.estimate(_row(c, "sr-ae", e=5.0).values["auc"], "iqm")
+    assert point == stats.iqm(_row(c, "sr-ae", e=5.0).values["auc"]) and ci == e.ci and ci[0] <= point <= ci[1]
+    assert "IQM (interquartile mean)" in (tmp_path / "iqm" / "compare.md").read_text()
+    assert mpimg.imread(tmp_path / "iqm" / "compare_profile.png").shape[1] > 400
+    # P(X > Y) between the items of a group: bootstrap.improvement of their pooled per-seed AUCs
+    p = [r for r in cs.improvement(c, str) if r["x"] == "SR-AE" and r["y"] == "Eigen-options" and "5" in r["within"]]
+    assert len(p) == 1
+    want = bootstrap.improvement(x, _per_seed_auc(runs["a"], "eigen") + _per_seed_auc(runs["b"], "eigen"))
+    assert p[0]["p"] == pytest.approx(want.point)
+    # the profile's runs: every learner's AUC from returns.npz (2 seeds x 8 pairs per run)
+    scores, kind = cs.profile_scores(_row(c, "sr-ae", e=5.0), "auc")
+    assert scores.shape == (2 * 2 * 8,) and kind.startswith("learners")
+    assert np.mean(scores) == pytest.approx(np.mean(x), rel=1e-5)
+    # the command line; the IQM's t interval is refused
+    assert cli.main(["compare", *map(str, paths), "--stat", "iqm", "--ci", "bootstrap", "--out",
+                     str(tmp_path / "cli"), "--quiet"]) == 0
+    assert cli.main(["compare", *map(str, paths), "--stat", "iqm", "--ci", "t", "--out", str(tmp_path / "x")]) == 2
+    assert "the IQM's interval is the bootstrap's" in capsys.readouterr().err

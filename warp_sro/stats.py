@@ -146,3 +146,14 @@ def fmt(mean: float, err: float | None, n: int | None = None, sign: bool = False
         return f"{mean:{plus}.4g} ± 0"
     d = decimals(err, mean) if digits is None else digits
     return f"{mean:{plus}.{d}f} ± {err:.{d}f}"
+
+
+def fmt_ci(point: float, ci: tuple[float, float] | None, n: int | None = None, digits: int | None = None) -> str:
+    """``0.812 [0.790, 0.834]`` (a point and its interval; decimals from the interval's half width
+    unless ``digits``); no interval (one seed): ``0.812 (1 seed)``; no value: ``-``."""
+    if n == 0 or point is None or (isinstance(point, float) and math.isnan(point)):
+        return "-"
+    if ci is None:
+        return fmt(point, None, 1, digits=digits)
+    d = decimals((ci[1] - ci[0]) / 4, point) if digits is None else digits
+    return f"{point:.{d}f} [{ci[0]:.{d}f}, {ci[1]:.{d}f}]"

@@ -9,14 +9,14 @@ them; every drawing function is re-exported here under its own name (``figures.c
 - ``incremental``: l1_norms, final_subgoals;
 - ``fetch``: fetch_clusters, fetch_trajectories;
 - ``finite``: finite_subgoals (subgoals --gym);
-- ``compare``: curve_grid, metric_points;
+- ``compare``: curve_grid, metric_points, profiles;
 - ``study``: study_forest, study_verdict_matrix, study_heatmaps, study_seeds, VERDICT_COLOURS.
 
 Every drawing function takes the output path and returns it as a ``Path``.
 """
 
 from warp_sro.figures.common import save
-from warp_sro.figures.compare import curve_grid, metric_points
+from warp_sro.figures.compare import curve_grid, metric_points, profiles
 from warp_sro.figures.fetch import fetch_clusters, fetch_trajectories
 from warp_sro.figures.finite import finite_subgoals
 from warp_sro.figures.grid import curve, curve_panels, sr_of_state, subgoal_panels, visitation
@@ -29,6 +29,6 @@ __all__ = [
     "l1_norms", "final_subgoals",
     "fetch_clusters", "fetch_trajectories",
     "finite_subgoals",
-    "curve_grid", "metric_points",
+    "curve_grid", "metric_points", "profiles",
     "study_forest", "study_verdict_matrix", "study_heatmaps", "study_seeds", "VERDICT_COLOURS",
 ]

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from warp_sro import files, stats  # noqa: E402
+from warp_sro import bootstrap, files, stats  # noqa: E402
 from warp_sro.palette import PALETTE  # noqa: E402
 
 __all__ = ["plt", "save", "map_axes", "legend_below", "figure_title", "mean_band", "band", "line_colour"]
@@ -70,11 +70,34 @@ def mean_band(y) -> tuple[np.ndarray, np.ndarray | None]:
     return mean, np.array([c["se"] for c in cols], dtype=np.float64)
 
 
-def band(ax, x, y, colour, **line):
-    """The mean of per-seed curves y (seeds, n) as a line with a +-1 s.e. band (no band with one
-    seed); returns the line."""
-    mean, err = mean_band(y)
+def interval_band(y, stat: str = "mean", ci: str = "t"):
+    """Per-seed curves y (seeds, n) -> (the statistic (n,), low (n,), high (n,)) at each point: the
+    mean with its Student-t interval (ci "t"), or the mean or IQM with its bootstrap interval (ci
+    "bootstrap"); low and high None with one seed."""
+    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+    if ci == "t":
+        if stat != "mean":
+            raise ValueError("a t interval is an interval of a mean; use the bootstrap for the IQM")
+        cis = [stats.t_interval(y[:, t]) for t in range(y.shape[1])]
+        point = y.mean(axis=0)
+    else:
+        est = [bootstrap.estimate(y[:, t], stat) for t in range(y.shape[1])]
+        point, cis = np.array([e.point for e in est]), [e.ci for e in est]
+    if any(c is None for c in cis):
+        return point, None, None
+    return point, np.array([c[0] for c in cis]), np.array([c[1] for c in cis])
+
+
+def band(ax, x, y, colour, interval: tuple[str, str] | None = None, **line):
+    """The mean of per-seed curves y (seeds, n) as a line with a +-1 s.e. band (``interval`` (stat,
+    ci): the statistic with its 95 % interval, ``interval_band``); no band with one seed; returns the
+    line."""
+    if interval is None:
+        mean, err = mean_band(y)
+        lo, hi = (None, None) if err is None else (mean - err, mean + err)
+    else:
+        mean, lo, hi = interval_band(y, *interval)
     (h,) = ax.plot(x, mean, color=colour, **line)
-    if err is not None:
-        ax.fill_between(x, mean - err, mean + err, color=colour, alpha=0.2, lw=0)
+    if lo is not None:
+        ax.fill_between(x, lo, hi, color=colour, alpha=0.2, lw=0)
     return h

@@ -9,24 +9,26 @@ sr.gamma``; default: those that differ between the runs of one grid, but ``seed`
 - ``compare.csv``: the same rows, a column per number (``auc_mean``, ``auc_se``; no s.e.: empty);
 - ``compare.png``: evaluate/reproduce: the return curves (mean over the pooled seeds, ±1 s.e.), a
   panel per method, a line per group (one group: a panel per grid, a line per method); other jobs:
-  the headline numbers with error bars, a panel per number.
+  the headline numbers with error bars, a panel per number;
+- ``compare_profile.png`` and compare.md's probability of improvement (``compare_stats``).
+
+``--stat iqm`` and ``--ci t|bootstrap``: 95 % intervals in place of ± 1 s.e., in the tables and the
+figures (``warp_sro.jobs.compare_stats``).
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import difflib
-import io
 import json
-import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
 from warp_sro import figures, files, jobs, numbers, results, stats
 from warp_sro.config import flatten
+from warp_sro.jobs import compare_stats as cs
 
 OUT = "runs/compare"
 # Not grouped by default: seed tells replicates apart; checkpoint_every changes no result; a
@@ -53,13 +55,15 @@ class CompareArgs:
                               "for several; default: the fields that differ between the runs, but seed")] = ()
     out: str = OUT  # folder for compare.md, compare.csv and compare.png
     all: bool = False  # every numeric leaf of summary.json instead of the job's headline numbers
+    stat: Literal["mean", "iqm"] = "mean"  # the statistic of each row: the mean or the interquartile mean
+    ci: Literal["se", "t", "bootstrap"] | None = None  # its error: 1 s.e. or a 95% t or bootstrap interval (None: se for the mean, bootstrap for the IQM)
     quiet: bool = False  # do not print the table
 
 
 def main(name: str, argv: list[str]) -> int:
     """``warp-sro compare ...``: the exit code (0, or 2 with the reason)."""
     def body(args: CompareArgs):
-        result = compare(args.paths, args.by, args.out, every=args.all)
+        result = compare(args.paths, args.by, args.out, every=args.all, stat=args.stat, ci=args.ci)
         if not args.quiet:
             print(result.text)
             for note in result.notes:
@@ -242,6 +246,8 @@ class Row:
     stats: dict  # metric -> stats.summary's (mean, s.e. (None for one value), n)
     runs: int
     units: list  # the units pooled
+    values: dict = dataclasses.field(default_factory=dict)  # metric -> the pooled values
+    est: dict = dataclasses.field(default_factory=dict)  # with an interval: metric -> (statistic, (low, high), n)
 
 
 @dataclasses.dataclass
@@ -255,6 +261,7 @@ class Comparison:
     notes: list[str]
     text: str = ""  # the tables, as printed
     files: list = dataclasses.field(default_factory=list)
+    interval: tuple | None = None  # (stat, ci) with 95 % intervals; None: mean ± 1 s.e.
 
 
 def table(units: list[Unit], fields: list[str], rule: Rule) -> tuple[list[Row], dict]:
@@ -270,19 +277,8 @@ def table(units: list[Unit], fields: list[str], rule: Rule) -> tuple[list[Row], 
     items = list(dict.fromkeys(k[2] for k in pooled))
     keys = sorted(pooled, key=lambda k: (sections.index(k[0]), items.index(k[2]), _sort_key(k[1])))
     rows = [Row(k[0], k[1], k[2], pooled[k][0], {m: stats.summary(pooled[k][1].get(m, [])) for m in rule.metrics},
-                len(pooled[k][2]), pooled[k][2]) for k in keys]
+                len(pooled[k][2]), pooled[k][2], {m: pooled[k][1].get(m, []) for m in rule.metrics}) for k in keys]
     return rows, groups
-
-
-def _md(header: list[str], body: list[list[str]], right: set[int]) -> str:
-    widths = [max([len(h)] + [len(r[i]) for r in body]) for i, h in enumerate(header)]
-
-    def line(cells):
-        return "| " + " | ".join(c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in
-                                 enumerate(zip(cells, widths))) + " |"
-
-    sep = "|" + "|".join(("-" * (w + 1) + ":") if i in right else "-" * (w + 2) for i, w in enumerate(widths)) + "|"
-    return "\n".join([line(header), sep, *(line(r) for r in body)])
 
 
 def render(c: Comparison) -> str:
@@ -298,30 +294,13 @@ def render(c: Comparison) -> str:
             n = max((s[2] for s in r.stats.values()), default=0)
             body.append([*(_show(v) for v in r.group), *([r.label] if show_item else []),
                          f"{r.runs} / {n}" if rule.per_seed else str(r.runs),
-                         *(stats.fmt(*r.stats[m]) for m in rule.metrics)])
+                         *(stats.fmt(*r.stats[m]) if c.interval is None else stats.fmt_ci(*r.est[m])
+                           for m in rule.metrics)])
         first_number = len(c.fields) + show_item
         if sec:
             out.append(f"## {sec}\n")
-        out.append(_md(header, body, set(range(first_number, len(header)))) + "\n")
+        out.append(cs.md_table(header, body, set(range(first_number, len(header)))) + "\n")
     return "\n".join(out)
-
-
-def _csv(c: Comparison) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    metrics = list(c.rule.metrics)
-    w.writerow(["env", *c.fields, c.rule.item_title or "item", "label", "runs", "n",
-                *(f"{m}_{s}" for m in metrics for s in ("mean", "se"))])
-
-    def num(v):
-        return "" if v is None or not math.isfinite(v) else repr(v)
-
-    for r in c.rows:
-        n = max((s[2] for s in r.stats.values()), default=0)
-        w.writerow([r.section, *(v if isinstance(v, (str, int, float)) else _show(v) for v in r.group),
-                    r.item, r.label, r.runs, n,
-                    *(num(r.stats[m][k]) for m in metrics for k in (0, 1))])
-    return buf.getvalue()
 
 
 def _runs_md(c: Comparison) -> str:
@@ -330,7 +309,7 @@ def _runs_md(c: Comparison) -> str:
     header = ["run", *(["env"] if env else []), *c.fields, *(["seed"] if seed else [])]
     body = [[u.name, *([u.section] if env else []), *(_show(v) for v in c.groups[id(u)]),
              *([_show(u.config.get("seed", _MISSING))] if seed else [])] for u in c.units]
-    return _md(header, body, set())
+    return cs.md_table(header, body, set())
 
 
 def _mixed(c: Comparison) -> list[str]:
@@ -346,8 +325,10 @@ def _mixed(c: Comparison) -> list[str]:
     return list(dict.fromkeys(notes))
 
 
-def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
-    """Read the runs, group and pool them, write compare.md, compare.csv and compare.png in ``out``."""
+def compare(paths, by=(), out=OUT, every: bool = False, stat: str = "mean", ci: str | None = None) -> Comparison:
+    """Read the runs, group and pool them, write compare.md, compare.csv, compare.png and
+    compare_profile.png in ``out`` (``stat``, ``ci``: see ``compare_stats``)."""
+    stat, ci = cs.resolve(stat, ci)
     units, notes = collect(paths)
     job = units[0].job if len({u.job for u in units}) == 1 else KIND.get(units[0].job, units[0].job)
     rule = EVERY if every or job not in RULES else RULES[job]
@@ -355,7 +336,9 @@ def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
     rows, groups = table(units, fields, rule)
     if not rows:
         raise CompareError(f"no numbers to compare in the summaries of {', '.join(str(u.folder) for u in units)}")
-    c = Comparison(job, fields, rows, units, groups, rule, notes)
+    c = Comparison(job, fields, rows, units, groups, rule, notes, interval=None if ci == "se" else (stat, ci))
+    for r in rows if c.interval else ():
+        r.est = {m: cs.estimate(r.values.get(m, []), stat, ci) for m in rule.metrics}
     c.notes = notes + _mixed(c)
     c.text = render(c)
     out = Path(out)
@@ -366,6 +349,9 @@ def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
     figure, why = draw(c, out / "compare.png")
     if not figure:
         c.notes.append(f"no compare.png: {why}")
+    profile, why = cs.draw_profiles(c, out / "compare_profile.png", lambda g: group_label(fields, g), figures)
+    if not profile:
+        c.notes.append(f"no compare_profile.png: {why}")
     n_runs = len({u.run for u in units})
     by_text = f"Grouped by {', '.join(fields)}" if fields else "One group (the runs differ in no setting but the seed)"
     by_text += " (the given --by fields)." if by else (" (the settings that differ between the runs; choose with --by "
@@ -373,15 +359,22 @@ def compare(paths, by=(), out=OUT, every: bool = False) -> Comparison:
     pooled = ("Each row pools the per-seed values of its group's runs: the mean ± one standard error over all the "
               "pooled seeds (runs / seeds: how many)." if rule.per_seed else
               "Each row: the mean ± one standard error over its group's runs.")
+    if c.interval:
+        pooled = pooled.replace("the mean ± one standard error", {"t": "the mean [its 95 % Student-t interval, n − 1 "
+                                "d.o.f.]", "bootstrap": f"the {'IQM (interquartile mean)' if stat == 'iqm' else 'mean'} "
+                                "[its 95 % bootstrap interval, 2,000 replicates, seed 0]"}[ci])
     md = [f"# Comparison of {n_runs} {job} run{'s' * (n_runs != 1)}", "", by_text, pooled, rule.note, "", c.text]
     if figure:
         md += ["![compare](compare.png)", ""]
+    md += cs.improvement_md(c, lambda g: group_label(fields, g))
+    if profile:
+        md += ["## Performance profiles", "", "![performance profiles](compare_profile.png)", ""]
     md += ["## Runs", "", _runs_md(c), ""]
     if c.notes:
         md += ["## Notes", "", *(f"- {n}" for n in c.notes), ""]
-    c.files = [files.write_text(out / "compare.md", "\n".join(md)), files.write_text(out / "compare.csv", _csv(c))]
-    if figure:
-        c.files.append(out / "compare.png")
+    c.files = [files.write_text(out / "compare.md", "\n".join(md)),
+               files.write_text(out / "compare.csv", cs.csv_text(c, _show))]
+    c.files += [out / f for f, made in (("compare.png", figure), ("compare_profile.png", profile)) if made]
     return c
 
 
@@ -420,8 +413,10 @@ def draw(c: Comparison, path: Path) -> tuple[bool, str]:
         else:  # a row per grid, a panel per method
             rows = list(grid.items())
         one = f"; {glabels[groups[0]]}" if len(groups) == 1 and c.fields else ""
+        band = "mean (band: ±1 s.e.)" if c.interval is None else (
+            f"{c.interval[0]} (band: 95 % {c.interval[1]}{' interval' if c.interval[1] == 't' else ''})")
         figures.curve_grid(rows, path, "training steps", "return (greedy, mean over pairs)",
-                           f"{c.job}: {runs}; mean over the pooled seeds (band: ±1 s.e.){one}")
+                           f"{c.job}: {runs}; {band} over the pooled seeds{one}", interval=c.interval)
         return True, ""
     panels = {}
     for m, title in c.rule.metrics.items():
@@ -431,12 +426,15 @@ def draw(c: Comparison, path: Path) -> tuple[bool, str]:
             if n == 0 or "_minus_" in r.item:  # a paired difference: in the table, off the figure's scale
                 continue
             g = (f"{r.section}\n" if len(sections) > 1 else "") + glabels[r.group].replace(", ", "\n")
+            if c.interval:
+                mean, se, _ = r.est[m]
             for column, v in zip(lines.setdefault(r.label, ([], [], [])), (g, mean, se)):  # se None: no bar
                 column.append(v)
         if lines:
             panels[title] = lines
     if not panels:
         return False, "no numbers to draw"
-    figures.metric_points(panels, path, f"{c.job}: {runs}; mean ± 1 s.e. "
+    figures.metric_points(panels, path, f"{c.job}: {runs}; " + ("mean ± 1 s.e. " if c.interval is None else
+                                        f"{c.interval[0]} [95 % {c.interval[1]} interval] ") +
                                         f"({'over the pooled seeds' if c.rule.per_seed else 'over the runs'})")
     return True, ""
