@@ -432,3 +432,24 @@ def test_before_lists_the_verdicts_that_changed_against_an_earlier_study(tmp_pat
     (tmp_path / "bad.json").write_text("{not json")
     assert cli.main(["study", str(new), "--out", str(tmp_path / "s_bad"), "--before", str(tmp_path / "bad.json")]) == 2
     assert "not a readable verdicts.json" in capsys.readouterr().err and not (tmp_path / "s_bad").exists()
+
+
+def test_pair_wins_from_the_per_learner_returns():
+    from warp_sro import results
+    from warp_sro.jobs import study_report
+
+    # 2 evaluations x 2 methods x 1 seed x 4 pairs: sr-ae beats q on pairs 0 and 1, ties on 2, loses on 3
+    r = np.zeros((2, 2, 1, 4), dtype=np.float32)
+    r[:, 0, 0] = [1.0, 1.0, 2.0, 3.0]
+    r[:, 1, 0] = [2.0, 3.0, 2.0, 1.0]
+    ret = results.Returns(r, ["q", "sr-ae"], np.array([10, 20]), np.arange(1))
+    assert study.pair_wins(ret, "sr-ae", "q", "auc") == pytest.approx((2 + 0.5) / 4)
+    assert study.pair_wins(ret, "sr-ae", "eigen", "auc") is None and study.pair_wins(None, "sr-ae", "q", "auc") is None
+    v = np.array([1.0, 2.0])
+    summary = {"methods": {m: {"auc": {"per_seed": (v + i).tolist(), "mean": float((v + i).mean())},
+                               "first": {"per_seed": (v + i).tolist(), "mean": float((v + i).mean())}}
+                           for i, m in enumerate(["q", "sr-ae"])}}
+    a = study.grid_claims("grid-1", summary, ret)["a"]["parts"][0]
+    assert a["b"] == "q" and a["pair_wins"] == pytest.approx(0.625)
+    assert "wins 62 % of pairs" in study_report._part_md(a, False)
+    assert "pair_wins" not in study.grid_claims("grid-1", summary)["a"]["parts"][0]  # no returns.npz

@@ -358,6 +358,13 @@ class Returns:
         """Each learner's AUC (the mean of its returns over the evaluations): (seeds, pairs)."""
         return self.of(method).astype(np.float64).mean(axis=0)
 
+    def per_learner(self, method: str, key: str) -> np.ndarray:
+        """Each learner's summary number ``key`` as summary.json's per-seed one is of their mean:
+        "auc", "first" or "last" evaluation: (seeds, pairs)."""
+        if key == "auc":
+            return self.auc(method)
+        return self.of(method)[{"first": 0, "last": -1}[key]].astype(np.float64)
+
 
 def read_returns(path) -> Returns | None:
     """A run's returns.npz (``path``: the file or the folder holding it); None where there is none

@@ -104,9 +104,20 @@ def check_pairing(grid: str, methods: dict):
                          f"same seeds for every method")
 
 
-def grid_claims(grid: str, summary: dict) -> dict:
+def pair_wins(returns, a: str, b: str, key: str) -> float | None:
+    """With the grid's per-learner returns (``results.Returns``; None: none): the share of the
+    (seed, pair) learners on which a's number beats b's on the same start/goal pair (ties count a
+    half); None without them."""
+    if returns is None or a not in returns.methods or b not in returns.methods:
+        return None
+    x, y = returns.per_learner(a, key), returns.per_learner(b, key)
+    return float(np.mean((x > y) + 0.5 * (x == y)))
+
+
+def grid_claims(grid: str, summary: dict, returns=None) -> dict:
     """The four claims on one grid's evaluate summary: {claim: {"verdict", "parts": [...]}}; each
-    part: a, b (method keys), label ("SR-AE − SR-NU"), key, mean, se, n, verdict."""
+    part: a, b (method keys), label ("SR-AE − SR-NU"), key, mean, se, n, verdict, ci, t,
+    verdict_2se, and (with the grid's returns.npz, ``returns``) pair_wins."""
     methods = summary["methods"]
     check_pairing(grid, methods)
     rivals = reproduce_verdicts({grid: summary})[grid]  # SR-AE's paired margins over the best other method
@@ -133,6 +144,8 @@ def grid_claims(grid: str, summary: dict) -> dict:
                 mean, se, n = mg["mean"], mg["se"], len(methods[a][key]["per_seed"])
             parts.append({"a": a, "b": b, "key": key, "label": f"{_label(methods, a)} − {_label(methods, b)}",
                           "mean": mean, "se": se, "n": n, **judged(mean, se, n)})
+            if returns is not None:
+                parts[-1]["pair_wins"] = pair_wins(returns, a, b, key)
         # a part not measured (a method not run): the claim cannot hold on the grid, it can still fail
         out[c] = {rule: _grid_verdict([p.get(rule, p["verdict"]) for p in parts]) for rule in ("verdict", "verdict_2se")}
         out[c]["parts"] = parts
@@ -153,13 +166,14 @@ def over_grids(per_grid: dict) -> dict:
 
 
 def reproduce_study(trials: list[dict]) -> dict:
-    """trials: [{"name", "overrides", "grids": {grid: evaluate summary}}] (complete trials).
+    """trials: [{"name", "overrides", "grids": {grid: evaluate summary}, "returns"?: {grid:
+    results.Returns or None}}] (complete trials).
     Returns {"kind": "reproduce", "claims": CLAIMS titles, "variants": [{name, label, overrides,
     grids: {g: {claim: ...}}, claims: {claim: over_grids}}], "sentences": {claim: text}}."""
     labels = variant_labels([t.get("overrides") or {} for t in trials], [t["name"] for t in trials])
     variants = []
     for t, label in zip(trials, labels):
-        grids = {g: grid_claims(g, s) for g, s in t["grids"].items()}
+        grids = {g: grid_claims(g, s, (t.get("returns") or {}).get(g)) for g, s in t["grids"].items()}
         claims = {c: over_grids({g: grids[g][c] for g in grids}) for c in CLAIMS}
         variants.append({"name": t["name"], "label": label, "overrides": t.get("overrides") or {}, "grids": grids,
                          "claims": claims})

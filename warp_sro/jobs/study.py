@@ -99,7 +99,8 @@ def read_sweep(path) -> dict:
         entry = {**row, "config": run.config, "device": run.record.get("device")}
         if sw.job == "reproduce":
             entry.update(grids={o.grid: o.summary for o in found}, missing_grids=missing,
-                         wall_s=results.wall_time(t.folder))
+                         wall_s=results.wall_time(t.folder), returns={o.grid: results.read_returns(o.folder)
+                                                                      for o in found})
             if missing:
                 notes.append(f"trial {t.name}: grid(s) {', '.join(missing)} have no summary.json, left out")
         else:

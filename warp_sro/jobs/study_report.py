@@ -33,8 +33,9 @@ def _part_md(p: dict, with_name: bool, name: str | None = None) -> str:
         ci = p.get("ci")
         d = stats.decimals(p["se"], p["mean"])
         ci = f" [{ci[0]:+.{d}f}, {ci[1]:+.{d}f}]" if ci else ""
-        text = f"{stats.fmt(p['mean'], p['se'], sign=True)}{ci}{vs} " + (p["verdict"] if with_name else
-                                                                         f"**{p['verdict']}**")
+        wins = f", wins {100 * p['pair_wins']:.0f} % of pairs" if p.get("pair_wins") is not None else ""
+        text = f"{stats.fmt(p['mean'], p['se'], sign=True)}{ci}{vs}{wins} " + (p["verdict"] if with_name else
+                                                                               f"**{p['verdict']}**")
     return f"{name or p['label']}: {text}" if with_name else text
 
 
@@ -68,7 +69,8 @@ def _reproduce_md(sw: dict) -> list[str]:
     lines += ["", "### Across variants", ""] + [f"- {t}" for t in s["sentences"].values()] + [""]
     lines += ["### Paired differences per grid", "",
               "Mean of the per-seed differences ± one standard error [its 95 % t interval], and the verdict on the "
-              "grid.", ""]
+              "grid; where the grids wrote returns.npz, \"wins X % of pairs\": the share of the (seed, start/goal "
+              "pair) learners on which the first method beats the second on the same pair.", ""]
     for c, spec in study.CLAIMS.items():
         parts = spec["parts"]
         if parts[0][1] is None:
