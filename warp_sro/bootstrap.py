@@ -41,6 +41,7 @@ class Estimate:
 
     @property
     def ci(self) -> tuple[float, float] | None:
+        """(low, high), or None where there is no interval."""
         return None if self.low is None else (self.low, self.high)
 
 
