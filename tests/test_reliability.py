@@ -73,6 +73,7 @@ def test_evaluate_interrupted_anywhere_resumes_to_the_same_bytes(reference, tmp_
                            cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert (out / "curves.csv").read_bytes() == (reference / "curves.csv").read_bytes()
+    assert (out / "returns.npz").read_bytes() == (reference / "returns.npz").read_bytes()
     assert _summary(out / "summary.json") == _summary(reference / "summary.json")
     every = set(range(500, 4001, 500))
     assert all(s >= every for s in _eval_steps(out).values()) and len(_eval_steps(out)) == 6
@@ -101,6 +102,7 @@ def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tm
     assert again.returncode == 0, again.stderr[-3000:]
     for g in ("grid-1", "grid-2"):
         assert (out / g / "curves.csv").read_bytes() == (reproduce_reference / g / "curves.csv").read_bytes()
+        assert (out / g / "returns.npz").read_bytes() == (reproduce_reference / g / "returns.npz").read_bytes()
         assert _summary(out / g / "summary.json") == _summary(reproduce_reference / g / "summary.json")
     assert json.loads((out / "verdicts.json").read_text()) == json.loads(
         (reproduce_reference / "verdicts.json").read_text())

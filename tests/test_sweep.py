@@ -193,6 +193,7 @@ def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path):
     assert cli.main([*rep, "--out", str(tmp_path / "two"), "--workers", "2"]) == 0
     for g in ("grid-1", "grid-2"):
         assert (tmp_path / "one" / g / "curves.csv").read_bytes() == (tmp_path / "two" / g / "curves.csv").read_bytes()
+        assert (tmp_path / "one" / g / "returns.npz").read_bytes() == (tmp_path / "two" / g / "returns.npz").read_bytes()
         assert _same_summary(tmp_path / "one" / g / "summary.json", tmp_path / "two" / g / "summary.json")
 
 

@@ -112,7 +112,8 @@ def improvement(c, label) -> list[dict]:
         keys = list(keyed)
         for i, a in enumerate(keys):
             for b in keys[i + 1:]:
-                secs = [s for s in keyed[a] if s in keyed[b]]
+                secs = [s for s in keyed[a] if s in keyed[b] and np.isfinite(keyed[a][s]).any()
+                        and np.isfinite(keyed[b][s]).any()]
                 if not secs:
                     continue
                 e = bootstrap.improvement([keyed[a][s] for s in secs], [keyed[b][s] for s in secs])
