@@ -98,6 +98,13 @@ class RunOptions:
     quiet: bool = False  # no progress bars
     workers: int = 1  # evaluate, reproduce: split the learners over N Ray workers (CPU cores or GPUs)
     address: str | None = None  # Ray cluster for --workers (None: a local Ray on this machine; "auto"; "ray://...")
+    # evaluate, reproduce: called after each evaluation with the numbers so far (a sweep's trial
+    # reports them to its scheduler); not a flag, and not recorded in config.json
+    on_eval: Annotated[Callable[[dict], None] | None, tyro.conf.Suppress] = None
+
+    def record(self) -> dict:
+        """The options as config.json's "run" records them."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "on_eval"}
 
 
 # The run options a job's command line shows: --resume only where the job resumes, --workers and
@@ -232,7 +239,7 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
     with interrupts.interrupts(), runfolder.RunFolder(out, spec.name, mode) as folder:
         if not opts.resume or not (out / "config.json").exists():
-            rec = runfolder.config_record(spec.name, prepared.cfg, prepared.device, dataclasses.asdict(opts))
+            rec = runfolder.config_record(spec.name, prepared.cfg, prepared.device, opts.record())
             if maps:
                 rec["maps"] = maps
             folder.start(rec)

@@ -46,6 +46,7 @@ from warp_sro.figures.common import mean_band
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
+from warp_sro.jobs.sweep_spec import eval_metrics
 from warp_sro.loops import Progress
 
 OUT = "runs/evaluate"
@@ -185,6 +186,9 @@ class Run:
         if state is not None:
             self.checkpoint.save(ev, {"recording_id": self.recording_id}, state=state, after=log.flush())
             self.write_curves(ev.curves, ev.evals_done)
+        if self.opts.on_eval is not None:  # the numbers so far (a reproduce grid's named after it)
+            self.opts.on_eval(eval_metrics(ev.curves, c.methods, i + 1, "" if self.folder.job == "evaluate"
+                                           else f"{c.env}."))
 
     def end(self, finished: bool) -> dict:
         """After the loop: on a stop, the checkpoint (and Interrupted); else the outputs."""

@@ -88,7 +88,7 @@ def open_grid(gp: ev_job.Prepared, gdir: Path, opts: RunOptions, stack, painter:
     mode = "resume" if opts.resume and (gdir / "config.json").exists() else "new"
     folder = stack.enter_context(runfolder.RunFolder(gdir, "reproduce", mode))
     if mode == "new":
-        folder.start(runfolder.config_record("evaluate", gp.cfg, gp.device, dataclasses.asdict(opts)))
+        folder.start(runfolder.config_record("evaluate", gp.cfg, gp.device, opts.record()))
     else:
         saved = json.loads((gdir / "config.json").read_text())["config"]
         diff = differences(saved, to_jsonable(gp.cfg))

@@ -18,6 +18,11 @@ A spec (TOML or YAML) names a job, its base config, and axes:
     "sr.gamma" = 0.9
     [resources]                  # per trial (default: 1 CPU; 1 CPU + 0.25 GPU for GPU trials;
     cpu = 1                      # gpu applies to GPU trials only); each a finite number > 0
+    [scheduler]                  # a Tune scheduler fed after every evaluation (warp_sro.jobs.sweep_tune):
+    type = "asha"                # asha, median or fifo; metric: e.g. "sr-ae.auc"; mode, grace_period,
+    metric = "sr-ae.auc"         # max_t, reduction_factor (sweep_spec.SCHEDULERS); stopped trials: "stopped"
+    [search]                     # grid (every trial) or random: samples = N of them, seed = S
+    type = "grid"
 
 A map file named by a relative path (``env = "my.txt"``, in the spec or in ``--set``) is read
 from the spec's folder; the trials get its absolute path. ``--set`` changes the base config only:
@@ -57,12 +62,14 @@ import tyro
 
 from warp_sro import files, interrupts, jobs, results, runfolder, studies
 from warp_sro.config import check_int, from_dict, load_file, to_dict
+from warp_sro.jobs import sweep_tune
 from warp_sro.jobs.sweep_spec import (
     Trial,
     check_fits,
     headline,
     plan,
     resources,
+    scheduler,
     with_settings,
 )
 
@@ -82,6 +89,8 @@ class SweepOptions:
     set: tyro.conf.UseAppendAction[tuple[str, ...]] = ()
     force: bool = False  # move an earlier sweep in --out (with a different spec) aside and start again
     rrd: bool = True  # trials write run.rrd
+    tensorboard: bool = True  # trials write TensorBoard event files (tb/, where tensorboard is installed)
+    wandb: bool = False  # trials log to Weights & Biases (the wandb extra)
     quiet: bool = False  # no per-trial output
 
 
@@ -98,11 +107,14 @@ def _trial_summary(job: str, folder: Path) -> dict | None:
 STOP_FILE = ".stop"  # in the sweep folder while the driver asks its trials to stop (SIGINT/SIGTERM)
 
 
-def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
+def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool, tracking: tuple = (True, False),
+              sched: tuple = (None, None)):
     """The Tune trainable: one trial = one job run into its folder (resumed where it was
-    interrupted); reports the headline numbers to Tune. Once the sweep folder holds STOP_FILE the
-    job is asked to stop (its ``interrupts.STOP``): it stops at its next safe point, keeps its
-    checkpoint and marks its folder interrupted, and the trial returns without a report."""
+    interrupted); reports its numbers to Tune after each evaluation (evaluate, reproduce:
+    ``sweep_tune.Reporter``) and its headline numbers at the end. Once the sweep folder holds
+    STOP_FILE the job is asked to stop (its ``interrupts.STOP``): it stops at its next safe point,
+    keeps its checkpoint and marks its folder interrupted, and the trial returns without a report;
+    a trial its scheduler (``sched``: type, metric) stops ends the same way, marked stopped."""
     from ray import tune
 
     t = trials[config["trial"]]
@@ -112,7 +124,11 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     cfg = from_dict(mod.config, t["config"])
     status = runfolder.read_status(folder) or {}
     resume = mod.resumable and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
-    opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True)
+    planned = getattr(cfg, "evals", 0) * len(getattr(cfg, "grids", "_"))  # evaluations it reports in all
+    reporter = sweep_tune.Reporter(tune.report, *sched, planned=planned)
+    opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True,
+                           tensorboard=tracking[0], wandb=tracking[1], on_eval=reporter)
+    sweep_tune.thread_timeout()
     _wait_unlocked(folder)
     interrupts.STOP.clear()
     done = threading.Event()
@@ -120,6 +136,8 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     try:
         summary = jobs.launch(job, cfg, opts)
     except interrupts.Interrupted:
+        if reporter.stopped is not None:
+            sweep_tune.mark_stopped(folder, reporter.stopped)
         return
     finally:
         done.set()
@@ -131,7 +149,8 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool):
     if isinstance(node, str) and node:
         files.write_json(folder / "ray_node.json", {"node_id": node})
     metrics = {k: float(v) for k, v in headline(job, summary).items() if isinstance(v, (int, float))}
-    tune.report(metrics)
+    if reporter.stopped is None and not reporter.latest:  # reported after each evaluation: nothing new
+        tune.report(reporter.final(metrics))
 
 
 def _watch_stop(path: Path, done: threading.Event) -> None:
@@ -168,7 +187,7 @@ def _wait_unlocked(folder: Path, seconds: float = 60.0) -> None:
 
 def main(name: str, argv: list[str]) -> int:
     def body(opts: SweepOptions) -> int:
-        return 0 if all(r["status"] == "complete" for r in sweep(opts)) else 1
+        return 0 if all(r["status"] in ("complete", sweep_tune.STOPPED) for r in sweep(opts)) else 1
 
     return jobs.command(name, SweepOptions, argv, body, description=__doc__.split("\n\n")[0],
                         stopped="finished trials are kept: rerun the same command to continue")
@@ -221,7 +240,7 @@ def sweep(opts: SweepOptions) -> list[dict]:
             errors = {}
             try:
                 if todo and not stop.requested:
-                    errors = _tune(job, todo, prepared, out, res, opts)
+                    errors = _tune(job, todo, prepared, out, res, opts, scheduler(spec, job, prepared))
             finally:  # results.csv and sweep.json say what exists, however the trials ended
                 rows = _results(job, trials, out, errors)
                 files.write_text(out / "results.csv", _csv(rows))
@@ -236,7 +255,9 @@ def sweep(opts: SweepOptions) -> list[dict]:
                     f"rerun the same command to continue: {runfolder.command_line()}")
     if not opts.quiet:
         failed = [r for r in rows if r["status"] != "complete"]
-        print(f"sweep {name}: {len(rows) - len(failed)} of {len(rows)} trials complete in "
+        early = sum(r["status"] == sweep_tune.STOPPED for r in rows)
+        print(f"sweep {name}: {len(rows) - len(failed)} of {len(rows)} trials complete"
+              f"{f', {early} stopped early by the scheduler' if early else ''} in "
               f"{time.perf_counter() - t0:.1f} s; wrote {out / 'results.csv'}")
         for r in failed:
             print(f"  {r['trial']}: {r['status']}: {r['error']}")
@@ -263,7 +284,9 @@ def _mode(out: Path, record: dict, force: bool) -> str:
 
 
 def _todo(trials: list[Trial], out: Path) -> list[Trial]:
-    return [t for t in trials if (runfolder.read_status(out / t.folder) or {}).get("state") != "complete"]
+    """The trials still to run: neither complete nor stopped early by the scheduler."""
+    return [t for t in trials if (runfolder.read_status(out / t.folder) or {}).get("state")
+            not in ("complete", sweep_tune.STOPPED)]
 
 
 @contextlib.contextmanager
@@ -310,9 +333,10 @@ def _ray(opts: SweepOptions, res: dict):
         ray.shutdown()
 
 
-def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions) -> dict:
-    """Run the trials on Ray Tune (Ray is up); returns {trial: error} for trials that raised.
-    A stop request (``interrupts.STOP``) stops every trial and returns."""
+def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions, sched=None) -> dict:
+    """Run the trials on Ray Tune (Ray is up) under the scheduler ``sched`` (``sweep_spec.scheduler``;
+    None: first come, first served); returns {trial: error} for trials that raised. A stop request
+    (``interrupts.STOP``) stops every trial and returns."""
     from ray import tune
 
     # Tune's newer console output prints its tables at any verbosity; the sweep prints its own lines
@@ -341,16 +365,25 @@ def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions) -> dict
 
     table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
                       "command": f"{runfolder.command_line()}  # trial {t.name}"} for t in todo}
+    stopped = {}  # trial -> why its scheduler stopped it
     trainable = tune.with_resources(
-        tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd), res)
+        tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd,
+                             tracking=(opts.tensorboard, opts.wandb), sched=(sched or (None, None))[:2]), res)
     tuner = tune.Tuner(
         trainable,
         param_space={"trial": tune.grid_search([t.name for t in todo])},
-        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=True,
+        # a trial its scheduler stops ends in a process of its own (a cached actor kept the trials
+        # after it pending)
+        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=sched is None,
+                                    scheduler=sweep_tune.build_scheduler(sched, stopped),
                                     trial_dirname_creator=lambda tr: tr.config["trial"][:120]),
         run_config=tune.RunConfig(name="tune", storage_path=str(out / "ray"), verbose=0, log_to_file=True,
                                   stop=OnStopRequest(), failure_config=tune.FailureConfig(max_failures=0)))
     grid = tuner.fit()
+    for t in todo:
+        if t.name in stopped and not interrupts.STOP.requested:
+            _wait_unlocked(out / t.folder)  # the trial's process may still be writing its checkpoint
+            sweep_tune.mark_stopped(out / t.folder, stopped[t.name], driver=True)
     errors = {}
     for r in grid:
         if r.error is not None:

@@ -11,10 +11,13 @@ import json
 import math
 from pathlib import Path
 
-from warp_sro import gridworld, jobs
-from warp_sro.config import ConfigError, from_dict, with_overrides
+import numpy as np
 
-SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources"}
+from warp_sro import gridworld, jobs
+from warp_sro.config import ConfigError, check_int, from_dict, with_overrides
+from warp_sro.evaluate import summarise
+
+SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources", "scheduler", "search"}
 
 
 RESOURCES = {"cpu": "the CPUs each trial asks of Ray", "gpu": "the share of a GPU each GPU trial asks of Ray"}
@@ -152,7 +155,109 @@ def plan(spec: dict, device: str | None = None, root: str | Path | None = None):
         trials.append(Trial(name, overrides, f"trials/{name}"))
     if len({t.name for t in trials}) != len(trials):
         raise ValueError("two trials have the same overrides: an axis repeats a value")
+    trials = searched(spec, trials)
+    prepared = {t.name: prepared[t.name] for t in trials}
+    scheduler(spec, job, prepared)  # checked here, with the trials it will compare
     return job, base, trials, prepared
+
+
+# ---------------------------------------------------------------- schedulers and search
+
+# [scheduler] type -> {key: what it is}; every type takes metric and mode.
+SCHEDULERS = {
+    "fifo": {},
+    "asha": {"grace_period": "evaluations a trial runs before it may be stopped (default 1)",
+             "max_t": "evaluations after which every trial stops (default: the trials' evals)",
+             "reduction_factor": "the share 1/reduction_factor of trials kept at each rung (default 2)",
+             "brackets": "ASHA's brackets (default 1)"},
+    "median": {"grace_period": "evaluations a trial runs before it may be stopped (default 1)",
+               "min_samples_required": "trials that must have reached an evaluation before one is stopped (default 3)"},
+}
+SEARCHES = {"grid": {}, "random": {"samples": "how many of the spec's trials run, drawn without repetition",
+                                   "seed": "the draw's seed (default 0)"}}
+
+
+def _typed(section: str, table, types: dict, default: str) -> tuple[str, dict]:
+    if not isinstance(table, dict):
+        raise ConfigError(section, table, f"a table: [{section}] type = \"{default}\", ...")
+    kind = table.get("type", default)
+    if kind not in types:
+        raise ConfigError(f"{section}.type", kind, f"choose one of {', '.join(types)}")
+    return kind, {k: v for k, v in table.items() if k != "type"}
+
+
+def searched(spec: dict, trials: list) -> list:
+    """The trials that run: every one ([search] type = "grid", the default), or ``samples`` of
+    them drawn at random with ``seed`` (type = "random"), in the order drawn."""
+    kind, keys = _typed("search", spec.get("search") or {}, SEARCHES, "grid")
+    for k, v in keys.items():
+        if k not in SEARCHES[kind]:
+            raise ConfigError(f"search.{k}", v, f"unknown key of a {kind} search; it takes "
+                              f"{', '.join(['type', *SEARCHES[kind]])}")
+    if kind == "grid":
+        return trials
+    import random
+
+    if "samples" not in keys:
+        raise ConfigError("search.samples", None, f"a random search names how many trials run (1 to {len(trials)})")
+    check_int("search.samples", keys["samples"], 1, len(trials), hint=f" (the spec has {len(trials)} trials)")
+    check_int("search.seed", keys.get("seed", 0), 0)
+    return random.Random(keys.get("seed", 0)).sample(trials, keys["samples"])
+
+
+def eval_metrics(curves, methods, done: int, prefix: str = "") -> dict:
+    """The numbers a trial reports after evaluation ``done`` - 1: per method the AUC, first and
+    last mean return so far (``{prefix}{method}.auc``, as results.csv names the final ones) and
+    ``{prefix}evals``; curves (methods, seeds, evals)."""
+    out = {f"{prefix}evals": int(done)}
+    for m, r in summarise(np.asarray(curves)[:, :, :done], methods).items():
+        out.update({f"{prefix}{m}.{key}": float(r[key]["mean"]) for key in ("auc", "first", "last")})
+    return out
+
+
+def reported(job: str, prepared: dict) -> tuple[set, int]:
+    """(the metric names every trial reports after each evaluation, the most evaluations of a
+    trial); evaluate: per method, reproduce: per grid and method; other jobs report only at the end."""
+    names, most = None, 0
+    for p in prepared.values():
+        grids = {"": p.cfg} if job == "evaluate" else {f"{g}.": gp.cfg for g, gp in p.grids.items()}
+        mine = {f"{pre}{m}.{key}" for pre, c in grids.items() for m in c.methods for key in ("auc", "first", "last")}
+        names = mine if names is None else names & mine
+        most = max(most, *(c.evals * (1 if job == "evaluate" else len(grids)) for c in grids.values()))
+    return names or set(), most
+
+
+def scheduler(spec: dict, job: str, prepared: dict):
+    """The spec's [scheduler], checked: (type, metric, mode, settings) or None without one. Its
+    time is ``evals``, the evaluations a trial has reported (a reproduce trial: over its grids)."""
+    if spec.get("scheduler") is None:
+        return None
+    kind, keys = _typed("scheduler", spec["scheduler"], SCHEDULERS, "asha")
+    for k, v in keys.items():
+        if k not in ("metric", "mode", *SCHEDULERS[kind]):
+            raise ConfigError(f"scheduler.{k}", v, f"unknown key of the {kind} scheduler; it takes "
+                              f"{', '.join(['type', 'metric', 'mode', *SCHEDULERS[kind]])}")
+    if kind == "fifo":
+        return kind, None, None, {}
+    if job not in ("evaluate", "reproduce"):
+        raise ConfigError("scheduler.type", kind, f"a {job} trial reports once, at its end, so no scheduler can "
+                          "stop it early; schedulers are for evaluate and reproduce sweeps (or type = \"fifo\")")
+    names, most = reported(job, prepared)
+    metric = keys.pop("metric", None)
+    if metric not in names:
+        raise ConfigError("scheduler.metric", metric, "a number every trial reports after each evaluation; choose "
+                          f"one of {', '.join(sorted(names))}")
+    mode = keys.pop("mode", "max")
+    if mode not in ("max", "min"):
+        raise ConfigError("scheduler.mode", mode, "choose max (a larger metric is better) or min")
+    for k, v in keys.items():
+        check_int(f"scheduler.{k}", v, 2 if k == "reduction_factor" else 1, hint=f" ({SCHEDULERS[kind][k]})")
+    if kind == "asha":
+        keys.setdefault("max_t", most)
+        if keys.get("grace_period", 1) > keys["max_t"]:
+            raise ConfigError("scheduler.grace_period", keys["grace_period"],
+                              f"at most max_t = {keys['max_t']} (the evaluations after which every trial stops)")
+    return kind, metric, mode, keys
 
 
 def resources(spec: dict, device: str) -> dict:

@@ -1,0 +1,108 @@
+"""Sweeps under a Ray Tune scheduler (warp_sro.jobs.sweep_tune): trials report after every
+evaluation, ASHA stops the worst trials of a small sweep early and they are marked stopped in
+results.csv and in their folders (plot and compare leave them out, saying why); a random search
+runs some of the spec's trials; [scheduler] and [search] are checked like the rest of the spec."""
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from warp_sro import cli
+from warp_sro.jobs import sweep, sweep_spec
+
+BASE = {"env": "grid-1", "pairs": 6, "seeds": 1, "steps": 20000, "evals": 8, "methods": ["q"],
+        "sr": {"updates": 20000}, "options": {"steps": 10000}, "checkpoint_every": 2}
+ASHA = {"type": "asha", "metric": "q.auc", "mode": "max", "grace_period": 1, "reduction_factor": 2}
+
+
+def _spec(**extra):
+    return {"job": "evaluate", "config": dict(BASE), **extra}
+
+
+def _rows(out):
+    return list(csv.DictReader((Path(out) / "results.csv").open()))
+
+
+@pytest.mark.slow
+def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, capsys):
+    # Two trials learn (lr 0.5, 0.4), two hardly do (lr 1e-6): one at a time, the best first, so
+    # that each later trial meets the earlier ones' results at every rung.
+    spec = _spec(grid={"smdp.lr": [0.5, 1e-6, 0.4, 2e-6]}, scheduler=ASHA)
+    t = time.perf_counter()
+    rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=1, max_concurrent=1, quiet=True,
+                                          rrd=False))
+    print(f"ASHA sweep: {time.perf_counter() - t:.1f} s")
+    status = {r["trial"]: r["status"] for r in rows}
+    assert status["smdp.lr=0.5"] == "complete"
+    stopped = [r for r in rows if r["status"] == "stopped"]
+    assert {"smdp.lr=1e-06", "smdp.lr=2e-06"} <= {r["trial"] for r in stopped}, status  # (0.4 may be, too)
+    for r in stopped:
+        assert r["error"].startswith("stopped early by ASHA after ") and "q.auc" in r["error"], r["error"]
+        folder = tmp_path / "sw" / r["folder"]
+        s = json.loads((folder / "status.json").read_text())
+        assert s["state"] == "stopped" and s["reason"] == r["error"]
+        assert not (folder / "summary.json").exists() and (folder / "config.json").exists()
+        assert not (folder / ".lock").exists() or not (folder / ".lock").read_text()  # no run holds it
+    assert {r["status"] for r in _rows(tmp_path / "sw")} == set(status.values())
+    # The trials' metrics.csv rows and the scheduler's reports: the complete trial reported all 8.
+    done = tmp_path / "sw" / next(r["folder"] for r in rows if r["trial"] == "smdp.lr=0.5")
+    assert len([r for r in csv.DictReader((done / "metrics.csv").open()) if r["phase"] == "train_step"]) == 8
+    # plot and compare read the complete trials and say why the stopped ones are left out.
+    assert cli.main(["plot", str(tmp_path / "sw")]) == 0
+    assert "left out (stopped: stopped early by ASHA" in capsys.readouterr().err
+    # Running the sweep again keeps the stopped trials (nothing to run).
+    again = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=1, quiet=True, rrd=False))
+    assert {r["trial"]: r["status"] for r in again} == status
+
+
+@pytest.mark.parametrize("section, needle", [
+    ({"scheduler": {"type": "hyperband"}}, "scheduler.type = 'hyperband': choose one of fifo, asha, median"),
+    ({"scheduler": {**ASHA, "metric": "auc"}}, "scheduler.metric = 'auc': a number every trial reports after each "
+                                               "evaluation; choose one of q.auc, q.first, q.last"),
+    ({"scheduler": {**ASHA, "mode": "best"}}, "scheduler.mode = 'best': choose max"),
+    ({"scheduler": {**ASHA, "grace": 1}}, "scheduler.grace = 1: unknown key of the asha scheduler; it takes type, "
+                                          "metric, mode, grace_period, max_t, reduction_factor, brackets"),
+    ({"scheduler": {**ASHA, "reduction_factor": 1}}, "scheduler.reduction_factor = 1"),
+    ({"scheduler": {**ASHA, "grace_period": 9}}, "scheduler.grace_period = 9: at most max_t = 8"),
+    ({"scheduler": "asha"}, "scheduler = 'asha': a table"),
+    ({"search": {"type": "bayes"}}, "search.type = 'bayes': choose one of grid, random"),
+    ({"search": {"type": "random"}}, "search.samples = None: a random search names how many trials run (1 to 2)"),
+    ({"search": {"type": "random", "samples": 3}}, "search.samples = 3"),
+    ({"search": {"type": "random", "samples": 1, "n": 2}}, "search.n = 2: unknown key of a random search; it takes "
+                                                           "type, samples, seed"),
+])
+def test_a_bad_scheduler_or_search_is_refused_naming_the_key_and_the_choices(section, needle):
+    with pytest.raises(ValueError) as err:
+        sweep_spec.plan(_spec(grid={"e": [5, 15]}, **section))
+    assert needle in str(err.value)
+
+
+def test_a_scheduler_needs_a_job_that_reports_after_each_evaluation():
+    spec = {"job": "subgoals", "config": {"env": "grid-1"}, "scheduler": {"type": "asha", "metric": "sr_error"}}
+    with pytest.raises(ValueError, match="a subgoals trial reports once, at its end"):
+        sweep_spec.plan(spec)
+
+
+def test_a_random_search_draws_some_of_the_trials_by_its_seed():
+    spec = _spec(grid={"e": [1, 5, 15, 50]}, search={"type": "random", "samples": 2, "seed": 3})
+    _, _, trials, prepared = sweep_spec.plan(spec)
+    again = sweep_spec.plan(spec)[2]
+    assert len(trials) == 2 and [t.name for t in trials] == [t.name for t in again] and set(prepared) == {
+        t.name for t in trials}
+
+
+def test_eval_metrics_are_the_headline_numbers_so_far():
+    import numpy as np
+
+    from warp_sro.evaluate import summarise
+
+    curves = np.random.default_rng(0).normal(size=(2, 3, 5))
+    m = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 5)
+    final = summarise(curves, ["q", "sr-ae"])
+    assert m["evals"] == 5 and m["sr-ae.auc"] == final["sr-ae"]["auc"]["mean"]
+    early = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 2, "grid-1.")
+    assert early["grid-1.evals"] == 2 and early["grid-1.q.last"] == pytest.approx(curves[0, :, 1].mean())
+    assert early["grid-1.q.auc"] == pytest.approx(curves[0, :, :2].mean())
