@@ -154,3 +154,22 @@ def test_wandb_offline_gets_the_scalars(tmp_path, monkeypatch):
         (phase,) = axis
         logged += [(k, int(h[phase]), float(v)) for k, v in h.items() if not k.startswith("_") and k != phase]
     same(logged, metrics(out))
+
+
+@needs_tb
+@pytest.mark.slow
+def test_a_killed_evaluate_resumes_with_every_step_once_in_its_events(tmp_path):
+    """SIGKILL right after the 5th evaluation (events after the last checkpoint may be lost with the
+    process): the resumed run's events hold every step of metrics.csv, each once."""
+    here = Path(__file__).parent
+    env = dict(os.environ, PYTHONPATH=str(here.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "run"
+    first = subprocess.run([sys.executable, str(here / "crash_driver.py"), "eval", "5", "KILL", "--", *EV, "--out",
+                            str(out)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == -9, first.stderr[-2000:]
+    again = subprocess.run([sys.executable, "-m", "warp_sro.cli", "evaluate", "--resume", str(out), "--quiet",
+                            "--no-rrd"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    logged = events(out)
+    assert len(logged) == len({(n, s) for n, s, _ in logged})
+    same(logged, metrics(out))
