@@ -106,3 +106,48 @@ def test_eval_metrics_are_the_headline_numbers_so_far():
     early = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 2, "grid-1.")
     assert early["grid-1.evals"] == 2 and early["grid-1.q.last"] == pytest.approx(curves[0, :, 1].mean())
     assert early["grid-1.q.auc"] == pytest.approx(curves[0, :, :2].mean())
+
+
+def test_the_reporter_merges_a_reproduce_trials_grids_and_takes_a_stop_as_a_stop_request():
+    from warp_sro import interrupts
+    from warp_sro.jobs import sweep_tune
+
+    sent = []
+
+    def report(metrics):
+        if len(sent) == 2:
+            raise SystemExit(0)  # what Tune does to the report of a trial its scheduler stopped
+        sent.append(metrics)
+
+    r = sweep_tune.Reporter(report, "asha", "grid-1.q.auc", planned=4)
+    interrupts.STOP.clear()
+    try:
+        r({"grid-1.evals": 1, "grid-1.q.auc": 2.0})
+        r({"grid-2.evals": 1, "grid-2.q.auc": 5.0})
+        assert sent[1] == {"grid-1.evals": 1, "grid-1.q.auc": 2.0, "grid-2.evals": 1, "grid-2.q.auc": 5.0, "evals": 2,
+                           "planned": 4}
+        r({"grid-1.evals": 2, "grid-1.q.auc": 1.0})
+        assert r.stopped == "stopped early by ASHA after 2 evaluations; grid-1.q.auc 2 then"
+        assert interrupts.STOP.requested and interrupts.STOP.reason == r.stopped
+        r({"grid-2.evals": 2})  # nothing more is reported
+        assert len(sent) == 2
+    finally:
+        interrupts.STOP.clear()
+
+
+@pytest.mark.slow
+def test_a_reproduce_run_calls_on_eval_after_every_grids_evaluation(tmp_path):
+    from warp_sro import jobs
+    from warp_sro.jobs import reproduce
+
+    seen = []
+    cfg = reproduce.Config(grids=("grid-1", "grid-2"), steps_scale=0.02, pairs=4, seeds=1, evals=3, methods=("q",),
+                           device="cpu")
+    cfg.sr.updates, cfg.options.steps = 20000, 10000
+    jobs.launch("reproduce", cfg, jobs.RunOptions(out=str(tmp_path / "r"), quiet=True, rrd=False, on_eval=seen.append))
+    assert sorted((k, m[k]) for m in seen for k in m if k.endswith("evals")) == [
+        (f"{g}.evals", i) for g in ("grid-1", "grid-2") for i in (1, 2, 3)]
+    assert all(set(m) == {f"{g}.evals", f"{g}.q.auc", f"{g}.q.first", f"{g}.q.last"}
+               for m in seen for g in [next(iter(m)).split(".")[0]])
+    record = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert "on_eval" not in record["run"]
