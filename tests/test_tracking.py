@@ -173,3 +173,15 @@ def test_a_killed_evaluate_resumes_with_every_step_once_in_its_events(tmp_path):
     logged = events(out)
     assert len(logged) == len({(n, s) for n, s, _ in logged})
     same(logged, metrics(out))
+
+
+def test_wandb_without_the_extra_is_refused_in_one_line_before_any_folder(tmp_path):
+    code = ("import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] == 'wandb':\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, Block())\nfrom warp_sro.cli import main\n"
+            f"sys.exit(main({[*SG, '--wandb', '--out', str(tmp_path / 'sg')]!r}))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 2, done.stderr
+    assert "--wandb needs the wandb extra (wandb not installed): pip install 'warp-sro[wandb]'" in done.stderr
+    assert not (tmp_path / "sg").exists()
