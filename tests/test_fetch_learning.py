@@ -267,7 +267,9 @@ def test_fetch_bad_settings_are_refused_before_anything_is_written(tmp_path, cap
     out = tmp_path / "fetch"
     assert main(["fetch", *args, "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert f"error: {field} = " in err or (field == "device" and "device 'tpu'" in err), err
+    # a choice outside a Literal's is refused by the parser, naming the flag and the choices
+    choice = f"for argument '--{field.replace('_', '-')}'. Expected one of"
+    assert f"error: {field} = " in err or (field == "device" and "device 'tpu'" in err) or choice in " ".join(err.split()), err
     assert not (out / "config.json").exists() and not out.exists()
 
 
