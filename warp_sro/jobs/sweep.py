@@ -125,7 +125,8 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool, tracki
     status = runfolder.read_status(folder) or {}
     resume = mod.resumable and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
     planned = getattr(cfg, "evals", 0) * len(getattr(cfg, "grids", "_"))  # evaluations it reports in all
-    reporter = sweep_tune.Reporter(tune.report, *sched, planned=planned)
+    reporter = sweep_tune.Reporter(tune.report, *sched, planned=planned,
+                                   driver_stopping=(Path(root) / STOP_FILE).exists)
     opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True,
                            tensorboard=tracking[0], wandb=tracking[1], on_eval=reporter)
     sweep_tune.thread_timeout()

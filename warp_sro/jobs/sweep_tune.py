@@ -29,24 +29,32 @@ class Reporter:
     others (a reproduce trial's grids), reported with ``evals`` (every evaluation reported so far).
     ``stopped``: the reason, once the scheduler stopped the trial."""
 
-    def __init__(self, report: Callable[[dict], None], scheduler: str | None, metric: str | None, planned: int = 0):
+    def __init__(self, report: Callable[[dict], None], scheduler: str | None, metric: str | None, planned: int = 0,
+                 driver_stopping: Callable[[], bool] = lambda: False):
         self.report, self.scheduler, self.metric, self.planned = report, scheduler, metric, int(planned)
+        self.driver_stopping = driver_stopping  # True once the sweep's driver asked its trials to stop
         self.latest: dict = {}
         self.stopped: str | None = None
+        self.ended = False  # Tune ended this trial's reports
 
     @property
     def evals(self) -> int:
         return int(sum(v for k, v in self.latest.items() if k == "evals" or k.endswith(".evals")))
 
     def __call__(self, metrics: dict):
-        if self.stopped is not None:
+        if self.ended:
             return
         before = dict(self.latest)
         self.latest.update(metrics)
         try:
             self.report({**self.latest, "evals": self.evals, "planned": self.planned})
-        except SystemExit:  # Tune ends the report of a trial its scheduler stopped
-            self.latest = before
+        except SystemExit:  # Tune ended the trial: its scheduler stopped it, or the driver is going
+            self.latest, self.ended = before, True
+            if self.scheduler in (None, "fifo") or self.driver_stopping() or interrupts.STOP.requested:
+                # not the scheduler's decision: the trial stops at its next safe point, interrupted and
+                # resumable, as when the driver's stop request reaches it first
+                interrupts.STOP.request("the sweep's stop request")
+                return
             self.stopped = stop_reason(self.scheduler, self.metric, self.latest, self.evals)
             interrupts.STOP.request(self.stopped)
 
