@@ -20,9 +20,7 @@ the env or map it is for, options that belong to another one."""
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -74,17 +72,6 @@ def digest_of(target) -> tuple[str, str]:
     return finite.env_name(target), finite.env_digest(target)
 
 
-def _write(path: Path, arrays: dict):
-    # np.savez's layout (one .npy per array) with fixed times: the same options give the same bytes.
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
-        for key, value in arrays.items():
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.asanyarray(value), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, buf.getvalue())
-
-
 def save_options(path: str | Path, policy, beta, subgoals=None, *, name: str, env: str, digest: str, nactions: int,
                  arrays: dict | None = None, **metadata) -> Path:
     """Write an option set (see the module's docstring); returns the path. policy, beta (K, nstate);
@@ -103,7 +90,7 @@ def save_options(path: str | Path, policy, beta, subgoals=None, *, name: str, en
     data = {"policy": policy.astype(np.int32), "beta": beta.astype(np.int32), "subgoals": subgoals.astype(np.int32),
             **{key: np.asarray(v) for key, v in arrays.items()}, "metadata": np.array(json.dumps(meta, sort_keys=True))}
     check(data, meta, Path(path))  # what is written can be read back
-    return files.atomic(Path(path), lambda tmp: _write(tmp, data))
+    return files.save_arrays(path, **data)  # fixed zip times: the same options give the same bytes
 
 
 def check(d: dict, meta: dict, path: Path):
