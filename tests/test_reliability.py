@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from interrupting import sigint_in_training
 
 from warp_sro import cli
 
@@ -113,23 +114,8 @@ def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tm
 
 def _interrupted(tmp_path, monkeypatch, *extra, name="part"):
     """An evaluate run stopped by SIGINT in its 4th training block (checkpoint after evaluation 2)."""
-    import signal
-
-    from warp_sro import evaluate
-
     out = tmp_path / name
-    calls = {"n": 0}
-    original = evaluate.SMDPLearners.train
-
-    def train(self, nstep, per_launch=256, stop=None):
-        calls["n"] += int((self.spec.goal >= 0).all())
-        if calls["n"] == 4:
-            os.kill(os.getpid(), signal.SIGINT)
-        return original(self, nstep, 64, stop)
-
-    monkeypatch.setattr(evaluate.SMDPLearners, "train", train)
-    assert cli.main(["evaluate", *SMALL, *extra, "--out", str(out), "--no-rrd"]) == 130
-    monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
+    assert sigint_in_training(monkeypatch, ["evaluate", *SMALL, *extra, "--out", str(out), "--no-rrd"]) == 130
     return out
 
 

@@ -6,15 +6,15 @@ mode gets the same scalars."""
 import csv
 import json
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from interrupting import sigint_in_training
 
-from warp_sro import cli, evaluate, tracking
+from warp_sro import cli, tracking
 
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet",
       "--no-rrd"]
@@ -88,18 +88,7 @@ def test_a_reopened_log_skips_the_steps_its_events_hold(tmp_path):
 @pytest.mark.slow
 def test_a_resumed_evaluate_writes_every_step_once(tmp_path, monkeypatch):
     part = tmp_path / "part"
-    calls = {"n": 0}
-    original = evaluate.SMDPLearners.train
-
-    def train(self, nstep, per_launch=256, stop=None):
-        calls["n"] += int((self.spec.goal >= 0).all())
-        if calls["n"] == 4:
-            os.kill(os.getpid(), signal.SIGINT)
-        return original(self, nstep, 64, stop)
-
-    monkeypatch.setattr(evaluate.SMDPLearners, "train", train)
-    assert cli.main([*EV, "--out", str(part)]) == 130
-    monkeypatch.setattr(evaluate.SMDPLearners, "train", original)
+    assert sigint_in_training(monkeypatch, [*EV, "--out", str(part)]) == 130
     assert cli.main(["evaluate", "--resume", "--out", str(part), "--quiet", "--no-rrd"]) == 0
     assert len(list((part / "tb").glob("events.out.tfevents.*"))) == 2
     logged = events(part)
