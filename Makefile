@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# Without an NVIDIA driver, take the CPU build of torch (a local wheel here, not a CUDA download).
 	if command -v nvidia-smi >/dev/null 2>&1; then $(BIN)/pip install -q torch; else $(BIN)/pip install -q torch==2.13.0; fi
-	$(BIN)/pip install -q -e '.[fetch,sweep,tensorboard,test,lint,minigrid]'
+	$(BIN)/pip install -q -e '.[fetch,sweep,tensorboard,wandb,test,lint,minigrid]'
 	touch $(STAMP)
 
 demo: $(STAMP)

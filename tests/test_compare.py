@@ -236,6 +236,17 @@ def test_intervals_iqm_improvement_and_profiles(runs, tmp_path, capsys):
     scores, kind = cs.profile_scores(_row(c, "sr-ae", e=5.0), "auc")
     assert scores.shape == (2 * 2 * 8,) and kind.startswith("learners")
     assert np.mean(scores) == pytest.approx(np.mean(x), rel=1e-5)
+    # with several groups: a panel per grid and method, a line per group (e = 5, e = 10)
+    drawn = {}
+
+    class Figures:
+        def profiles(self, panels, path, **kw):
+            drawn.update(panels)
+
+    assert cs.draw_profiles(c, tmp_path / "p.png", lambda g: "e=" + "/".join(map(str, g)), Figures()) == (True, "")
+    methods = {r.label for r in c.rows}
+    assert set(drawn) == {f"{r.section} · {m}" for r in c.rows for m in methods} and len(drawn) == len(methods)
+    assert all(len(lines) == len({r.group for r in c.rows}) for lines in drawn.values())
     # the command line; the IQM's t interval is refused
     assert cli.main(["compare", *map(str, paths), "--stat", "iqm", "--ci", "bootstrap", "--out",
                      str(tmp_path / "cli"), "--quiet"]) == 0

@@ -20,6 +20,21 @@ def test_verdicts_and_paired_margins():
     assert f["vs"] == "sr-nu" and not f["clear"] and v["best_first"] == "sr-nu"
 
 
+def test_a_margin_is_clear_by_its_95_t_interval_not_by_2_standard_errors():
+    # Paired differences 0.4, 0.1, 0.5, -0.1, 0.3: mean 0.24, s.e. 0.1077 (2.23 s.e., past the old
+    # 2-s.e. rule), t_4 = 2.776 so the interval is 0.24 -/+ 0.299 = [-0.059, 0.539]: it holds 0.
+    rival = [1.0, 1.0, 1.0, 1.0, 1.0]
+    s = _summary({"sr-ae": [1.4, 1.1, 1.5, 0.9, 1.3], "sr-nu": rival},
+                 {"sr-ae": [2.0] * 5, "sr-nu": [1.0, 1.1, 0.9, 1.0, 1.0]})
+    m = reproduce.verdicts({"g": s})["g"]["sr_ae_margin_auc"]
+    assert abs(m["mean"] - 0.24) < 1e-12 and abs(m["se"] - 0.10770329614269007) < 1e-12
+    assert abs(m["ci"][0] - (0.24 - 2.7764451051977987 * m["se"])) < 1e-9 and not m["clear"]
+    first = reproduce.verdicts({"g": s})["g"]["sr_ae_margin_first"]
+    assert first["clear"] and first["ci"][0] > 0
+    one = reproduce.verdicts({"g": _summary({"sr-ae": [2.0], "sr-nu": [1.0]}, {"sr-ae": [1.0], "sr-nu": [1.0]})})
+    assert one["g"]["sr_ae_margin_auc"]["ci"] is None and not one["g"]["sr_ae_margin_auc"]["clear"]
+
+
 def test_reproduce_writes_a_report(tmp_path):
     out = tmp_path / "rep"
     args = ["reproduce", "--grids", "grid-1,grid-2", "--steps-scale", "0.08", "--pairs", "10", "--seeds", "2",

@@ -10,14 +10,17 @@ CLAIM = "SR-AE has the best training curve in all four grids (area under the cur
 
 
 def paired_margin(methods: dict, a: str, b: str, key: str = "auc") -> dict:
-    """a - b per seed (same seeds and pairs for every method): mean and standard error."""
+    """a - b per seed (same seeds and pairs for every method): its mean, standard error and 95 %
+    Student-t interval ("ci", n - 1 d.o.f.; None with one seed); clear when the interval excludes 0."""
     d = stats.paired(methods[a][key]["per_seed"], methods[b][key]["per_seed"])
-    return {"vs": b, "mean": d["mean"], "se": d["se"], "clear": stats.clear(d["mean"], d["se"])}
+    ci = stats.t_interval(d["per_seed"])
+    return {"vs": b, "mean": d["mean"], "se": d["se"], "ci": None if ci is None else list(ci),
+            "clear": stats.excludes_zero(ci) != 0}
 
 
 def verdicts(results: dict) -> dict:
     """Per grid: the best method by AUC and by the first evaluation, whether SR-AE is best, and
-    SR-AE's paired margin over the best other method (clear: more than 2 standard errors)."""
+    SR-AE's paired margin over the best other method (clear: its 95 % t interval excludes 0)."""
     v = {}
     for g, s in results.items():
         m = s["methods"]

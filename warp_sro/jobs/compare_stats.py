@@ -161,26 +161,30 @@ def profile_scores(row, metric: str) -> tuple[np.ndarray, str]:
 
 
 def draw_profiles(c, path, label, figures) -> tuple[bool, str]:
-    """compare_profile.png: per grid, a line per row; (False, why) where there is nothing to draw."""
+    """compare_profile.png: per grid, a line per row; with several groups, a panel per grid and
+    method with a line per group (as compare.png); (False, why) where there is nothing to draw."""
     if not c.rule.per_seed:
         return False, "no profile of one value per run"
     metric, title = next(iter(c.rule.metrics.items()))
     several = len({r.group for r in c.rows}) > 1
     panels, what = {}, set()
     for sec in dict.fromkeys(r.section for r in c.rows):
-        scores = {}
+        scores = {}  # panel -> {line: values}
         for r in (r for r in c.rows if r.section == sec):
             x, kind = profile_scores(r, metric)
             x = x[np.isfinite(x)]
             if x.size:
                 what.add(kind)
-                name = " ".join(s for s in (label(r.group) if several else "", r.label) if s) or "runs"
-                scores[name] = x
+                panel = " · ".join(s for s in (sec, r.label if several else "") if s) or title
+                line = (label(r.group) if several else r.label) or "runs"
+                scores.setdefault(panel, {})[line] = x
         if not scores:
             continue
-        lo, hi = min(float(x.min()) for x in scores.values()), max(float(x.max()) for x in scores.values())
+        every = [x for lines in scores.values() for x in lines.values()]
+        lo, hi = min(float(x.min()) for x in every), max(float(x.max()) for x in every)
         taus = np.linspace(lo - 0.02 * (hi - lo + 1e-9), hi + 0.02 * (hi - lo + 1e-9), 201)
-        panels[sec or title] = {n: bootstrap.profile(x, taus) for n, x in scores.items()}
+        for panel, lines in scores.items():
+            panels[panel] = {n: bootstrap.profile(x, taus) for n, x in lines.items()}
     if not panels:
         return False, "no values to draw a profile of"
     figures.profiles(panels, path, xlabel=f"tau ({title})", suptitle=f"{c.job}: performance profiles of the {title} "

@@ -238,10 +238,19 @@ def report(results: dict, v: dict, total_seconds: float) -> str:
             if mg:
                 lines.append(f"SR-AE minus {METHODS[mg['vs']].label} ({what}, paired over seeds): "
                              f"{stats.fmt(mg['mean'], mg['se'], sign=True, digits=3)}, "
-                             f"{'a clear difference' if mg['clear'] else 'not a clear difference (2 standard errors)'}.")
+                             f"{margin_words(mg)}.")
         lines += ["", f"![curves]({g}/curves.png)", "", f"![visitation]({g}/visitation.png)", ""]
     lines += [f"Total wall time: {total_seconds:.1f} s.", ""]
     return "\n".join(lines)
+
+
+def margin_words(mg: dict) -> str:
+    """How the report reads a paired margin: its 95 % t interval and whether it excludes 0."""
+    if mg.get("ci") is None:
+        return "one seed: no interval"
+    lo, hi = mg["ci"]
+    return (f"95 % interval [{lo:+.3f}, {hi:+.3f}]: "
+            + ("a clear difference" if mg["clear"] else "it holds 0, not a clear difference"))
 
 
 def discover_many(runs: list) -> None:
