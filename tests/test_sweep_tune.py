@@ -73,6 +73,22 @@ def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, caps
     ({"search": {"type": "random", "samples": 3}}, "search.samples = 3"),
     ({"search": {"type": "random", "samples": 1, "n": 2}}, "search.n = 2: unknown key of a random search; it takes "
                                                            "type, samples, seed"),
+    ({"space": {"smdp.lr": {"normal": [0, 1]}}, "search": {"type": "random", "samples": 2}},
+     "space.smdp.lr = {'normal': [0, 1]}: an axis of the space is one of {uniform = [low, high]}"),
+    ({"space": {"smdp.lr": {"loguniform": [0, 1]}}, "search": {"type": "random", "samples": 2}},
+     "space.smdp.lr.loguniform = [0, 1]: [low, high] with 0 < low"),
+    ({"space": {"smdp.lr": {"uniform": [0.5, 0.1]}}, "search": {"type": "random", "samples": 2}},
+     "space.smdp.lr.uniform = [0.5, 0.1]: [low, high]"),
+    ({"space": {"k": {"randint": [2, 4.5]}}, "search": {"type": "random", "samples": 2}},
+     "space.k.randint = [2, 4.5]: [low, high], integers"),
+    ({"space": {"e": {"choice": [1, 2]}}, "search": {"type": "random", "samples": 2}},
+     "space.e = {'choice': [1, 2]}: e is an axis of the grid too"),
+    ({"space": {"smdp.lr": {"uniform": [0.1, 0.5]}}}, "a [space] is drawn by a random search"),
+    ({"space": {"smdp.lr": {"uniform": [0.1, 0.5]}}, "search": {"type": "random", "samples": 0}}, "search.samples = 0"),
+    ({"space": {"k": {"choice": [4]}}, "search": {"type": "random", "samples": 2}},
+     "two trials have the same overrides (e=5,k=4): an axis repeats a value, or two draws of [space] are the same"),
+    ({"space": {"sr.nope": {"uniform": [0.1, 0.5]}}, "search": {"type": "random", "samples": 1}},
+     "trial e=5,sr.nope=0.3195: sr.nope = 0.3195: unknown setting of EvaluateConfig"),
 ])
 def test_a_bad_scheduler_or_search_is_refused_naming_the_key_and_the_choices(section, needle):
     with pytest.raises(ValueError) as err:
@@ -92,6 +108,37 @@ def test_a_random_search_draws_some_of_the_trials_by_its_seed():
     again = sweep_spec.plan(spec)[2]
     assert len(trials) == 2 and [t.name for t in trials] == [t.name for t in again] and set(prepared) == {
         t.name for t in trials}
+
+
+def test_a_space_is_drawn_by_tune_domains_from_its_seed_and_crossed_with_the_grid(tmp_path, capsys):
+    np = pytest.importorskip("numpy")
+    tune = pytest.importorskip("ray.tune")
+    space = {"smdp.lr": {"loguniform": [0.01, 0.5]}, "k": {"randint": [2, 9]}}
+    spec = _spec(grid={"e": [5, 15]}, space=space, search={"type": "random", "samples": 3, "seed": 7})
+    _, _, trials, prepared = sweep_spec.plan(spec)
+    assert len(trials) == 3 * 2 and [t.name for t in trials] == [t.name for t in sweep_spec.plan(spec)[2]]
+    # the draws by hand: Tune's domains on RandomState(7), axis by axis, the lr to 4 significant digits
+    rng = np.random.RandomState(7)
+    want = []
+    for _ in range(3):
+        lr, k = tune.loguniform(0.01, 0.5).sample(random_state=rng), tune.randint(2, 9).sample(random_state=rng)
+        want += [{"e": e, "smdp.lr": float(f"{lr:.4g}"), "k": int(k)} for e in (5, 15)]
+    assert [t.overrides for t in trials] == want
+    for t in trials:
+        cfg = prepared[t.name].cfg
+        assert (cfg.smdp.lr, cfg.k, cfg.e) == (t.overrides["smdp.lr"], t.overrides["k"], t.overrides["e"])
+        assert 0.01 <= cfg.smdp.lr <= 0.5 and 2 <= cfg.k < 9
+    other = sweep_spec.plan({**spec, "search": {"type": "random", "samples": 3, "seed": 8}})[2]
+    assert {t.name for t in other} != {t.name for t in trials}
+    # --set may not change an axis of the space; --list prints the trials and writes nothing
+    with pytest.raises(ValueError, match=r"smdp.lr is an axis of the sweep \(\[space\]"):
+        sweep_spec.with_settings(spec, ["smdp.lr=0.2"])
+    path = tmp_path / "space.json"
+    path.write_text(json.dumps(spec))
+    assert cli.main(["sweep", str(path), "--list", "--out", str(tmp_path / "sw")]) == 0
+    printed = capsys.readouterr().out
+    assert "6 trials of evaluate (--list: nothing runs)" in printed and f"trials/{trials[0].name}" in printed
+    assert not (tmp_path / "sw").exists()
 
 
 def test_eval_metrics_are_the_headline_numbers_so_far():

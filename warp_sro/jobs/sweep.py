@@ -21,8 +21,11 @@ A spec (TOML or YAML) names a job, its base config, and axes:
     [scheduler]                  # a Tune scheduler fed after every evaluation (warp_sro.jobs.sweep_tune):
     type = "asha"                # asha, median or fifo; metric: e.g. "sr-ae.auc"; mode, grace_period,
     metric = "sr-ae.auc"         # max_t, reduction_factor (sweep_spec.SCHEDULERS); stopped trials: "stopped"
-    [search]                     # grid (every trial) or random: samples = N of them, seed = S
-    type = "grid"
+    [space]                      # axes drawn at random (Ray Tune's sampling domains): uniform,
+    "smdp.lr" = {loguniform = [0.01, 0.5]}   # loguniform, randint ([low, high]) or choice ([a, b, ...])
+    [search]                     # grid (every trial) or random: samples = N of them, seed = S; with
+    type = "random"              # [space]: N points drawn from it, each crossed with the grid
+    samples = 8
 
 A map file named by a relative path (``env = "my.txt"``, in the spec or in ``--set``) is read
 from the spec's folder; the trials get its absolute path. ``--set`` changes the base config only:
@@ -92,6 +95,7 @@ class SweepOptions:
     tensorboard: bool = True  # trials write TensorBoard event files (tb/, where tensorboard is installed)
     wandb: bool = False  # trials log to Weights & Biases (the wandb extra)
     quiet: bool = False  # no per-trial output
+    list: bool = False  # print the trials the spec makes (folder and overrides) and exit: nothing runs or is written
 
 
 def _trial_summary(job: str, folder: Path) -> dict | None:
@@ -219,6 +223,11 @@ def sweep(opts: SweepOptions) -> list[dict]:
     job, base, trials, prepared = plan(spec, opts.device, root)
     res = resources(spec, next(iter(prepared.values())).device)
     name = spec.get("name") or Path(str(opts.spec)).stem
+    if opts.list:
+        print(f"sweep {name}: {len(trials)} trials of {job} (--list: nothing runs)")
+        for t in trials:
+            print(f"  {t.folder}  {json.dumps(t.overrides)}")
+        return []
     out = Path(opts.out or f"runs/sweep-{name}").resolve()
     record = {"job": job, "spec": spec, "device": opts.device}
     mode = _mode(out, record, opts.force)

@@ -17,7 +17,7 @@ from warp_sro import gridworld, jobs
 from warp_sro.config import ConfigError, check_int, from_dict, with_overrides
 from warp_sro.evaluate import summarise
 
-SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "resources", "scheduler", "search"}
+SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "space", "resources", "scheduler", "search"}
 
 
 RESOURCES = {"cpu": "the CPUs each trial asks of Ray", "gpu": "the share of a GPU each GPU trial asks of Ray"}
@@ -73,6 +73,9 @@ def axes(spec: dict) -> dict[str, str]:
     for table in variants if isinstance(variants, list) else ():
         for key, value in (table.items() if isinstance(table, dict) else ()):
             out.setdefault(key, f"[[variants]] {key} = {json.dumps(value)}")
+    space = spec.get("space") or {}
+    for key, value in (space.items() if isinstance(space, dict) else ()):
+        out.setdefault(key, f"[space] {key} = {json.dumps(value)}")
     return out
 
 
@@ -143,7 +146,7 @@ def plan(spec: dict, device: str | None = None, root: str | Path | None = None):
     if device is not None:
         base = dataclasses.replace(base, device=device)
     trials, prepared = [], {}
-    for overrides in expand(spec):
+    for overrides in drawn(spec, expand(spec)):
         name = ",".join(f"{k}={slug(v)}" for k, v in overrides.items()) or "base"
         try:
             cfg = with_overrides(base, overrides)
@@ -154,8 +157,11 @@ def plan(spec: dict, device: str | None = None, root: str | Path | None = None):
             raise ValueError(f"trial {name}: {err}") from None
         trials.append(Trial(name, overrides, f"trials/{name}"))
     if len({t.name for t in trials}) != len(trials):
-        raise ValueError("two trials have the same overrides: an axis repeats a value")
-    trials = searched(spec, trials)
+        twice = next(t.name for t in trials if [u.name for u in trials].count(t.name) > 1)
+        raise ValueError(f"two trials have the same overrides ({twice}): an axis repeats a value"
+                         + (", or two draws of [space] are the same (a space of few choices repeats: list them "
+                            "in [grid] instead, or widen the space)" if spec.get("space") else ""))
+    trials = trials if spec.get("space") else searched(spec, trials)
     prepared = {t.name: prepared[t.name] for t in trials}
     scheduler(spec, job, prepared)  # checked here, with the trials it will compare
     return job, base, trials, prepared
@@ -173,8 +179,15 @@ SCHEDULERS = {
     "median": {"grace_period": "evaluations a trial runs before it may be stopped (default 1)",
                "min_samples_required": "trials that must have reached an evaluation before one is stopped (default 3)"},
 }
-SEARCHES = {"grid": {}, "random": {"samples": "how many of the spec's trials run, drawn without repetition",
+SEARCHES = {"grid": {}, "random": {"samples": "how many of the spec's trials run, drawn without repetition "
+                                              "(with [space]: how many points are drawn from it)",
                                    "seed": "the draw's seed (default 0)"}}
+# [space] axis = {kind = [arguments]}: Ray Tune's sampling domain of that name, and its arguments
+SPACE = {"uniform": "[low, high]: a float drawn uniformly",
+         "loguniform": "[low, high] with 0 < low: a float drawn uniformly in log space",
+         "randint": "[low, high], integers: an integer low <= n < high",
+         "choice": "[a, b, ...]: one of the values"}
+SIGNIFICANT = 4  # a float drawn from [space] is kept to 4 significant digits (its trial's name is its value)
 
 
 def _typed(section: str, table, types: dict, default: str) -> tuple[str, dict]:
@@ -184,6 +197,64 @@ def _typed(section: str, table, types: dict, default: str) -> tuple[str, dict]:
     if kind not in types:
         raise ConfigError(f"{section}.type", kind, f"choose one of {', '.join(types)}")
     return kind, {k: v for k, v in table.items() if k != "type"}
+
+
+def _domain(axis: str, table):
+    """The Tune domain of one [space] axis (``{loguniform = [0.01, 0.5]}``), checked."""
+    from ray import tune
+
+    forms = "; ".join(f"{{{k} = {what.split(':')[0]}}} ({what.split(': ')[1]})" for k, what in SPACE.items())
+    if not isinstance(table, dict) or len(table) != 1 or next(iter(table)) not in SPACE:
+        raise ConfigError(f"space.{axis}", table, f"an axis of the space is one of {forms}")
+    kind, args = next(iter(table.items()))
+    if not isinstance(args, list) or not args:
+        raise ConfigError(f"space.{axis}.{kind}", args, f"a list: {SPACE[kind]}")
+    if kind == "choice":
+        return tune.choice(args)
+    numbers = len(args) == 2 and all(isinstance(a, (int, float)) and not isinstance(a, bool) for a in args)
+    if not numbers or not args[0] < args[1] or (kind == "loguniform" and args[0] <= 0) \
+            or (kind == "randint" and not all(isinstance(a, int) for a in args)):
+        raise ConfigError(f"space.{axis}.{kind}", args, SPACE[kind])
+    return getattr(tune, kind)(*args)
+
+
+def drawn(spec: dict, points: list[dict]) -> list[dict]:
+    """The points of a sweep: ``points`` (grid, zip, variants) as they are, or, with a [space],
+    ``[search] samples`` draws from it, each crossed with every point (as Tune's random search
+    crosses its samples with a grid). The draws are Ray Tune's sampling domains (``tune.uniform``,
+    ``tune.loguniform``, ``tune.randint``, ``tune.choice``) fed by NumPy's ``RandomState(seed)``,
+    so the same spec draws the same trials: rerunning a sweep finds its trial folders."""
+    space = spec.get("space")
+    if not space:
+        return points
+    if not isinstance(space, dict):
+        raise ConfigError("space", space, "a table of axes: [space] \"sr.lr\" = {loguniform = [0.01, 0.5]}")
+    fixed = set(axes({**spec, "space": None}))
+    for axis in space:
+        if axis in fixed:
+            raise ConfigError(f"space.{axis}", space[axis], f"{axis} is an axis of the grid too; "
+                              "name it in one of [grid], [[zip]], [[variants]] and [space]")
+    domains = {axis: _domain(axis, table) for axis, table in space.items()}
+    kind, keys = _typed("search", spec.get("search") or {}, SEARCHES, "grid")
+    if kind != "random" or "samples" not in keys:
+        raise ConfigError("search", spec.get("search"), "a [space] is drawn by a random search: "
+                          "[search] type = \"random\", samples = N (the points drawn), seed = S")
+    for k, v in keys.items():
+        if k not in SEARCHES[kind]:
+            raise ConfigError(f"search.{k}", v, f"unknown key of a {kind} search; it takes "
+                              f"{', '.join(['type', *SEARCHES[kind]])}")
+    check_int("search.samples", keys["samples"], 1)
+    check_int("search.seed", keys.get("seed", 0), 0)
+    rng = np.random.RandomState(keys.get("seed", 0))
+    out = []
+    for _ in range(keys["samples"]):
+        draw = {}
+        for axis, domain in domains.items():
+            v = domain.sample(random_state=rng)
+            v = v.item() if isinstance(v, np.generic) else v
+            draw[axis] = float(f"{v:.{SIGNIFICANT}g}") if isinstance(v, float) else v
+        out += [{**p, **draw} for p in points]
+    return out
 
 
 def searched(spec: dict, trials: list) -> list:
