@@ -22,3 +22,17 @@ def poison(a):
     """Fill a Warp array with NaN (floats) or -1 (ints) so unwritten elements fail a comparison."""
     a.fill_(float("nan") if a.dtype in (wp.float32, wp.float64) else -1)
     return a
+
+
+@pytest.fixture
+def local_ray():
+    """One local Ray for the in-process sweep and ``--workers`` tests of this pytest process,
+    started on first use and kept (a sweep or a sharded run uses the Ray it finds and leaves it
+    up): each test then saves Ray's start and stop, about 7 s on a 2-core machine. The process's
+    SIGINT/SIGTERM handlers are kept (``sharding.ray_init``). A test that needs a Ray of its own
+    shuts this one down first (``ray.shutdown()``); the next test starts it again."""
+    ray = pytest.importorskip("ray")
+    from warp_sro import sharding
+
+    sharding.ray_init(None, 2)
+    yield ray

@@ -151,6 +151,30 @@ def test_against_rliable_metrics():
     assert bootstrap.improvement(x, y).point == pytest.approx(metrics.probability_of_improvement(x, y))
 
 
+def test_bootstrap_against_rliables_own_results_on_the_same_scores():
+    """tests/fixtures/rliable.json: rliable's IQM, mean, probability of improvement and performance
+    profile, with their stratified bootstrap intervals (50,000 replicates), on scores of three tasks
+    at different levels (tools/rliable_reference.py made it, with rliable installed). The points
+    are equal; the intervals agree within the Monte Carlo error of 2,000 replicates (5 % of their
+    width; resampling the pooled runs instead of within tasks would miss by over 50 %)."""
+    import json
+    from pathlib import Path
+
+    ref = json.loads((Path(__file__).parent / "fixtures" / "rliable.json").read_text())
+    x, y, taus = np.array(ref["x"]), np.array(ref["y"]), np.array(ref["taus"])
+    for got, want in ((bootstrap.estimate(x, "iqm"), ref["iqm"]), (bootstrap.estimate(x, "mean"), ref["mean"]),
+                      (bootstrap.improvement(x, y), ref["improvement"])):
+        assert got.point == pytest.approx(want["point"], abs=1e-12)
+        width = want["high"] - want["low"]
+        assert abs(got.low - want["low"]) < 0.05 * width and abs(got.high - want["high"]) < 0.05 * width, (got, want)
+    pooled = bootstrap.estimate(x.ravel(), "mean")
+    assert pooled.high - pooled.low > 1.5 * (ref["mean"]["high"] - ref["mean"]["low"])
+    p = bootstrap.profile(x, taus)
+    np.testing.assert_allclose(p["fraction"], ref["profile"]["fraction"], atol=1e-12)
+    for side in ("low", "high"):  # within one run of the 30
+        assert np.abs(p[side] - np.array(ref["profile"][side])).max() <= 1 / 30 + 1e-12
+
+
 def test_bootstrap_intervals_against_rliable():
     try:
         from rliable import library

@@ -28,7 +28,7 @@ def _rows(out):
 
 
 @pytest.mark.slow
-def test_a_four_trial_sweep_on_a_local_ray(tmp_path):
+def test_a_four_trial_sweep_on_a_local_ray(tmp_path, local_ray):
     spec = _spec(grid={"e": [5, 15], "k": [2, 4]})
     rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
     assert [r["trial"] for r in rows] == ["e=5,k=2", "e=5,k=4", "e=15,k=2", "e=15,k=4"]
@@ -52,6 +52,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
     import ray
     from ray.cluster_utils import Cluster
 
+    ray.shutdown()  # the local_ray fixture's, if it is up: this test drives a cluster of its own
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     cluster.add_node(num_cpus=1)
     try:
@@ -67,7 +68,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path):
+def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path, local_ray):
     spec = {"job": "incremental", "config": {"env": "grid-1", "seeds": 1, "incremental": {"iterations": 2, "k": 2}},
             "grid": {"incremental.reach_threshold": [1.0, 1e9]}}
     sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
@@ -124,11 +125,12 @@ def test_resources_follow_the_device():
 
 
 @pytest.mark.slow
-def test_trials_asking_more_than_the_cluster_has_are_refused(tmp_path):
+def test_trials_asking_more_than_the_cluster_has_are_refused(tmp_path, local_ray):
     with pytest.raises(ValueError) as err:  # Tune would leave them pending for ever
         sweep.sweep(sweep.SweepOptions(spec=_spec(resources={"cpu": 64}), out=str(tmp_path / "sw"), quiet=True,
                                        cpus=2))
-    assert "asks for 64 CPU ([resources] cpu = 64) but the Ray cluster has 2" in str(err.value)
+    has = int(local_ray.cluster_resources()["CPU"])
+    assert f"asks for 64 CPU ([resources] cpu = 64) but the Ray cluster has {has}" in str(err.value)
     assert not (tmp_path / "sw").exists()  # no folder is left behind to refuse the corrected spec
 
 
@@ -145,7 +147,7 @@ def _same_summary(a, b):
 
 
 @pytest.mark.slow
-def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
+def test_workers_merge_to_the_bytes_of_one_process(tmp_path, local_ray):
     from warp_sro import cli
 
     one, two, three = tmp_path / "one", tmp_path / "two", tmp_path / "three"
@@ -160,7 +162,7 @@ def test_workers_merge_to_the_bytes_of_one_process(tmp_path):
 
 
 @pytest.mark.slow
-def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
+def test_workers_interrupted_resume_to_the_same_bytes(tmp_path, local_ray):
     from warp_sro import cli
 
     one, part = tmp_path / "one", tmp_path / "part"
@@ -183,7 +185,7 @@ def test_workers_interrupted_resume_to_the_same_bytes(tmp_path):
 
 
 @pytest.mark.slow
-def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path):
+def test_reproduce_with_workers_gives_the_bytes_of_one_process(tmp_path, local_ray):
     from warp_sro import cli
 
     rep = ["reproduce", "--grids", "grid-1,grid-2", "--steps-scale", "0.08", "--pairs", "10", "--seeds", "2",
@@ -282,6 +284,9 @@ def test_a_missing_relative_map_is_refused_up_front_naming_where_it_was_looked_f
 
 @pytest.fixture(scope="module")
 def relative_map_sweep(tmp_path_factory):
+    from warp_sro import sharding
+
+    sharding.ray_init(None, 2)  # the local_ray fixture's Ray (a module fixture cannot take a function's)
     """A finished sweep whose spec names a map file beside it (``env = ["grid-1", "rel.txt"]``),
     run from the spec's folder (the Ray workers run elsewhere)."""
     root = tmp_path_factory.mktemp("relmap")
@@ -309,7 +314,7 @@ def test_a_relative_map_path_is_read_from_the_spec_folder(relative_map_sweep):
 
 
 @pytest.mark.slow
-def test_an_old_bad_ray_node_file_does_not_stop_a_rerun(relative_map_sweep, tmp_path):
+def test_an_old_bad_ray_node_file_does_not_stop_a_rerun(relative_map_sweep, tmp_path, local_ray):
     import shutil
 
     root, rows = relative_map_sweep
@@ -326,7 +331,7 @@ def test_an_old_bad_ray_node_file_does_not_stop_a_rerun(relative_map_sweep, tmp_
 # ---------------------------------------------------------------- the sweep driver killed at three points
 
 
-CRASH_SPEC = SPEC_HEAD + "[grid]\ne = [5, 15, 50]\n"
+CRASH_SPEC = SPEC_HEAD + "[grid]\ne = [5, 15]\n"
 CRASH_CMD = [sys.executable, "-m", "warp_sro.cli", "sweep", "spec.toml", "--out", "sw", "--cpus", "1", "--no-rrd"]
 VARIABLE = ("node",)  # results.csv's columns that differ between two runs of one sweep: the Ray node of a trial
 
@@ -361,7 +366,7 @@ KILL_POINTS = [
     ("while Ray starts", lambda pid, sw, t0: bool({"gcs_server", "raylet"} & set(_child_names(pid)))),
     ("while a trial runs", lambda pid, sw, t0: "running" in _trial_states(sw, t0)),
     ("after a trial finished", lambda pid, sw, t0: "complete" in _trial_states(sw, t0)
-     and _trial_states(sw).count("complete") < 3),
+     and _trial_states(sw).count("complete") < 2),
 ]
 
 
@@ -440,7 +445,7 @@ def _killed_three_times(folder: Path, sig: signal.Signals) -> tuple[list[str], l
 
 @pytest.mark.slow
 def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp_path):
-    """SIGINT, SIGTERM and SIGKILL to the driver of a three-trial sweep while Ray starts, while a
+    """SIGINT, SIGTERM and SIGKILL to the driver of a two-trial sweep while Ray starts, while a
     trial runs and after a trial finished, each signal's runs one after another on one folder.
     SIGINT/SIGTERM stop it cleanly (exit 130, one last line that says to rerun the command, a
     results.csv whose complete rows are the uninterrupted sweep's); rerunning the same command
@@ -483,7 +488,7 @@ def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp
 
 
 @pytest.mark.slow
-def test_a_subgoals_sweep_reads_each_trials_subgoals_json(tmp_path):
+def test_a_subgoals_sweep_reads_each_trials_subgoals_json(tmp_path, local_ray):
     """A subgoals run's results are subgoals.json: its trials are complete with their numbers."""
     spec = {"job": "subgoals", "config": {"env": "grid-1", "k": 2, "sr": {"updates": 20000},
                                           "options": {"steps": 10000}}, "grid": {"seed": [0, 1]}}

@@ -27,7 +27,7 @@ def _rows(out):
 
 
 @pytest.mark.slow
-def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, capsys):
+def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, capsys, local_ray):
     # Two trials learn (lr 0.5, 0.4), two hardly do (lr 1e-6): one at a time, the best first, so
     # that each later trial meets the earlier ones' results at every rung.
     spec = _spec(grid={"smdp.lr": [0.5, 1e-6, 0.4, 2e-6]}, scheduler=ASHA)

@@ -21,9 +21,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy import stats as _sp
-
-from warp_sro.stats import LEVEL
+from warp_sro.stats import LEVEL, scipy_stats
 
 REPS = 2000  # bootstrap replicates (rliable's default)
 SEED = 0  # the bootstrap's random seed
@@ -65,7 +63,7 @@ def _aggregate(groups: list[np.ndarray], statistic: str) -> np.ndarray:
     if statistic == "mean":
         return np.mean([g.mean(axis=1) for g in groups], axis=0)
     if statistic == "iqm":
-        return _sp.trim_mean(np.concatenate(groups, axis=1), 0.25, axis=1)
+        return scipy_stats().trim_mean(np.concatenate(groups, axis=1), 0.25, axis=1)
     raise ValueError(f"statistic {statistic!r}: choose one of {', '.join(STATISTICS)}")
 
 

@@ -19,9 +19,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _sp
 
 LEVEL = 0.95  # every interval's coverage
+
+
+def scipy_stats():
+    """``scipy.stats``, imported on first use: its import takes about 1.3 s, and most runs (evaluate,
+    reproduce, a sweep's trials) never need it."""
+    from scipy import stats
+
+    return stats
 
 
 def _values(x) -> np.ndarray:
@@ -88,7 +95,7 @@ def clear(mean: float, err: float | None) -> bool:
 def t_quantile(n: int, level: float = LEVEL) -> float | None:
     """The two-sided Student-t quantile for a mean of n values (n - 1 degrees of freedom): 2.776 for
     n = 5 at 95 %; None for fewer than two values."""
-    return float(_sp.t.ppf(0.5 + level / 2, n - 1)) if n > 1 else None
+    return float(scipy_stats().t.ppf(0.5 + level / 2, n - 1)) if n > 1 else None
 
 
 def t_interval(x, level: float = LEVEL) -> tuple[float, float] | None:
@@ -121,7 +128,7 @@ def iqm(x) -> float:
     """Interquartile mean: the mean of the middle 50 % (``scipy.stats.trim_mean(x, 0.25)``, as
     rliable's ``aggregate_iqm``); NaN for no values."""
     x = _values(x)
-    return float(_sp.trim_mean(x, 0.25)) if x.size else float("nan")
+    return float(scipy_stats().trim_mean(x, 0.25)) if x.size else float("nan")
 
 
 def decimals(err: float | None, mean: float | None = None) -> int:
