@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
 from warp_sro.stats import LEVEL, scipy_stats
 
 REPS = 2000  # bootstrap replicates (rliable's default)
