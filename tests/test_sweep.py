@@ -62,6 +62,12 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
         assert all(r["status"] == "complete" for r in rows)
         nodes = {r["node"] for r in _rows(tmp_path / "sw")}
         assert len(nodes) == 2, nodes  # the trials ran on both nodes
+        # with no address, a run starts a Ray of its own; it does not join the cluster left running
+        # here (ray.init(num_cpus=...) would, and refuse the CPU count)
+        ray.shutdown()
+        from warp_sro import sharding
+
+        assert sharding.ray_init(None, 2) and ray.get_runtime_context().gcs_address != cluster.address
     finally:
         ray.shutdown()
         cluster.shutdown()
@@ -115,6 +121,15 @@ def test_every_repeated_set_flag_is_kept():
     opts = tyro.cli(sweep.SweepOptions, args=["spec.toml", "--set", "pairs=3", "--set", "sr.gamma=0.9",
                                                 "--set", "seeds=2"])
     assert opts.set == ("pairs=3", "sr.gamma=0.9", "seeds=2")
+
+
+def test_where_ray_runs(monkeypatch):
+    from warp_sro import sharding
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert sharding.ray_address(None) == "local" and sharding.ray_address("auto") == "auto"
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")  # a Ray job's driver: its cluster
+    assert sharding.ray_address(None) == "10.0.0.1:6379" and sharding.ray_address("ray://h:1") == "ray://h:1"
 
 
 def test_resources_follow_the_device():

@@ -19,6 +19,13 @@ from warp_sro.evaluate import EvaluateConfig, curve_point
 from warp_sro.evaluator import Evaluator
 
 
+def ray_address(address: str | None) -> str:
+    """Where Ray runs: the address given (``--address``), else ``RAY_ADDRESS`` (Ray's own variable,
+    set for a Ray job), else "local": a new Ray on this machine. Without "local", ``ray.init``
+    would join any cluster that ``ray start`` left running here, and refuse the CPU count."""
+    return address or os.environ.get("RAY_ADDRESS") or "local"
+
+
 def ray_init(address: str | None, workers: int) -> bool:
     """Start (or join) Ray for the shards; True when this call started it. The process's own
     SIGINT and SIGTERM handlers (``warp_sro.interrupts``) are kept: Ray's would end the driver
@@ -30,10 +37,10 @@ def ray_init(address: str | None, workers: int) -> bool:
     kept = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
-        if address:
-            ray.init(address=address, **kw)
+        if ray_address(address) != "local":
+            ray.init(address=ray_address(address), **kw)
         else:
-            ray.init(num_cpus=max(workers, os.cpu_count() or 1), **kw)
+            ray.init(address="local", num_cpus=max(workers, os.cpu_count() or 1), **kw)
     finally:
         for s, h in kept.items():
             if h is not None:

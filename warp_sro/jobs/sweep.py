@@ -37,8 +37,9 @@ sweep writes ``results.csv`` (a row per trial: status, overrides, headline numbe
 ``sweep.json``. Faults: a failing trial is reported and the others go on; SIGINT or SIGTERM
 stops the trials, writes results.csv for what finished and exits 130; running the same command
 again continues the sweep: finished trials are kept, interrupted ones resume from their own
-checkpoints (the run folders' exact resume), the rest start. With no ``--address`` a local Ray
-runs on this machine; ``--address auto`` or ``ray://host:port`` sends the same trials to a
+checkpoints (the run folders' exact resume), the rest start. With no ``--address`` (and no
+``RAY_ADDRESS``, which a Ray job's driver has) a new local Ray runs on this machine, even where
+``ray start`` left a cluster running; ``--address auto`` or ``ray://host:port`` sends the same trials to a
 cluster (the sweep folder must then be on storage every node sees).
 
 Ray Tune schedules the trials, gives each its resources and keeps their logs (``ray/``); which
@@ -63,7 +64,7 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import files, interrupts, jobs, results, runfolder, studies
+from warp_sro import files, interrupts, jobs, results, runfolder, sharding, studies
 from warp_sro.config import check_int, from_dict, load_file, to_dict
 from warp_sro.jobs import sweep_tune
 from warp_sro.jobs.sweep_spec import (
@@ -325,10 +326,10 @@ def _ray(opts: SweepOptions, res: dict):
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
         try:
-            if opts.address:
-                ray.init(address=opts.address, **kw)
+            if sharding.ray_address(opts.address) != "local":
+                ray.init(address=sharding.ray_address(opts.address), **kw)
             else:
-                ray.init(num_cpus=opts.cpus, **kw)
+                ray.init(address="local", num_cpus=opts.cpus, **kw)
         except SystemExit as err:
             if err.code != signal.SIGTERM:
                 raise
