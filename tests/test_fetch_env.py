@@ -49,58 +49,6 @@ def test_reset_matches_reference_initial_state(device, ref):
     assert not info["elapsed"].any()
 
 
-@pytest.mark.slow
-def test_trajectory_and_auto_reset_match_reference(device, ref, rng):
-    env = FetchReachVec(NWORLD, device, seed=0)
-    obs, _ = env.reset(seed=3)
-    actions = rng.uniform(-1.3, 1.3, size=(50, NWORLD, 4)).astype(np.float32)  # some outside [-1, 1]
-    ref_grip = np.zeros((50, NWORLD, 3))
-    ref_obs = np.zeros((50, NWORLD, 10))
-    for w in range(NWORLD):
-        ref.reset()
-        for t in range(50):
-            ref_obs[t, w] = ref.step(actions[t, w])
-            ref_grip[t, w] = ref_obs[t, w, :3]
-    goal = obs["desired_goal"].clone().cpu().numpy()
-    grip = np.zeros((50, NWORLD, 3))
-    for t in range(50):
-        obs, reward, terminated, truncated, info = env.step(torch.as_tensor(actions[t]))
-        final = info["final_obs"]
-        grip[t] = final["achieved_goal"].cpu().numpy()
-        np.testing.assert_allclose(final["observation"].cpu().numpy()[:, :3], grip[t])
-        np.testing.assert_allclose(final["desired_goal"].cpu().numpy(), goal)
-        dist = np.linalg.norm(grip[t] - goal, axis=1)
-        np.testing.assert_array_equal(info["is_success"].cpu().numpy(), dist < 0.05)
-        np.testing.assert_allclose(reward.cpu().numpy(), -(dist > 0.05).astype(np.float32))
-        assert not terminated.any()
-        assert bool(truncated.all()) == (t == 49) and bool(truncated.any()) == (t == 49)
-    # Aggressive random actions (|a| up to 1.3, clipped) drive the fingers onto the table. The
-    # smooth, contact-free sequence of test_smooth_trajectory_matches_reference_within_1e-4 keeps the
-    # issue's 1e-4 m over 50 steps; here the two engines drift further apart, because (measured):
-    # - the model options match (Newton, 100 iterations, 50 line-search iterations, tolerance 1e-8,
-    #   pyramidal cone, Euler, margin 0.001), and rounding MuJoCo C's qpos, qvel and warm start to
-    #   float32 after every substep moves its trajectory by under 1e-6 m: storage precision is not it;
-    # - MuJoCo C itself at tolerance 1e-4 instead of 1e-8 moves by up to 1.5e-4 m over 50 steps: the
-    #   trajectory is sensitive to how far the constraint solver converges, and float32 mujoco_warp
-    #   converges less far (its arithmetic, not a setting);
-    # - the largest jumps come when a finger box touches the table box within the 0.001 m margin:
-    #   a contact at dist 0.00099 m in MuJoCo C is absent in mujoco_warp one step (the gripper heights
-    #   differ by 1e-5 m), and that step alone adds 1-2e-4 m.
-    # The mocap target is relative to the current gripper, so nothing pulls the two back together.
-    # Measured on this sequence: 8.7e-5 m over the first 20 steps, 2.0e-4 m over 50 steps.
-    np.testing.assert_allclose(grip[:20], ref_grip[:20], atol=1e-4)
-    np.testing.assert_allclose(grip, ref_grip, atol=2.5e-4)
-    np.testing.assert_allclose(final["observation"].cpu().numpy()[:, 5:8], ref_obs[-1][:, 5:8], atol=1e-4)  # velocity * dt
-    assert np.abs(grip[-1] - grip[0]).max() > 0.05  # the arm moved
-    # after step 50 every world was reset in place to the reference initial state, with a new goal
-    ref_init = ref.reset()
-    np.testing.assert_allclose(obs["observation"].cpu().numpy(), np.tile(ref_init, (NWORLD, 1)), atol=2e-6)
-    np.testing.assert_allclose(env.d.qpos.numpy(), np.tile(ref.initial_qpos, (NWORLD, 1)), atol=1e-6)
-    np.testing.assert_allclose(env.d.qvel.numpy(), np.tile(ref.initial_qvel, (NWORLD, 1)), atol=1e-6)
-    assert not np.allclose(obs["desired_goal"].cpu().numpy(), goal)
-    assert not info["elapsed"].any()
-
-
 def _smooth_actions(n, steps=50, period=25):
     """a_i(t) = A_i sin(2 pi t / period) per world and axis: every axis goes out and comes back (the
     position follows 1 - cos), with z amplitudes > 0 so the gripper only rises above its start and
@@ -113,24 +61,68 @@ def _smooth_actions(n, steps=50, period=25):
 
 
 @pytest.mark.slow
-def test_smooth_trajectory_matches_reference_within_1e4(device, ref):
-    """The issue's parity criterion on a smooth, contact-free action sequence: the gripper trajectory
-    of mujoco_warp (float32) and MuJoCo C (float64) agree within 1e-4 m over 50 steps."""
-    env = FetchReachVec(NWORLD, device, seed=0)
-    env.reset(seed=0)
-    actions = _smooth_actions(NWORLD)
-    grip, ref_grip = np.zeros((2, 50, NWORLD, 3))
-    for w in range(NWORLD):
+def test_trajectories_and_auto_reset_match_reference(device, ref, rng):
+    """One batch of 2 x NWORLD worlds for 50 steps (a step costs the same for 3 worlds or 8 on the
+    CPU): the first NWORLD take aggressive random actions, the others a smooth, contact-free
+    sequence. Every step's rewards, success, truncation and final observation follow FetchReach-v4;
+    the gripper trajectories follow MuJoCo C (the smooth ones within the issue's 1e-4 m); after
+    step 50 every world is reset in place."""
+    n = 2 * NWORLD
+    env = FetchReachVec(n, device, seed=0)
+    obs, _ = env.reset(seed=3)
+    actions = np.concatenate([rng.uniform(-1.3, 1.3, size=(50, NWORLD, 4)).astype(np.float32),  # some outside [-1, 1]
+                              _smooth_actions(NWORLD)], axis=1)
+    ref_obs = np.zeros((50, n, 10))
+    for w in range(n):
         ref.reset()
         for t in range(50):
-            ref_grip[t, w] = ref.step(actions[t, w])[:3]
-            assert ref.d.ncon == 4  # only the resting base contacts: the sequence never touches the table
+            ref_obs[t, w] = ref.step(actions[t, w])
+            if w >= NWORLD:
+                assert ref.d.ncon == 4  # only the resting base contacts: the smooth sequence never touches the table
+    ref_grip = ref_obs[..., :3]
+    goal = obs["desired_goal"].clone().cpu().numpy()
+    grip = np.zeros((50, n, 3))
     for t in range(50):
-        _, _, _, _, info = env.step(torch.as_tensor(actions[t]))
-        grip[t] = info["final_obs"]["achieved_goal"].cpu().numpy()
-    assert np.abs(ref_grip - ref_grip[0]).max() > 0.05  # the arm moved
-    # measured: 2.3e-5 m over the 50 steps (gripper moved up to 0.16 m)
-    np.testing.assert_allclose(grip, ref_grip, atol=1e-4)
+        obs, reward, terminated, truncated, info = env.step(torch.as_tensor(actions[t]))
+        final = info["final_obs"]
+        grip[t] = final["achieved_goal"].cpu().numpy()
+        np.testing.assert_allclose(final["observation"].cpu().numpy()[:, :3], grip[t])
+        np.testing.assert_allclose(final["desired_goal"].cpu().numpy(), goal)
+        dist = np.linalg.norm(grip[t] - goal, axis=1)
+        np.testing.assert_array_equal(info["is_success"].cpu().numpy(), dist < 0.05)
+        np.testing.assert_allclose(reward.cpu().numpy(), -(dist > 0.05).astype(np.float32))
+        assert not terminated.any()
+        assert bool(truncated.all()) == (t == 49) and bool(truncated.any()) == (t == 49)
+    # The smooth sequence: the issue's parity criterion, mujoco_warp (float32) and MuJoCo C (float64)
+    # within 1e-4 m over 50 steps (measured: 2.3e-5 m, the gripper moving up to 0.16 m).
+    smooth, rough = slice(NWORLD, n), slice(0, NWORLD)
+    assert np.abs(ref_grip[:, smooth] - ref_grip[0, smooth]).max() > 0.05  # the arm moved
+    np.testing.assert_allclose(grip[:, smooth], ref_grip[:, smooth], atol=1e-4)
+    # Aggressive random actions (|a| up to 1.3, clipped) drive the fingers onto the table. The
+    # smooth, contact-free sequence keeps the
+    # issue's 1e-4 m over 50 steps; here the two engines drift further apart, because (measured):
+    # - the model options match (Newton, 100 iterations, 50 line-search iterations, tolerance 1e-8,
+    #   pyramidal cone, Euler, margin 0.001), and rounding MuJoCo C's qpos, qvel and warm start to
+    #   float32 after every substep moves its trajectory by under 1e-6 m: storage precision is not it;
+    # - MuJoCo C itself at tolerance 1e-4 instead of 1e-8 moves by up to 1.5e-4 m over 50 steps: the
+    #   trajectory is sensitive to how far the constraint solver converges, and float32 mujoco_warp
+    #   converges less far (its arithmetic, not a setting);
+    # - the largest jumps come when a finger box touches the table box within the 0.001 m margin:
+    #   a contact at dist 0.00099 m in MuJoCo C is absent in mujoco_warp one step (the gripper heights
+    #   differ by 1e-5 m), and that step alone adds 1-2e-4 m.
+    # The mocap target is relative to the current gripper, so nothing pulls the two back together.
+    # Measured on this sequence: 8.7e-5 m over the first 20 steps, 2.0e-4 m over 50 steps.
+    np.testing.assert_allclose(grip[:20, rough], ref_grip[:20, rough], atol=1e-4)
+    np.testing.assert_allclose(grip[:, rough], ref_grip[:, rough], atol=2.5e-4)
+    np.testing.assert_allclose(final["observation"].cpu().numpy()[:, 5:8], ref_obs[-1][:, 5:8], atol=1e-4)  # velocity * dt
+    assert np.abs(grip[-1, rough] - grip[0, rough]).max() > 0.05  # the arm moved
+    # after step 50 every world was reset in place to the reference initial state, with a new goal
+    ref_init = ref.reset()
+    np.testing.assert_allclose(obs["observation"].cpu().numpy(), np.tile(ref_init, (n, 1)), atol=2e-6)
+    np.testing.assert_allclose(env.d.qpos.numpy(), np.tile(ref.initial_qpos, (n, 1)), atol=1e-6)
+    np.testing.assert_allclose(env.d.qvel.numpy(), np.tile(ref.initial_qvel, (n, 1)), atol=1e-6)
+    assert not np.allclose(obs["desired_goal"].cpu().numpy(), goal)
+    assert not info["elapsed"].any()
 
 
 @pytest.mark.slow

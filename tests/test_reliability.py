@@ -70,9 +70,7 @@ def test_evaluate_interrupted_anywhere_resumes_to_the_same_bytes(reference, tmp_
     assert first.returncode == (-9 if sig == "KILL" else 130), (first.returncode, first.stderr[-2000:])
     if sig != "KILL":
         assert "stopped" in first.stderr  # it says where it stopped and how to continue
-    again = subprocess.run([sys.executable, "-m", "warp_sro.cli", "evaluate", "--resume", str(out), "--quiet"],
-                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-3000:]
+    assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 0  # the resume reads only the folder
     assert (out / "curves.csv").read_bytes() == (reference / "curves.csv").read_bytes()
     assert (out / "returns.npz").read_bytes() == (reference / "returns.npz").read_bytes()
     assert _summary(out / "summary.json") == _summary(reference / "summary.json")
@@ -98,9 +96,7 @@ def test_reproduce_interrupted_resumes_to_the_same_bytes(reproduce_reference, tm
     assert first.returncode == (-9 if sig == "KILL" else 130), first.stderr[-2000:]
     if sig != "KILL":
         assert "reproduce --resume" in first.stderr
-    again = subprocess.run([sys.executable, "-m", "warp_sro.cli", "reproduce", *REPRO, "--no-rrd", "--resume",
-                            "--out", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-3000:]
+    assert cli.main(["reproduce", *REPRO, "--no-rrd", "--resume", "--out", str(out)]) == 0
     for g in ("grid-1", "grid-2"):
         assert (out / g / "curves.csv").read_bytes() == (reproduce_reference / g / "curves.csv").read_bytes()
         assert (out / g / "returns.npz").read_bytes() == (reproduce_reference / g / "returns.npz").read_bytes()
@@ -196,13 +192,12 @@ def test_resume_on_a_folder_of_another_job_names_the_command_that_works(tmp_path
 
 
 @pytest.mark.slow
-def test_sigterm_to_a_sharded_run_checkpoints_and_resumes_to_the_same_bytes(tmp_path):
+def test_sigterm_to_a_sharded_run_checkpoints_and_resumes_to_the_same_bytes(tmp_path, local_ray):
     """--workers 2: SIGTERM is an interrupt like SIGINT (exit 130, status interrupted, the resume
     command named), not Ray's dump; the resumed run gives the one-process bytes."""
     import signal
     import time
 
-    pytest.importorskip("ray")
     longer = [*SMALL, "--steps", "200000", "--evals", "20"]  # long enough to be stopped mid-training
     reference = tmp_path / "one"
     assert cli.main(["evaluate", *longer, "--no-rrd", "--out", str(reference)]) == 0
@@ -218,8 +213,5 @@ def test_sigterm_to_a_sharded_run_checkpoints_and_resumes_to_the_same_bytes(tmp_
     assert proc.returncode == 130, err[-3000:]
     assert "--resume --workers 2" in err and "Traceback" not in err, err[-3000:]
     assert json.loads((out / "status.json").read_text())["state"] == "interrupted"
-    again = subprocess.run([sys.executable, "-m", "warp_sro.cli", "evaluate", "--resume", "--workers", "2",
-                            "--out", str(out), "--quiet", "--no-rrd"], cwd=tmp_path, env=env, capture_output=True,
-                           text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-3000:]
+    assert cli.main(["evaluate", "--resume", "--workers", "2", "--out", str(out), "--quiet", "--no-rrd"]) == 0
     assert (out / "curves.csv").read_bytes() == (reference / "curves.csv").read_bytes()

@@ -377,12 +377,17 @@ def _trial_states(sw: Path, since_ns: int = 0) -> list[str]:
 
 
 # kill points: (name, trigger(driver pid, sweep folder, start time in ns) -> True once the point is reached)
-KILL_POINTS = [
+POINTS = [
     ("while Ray starts", lambda pid, sw, t0: bool({"gcs_server", "raylet"} & set(_child_names(pid)))),
     ("while a trial runs", lambda pid, sw, t0: "running" in _trial_states(sw, t0)),
     ("after a trial finished", lambda pid, sw, t0: "complete" in _trial_states(sw, t0)
      and _trial_states(sw).count("complete") < 2),
 ]
+# Where each signal is sent. SIGKILL at every point. SIGTERM while Ray starts (ray.init answers it
+# with sys.exit there) and while a trial runs; SIGINT while a trial runs and after one finished.
+# Elsewhere either signal only sets the driver's stop flag, as at the points named.
+KILL_POINTS = {signal.SIGINT: [POINTS[1], POINTS[2]], signal.SIGTERM: [POINTS[0], POINTS[1]],
+               signal.SIGKILL: POINTS}
 
 
 def _table(path: Path) -> str:
@@ -416,15 +421,15 @@ def _uninterrupted(folder: Path) -> int:
     return _end(_driver(folder), 240)
 
 
-def _killed_three_times(folder: Path, sig: signal.Signals) -> tuple[list[str], list[tuple[str, str]], dict]:
-    """The same sweep command killed with ``sig`` at each kill point in turn (each run continues the
+def _killed_at_each_point(folder: Path, sig: signal.Signals) -> tuple[list[str], list[tuple[str, str]], dict]:
+    """The same sweep command killed with ``sig`` at each of its kill points in turn (each run continues the
     sweep the last one left), then run to the end. Returns what went wrong ([] if nothing), the
     results.csv each stopped run left, and the summary.json times of the trials that had finished
     before the last run."""
     folder.mkdir()
     (folder / "spec.toml").write_text(CRASH_SPEC)
     sw, problems, left = folder / "sw", [], []
-    for point, reached in KILL_POINTS:
+    for point, reached in KILL_POINTS[sig]:
         err_start = (folder / "driver.err").stat().st_size if (folder / "driver.err").exists() else 0
         t0 = time.time_ns()
         driver = _driver(folder)
@@ -461,7 +466,8 @@ def _killed_three_times(folder: Path, sig: signal.Signals) -> tuple[list[str], l
 @pytest.mark.slow
 def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp_path):
     """SIGINT, SIGTERM and SIGKILL to the driver of a two-trial sweep while Ray starts, while a
-    trial runs and after a trial finished, each signal's runs one after another on one folder.
+    trial runs and after a trial finished (KILL_POINTS: which signal where), each signal's runs one
+    after another on one folder.
     SIGINT/SIGTERM stop it cleanly (exit 130, one last line that says to rerun the command, a
     results.csv whose complete rows are the uninterrupted sweep's); rerunning the same command
     ends with the results.csv (less the node column) and curves of an uninterrupted sweep, and
@@ -471,7 +477,7 @@ def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp
     base = tmp_path / "uninterrupted"
     with ThreadPoolExecutor(4) as pool:
         first = pool.submit(_uninterrupted, base)
-        chains = {s: pool.submit(_killed_three_times, tmp_path / s.name, s)
+        chains = {s: pool.submit(_killed_at_each_point, tmp_path / s.name, s)
                   for s in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)}
         assert first.result() == 0, (base / "driver.err").read_text()[-3000:]
         outcomes = {s: c.result() for s, c in chains.items()}
