@@ -26,6 +26,23 @@ def _rows(out):
     return list(csv.DictReader((Path(out) / "results.csv").open()))
 
 
+def _held(lock: Path) -> bool:
+    """Whether a process holds the run folder's lock (its flock)."""
+    import fcntl
+    import os
+
+    if not lock.exists():
+        return False
+    fd = os.open(lock, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
 @pytest.mark.slow
 def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, capsys, local_ray):
     # Two trials learn (lr 0.5, 0.4), two hardly do (lr 1e-6): one at a time, the best first, so
@@ -45,7 +62,7 @@ def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, caps
         s = json.loads((folder / "status.json").read_text())
         assert s["state"] == "stopped" and s["reason"] == r["error"]
         assert not (folder / "summary.json").exists() and (folder / "config.json").exists()
-        assert not (folder / ".lock").exists() or not (folder / ".lock").read_text()  # no run holds it
+        assert not _held(folder / ".lock")  # no run holds it (a killed trial's pid text may stay: the kernel freed it)
     assert {r["status"] for r in _rows(tmp_path / "sw")} == set(status.values())
     # The trials' metrics.csv rows and the scheduler's reports: the complete trial reported all 8.
     done = tmp_path / "sw" / next(r["folder"] for r in rows if r["trial"] == "smdp.lr=0.5")
