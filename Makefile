@@ -23,9 +23,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal tests
 
-# Every test not marked slow (under 2 minutes on 2 cores).
+# Every test not marked slow (about 1.5 minutes on 2 cores).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow" tests
+	$(BIN)/python -m pytest -q -n auto --dist worksteal -m "not slow" tests
 
 lint: $(STAMP)
 	$(BIN)/python -m ruff check warp_sro kernels tests tools

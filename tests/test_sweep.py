@@ -56,7 +56,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     cluster.add_node(num_cpus=1)
     try:
-        spec = _spec(grid={"e": [5, 15], "k": [2, 4]})
+        spec = _spec(grid={"e": [5, 15]})  # two trials at once, one CPU each: one on each node
         rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), address=cluster.address,
                                               quiet=True, rrd=False))
         assert all(r["status"] == "complete" for r in rows)

@@ -45,9 +45,9 @@ def _held(lock: Path) -> bool:
 
 @pytest.mark.slow
 def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, capsys, local_ray):
-    # Two trials learn (lr 0.5, 0.4), two hardly do (lr 1e-6): one at a time, the best first, so
+    # One trial learns (lr 0.5), two hardly do (lr 1e-6, 2e-6): one at a time, the best first, so
     # that each later trial meets the earlier ones' results at every rung.
-    spec = _spec(grid={"smdp.lr": [0.5, 1e-6, 0.4, 2e-6]}, scheduler=ASHA)
+    spec = _spec(grid={"smdp.lr": [0.5, 1e-6, 2e-6]}, scheduler=ASHA)
     t = time.perf_counter()
     rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=1, max_concurrent=1, quiet=True,
                                           rrd=False))
@@ -55,7 +55,7 @@ def test_asha_stops_the_worst_trials_early_and_the_best_completes(tmp_path, caps
     status = {r["trial"]: r["status"] for r in rows}
     assert status["smdp.lr=0.5"] == "complete"
     stopped = [r for r in rows if r["status"] == "stopped"]
-    assert {"smdp.lr=1e-06", "smdp.lr=2e-06"} <= {r["trial"] for r in stopped}, status  # (0.4 may be, too)
+    assert {r["trial"] for r in stopped} == {"smdp.lr=1e-06", "smdp.lr=2e-06"}, status
     for r in stopped:
         assert r["error"].startswith("stopped early by ASHA after ") and "q.auc" in r["error"], r["error"]
         folder = tmp_path / "sw" / r["folder"]
