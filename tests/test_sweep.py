@@ -510,11 +510,15 @@ def test_the_sweep_driver_killed_at_three_points_resumes_to_the_same_results(tmp
 
 @pytest.mark.slow
 def test_a_subgoals_sweep_reads_each_trials_subgoals_json(tmp_path, local_ray):
-    """A subgoals run's results are subgoals.json: its trials are complete with their numbers."""
-    spec = {"job": "subgoals", "config": {"env": "grid-1", "k": 2, "sr": {"updates": 20000},
-                                          "options": {"steps": 10000}}, "grid": {"seed": [0, 1]}}
+    """A subgoals run's results are subgoals.json: its trials are complete with their numbers. Its k
+    is drawn from a [space] (one draw, crossed with two seeds): the drawn trials run like any other."""
+    spec = {"job": "subgoals", "config": {"env": "grid-1", "sr": {"updates": 20000}, "options": {"steps": 10000}},
+            "grid": {"seed": [0, 1]}, "space": {"k": {"randint": [2, 5]}}, "search": {"type": "random", "samples": 1}}
     rows = sweep.sweep(sweep.SweepOptions(spec=spec, out=str(tmp_path / "sw"), cpus=2, quiet=True, rrd=False))
     assert [r["status"] for r in rows] == ["complete", "complete"]
+    k = sweep_spec.plan(spec)[2][0].overrides["k"]
+    assert 2 <= k < 5 and [r["trial"] for r in rows] == [f"seed=0,k={k}", f"seed=1,k={k}"]
     for r in _rows(tmp_path / "sw"):
+        assert json.loads((tmp_path / "sw" / r["folder"] / "config.json").read_text())["config"]["k"] == k
         got = json.loads((tmp_path / "sw" / r["folder"] / "subgoals.json").read_text())
         assert float(r["sr_error"]) == got["sr_error"] and r["terminates"] == str(got["options_terminate_from_every_state"])
