@@ -1,3 +1,5 @@
+import sys
+
 import numpy as np
 import pytest
 import warp as wp
@@ -24,13 +26,22 @@ def poison(a):
     return a
 
 
+@pytest.fixture(scope="module")
+def ray_for_module():
+    """Ray, once a test of this module has started it (``local_ray``), is shut down when the
+    module's tests are done: an idle Ray's processes would take CPU from the tests that follow."""
+    yield
+    if "ray" in sys.modules:
+        sys.modules["ray"].shutdown()
+
+
 @pytest.fixture
-def local_ray():
-    """One local Ray for the in-process sweep and ``--workers`` tests of this pytest process,
-    started on first use and kept (a sweep or a sharded run uses the Ray it finds and leaves it
-    up): each test then saves Ray's start and stop, about 7 s on a 2-core machine. The process's
-    SIGINT/SIGTERM handlers are kept (``sharding.ray_init``). A test that needs a Ray of its own
-    shuts this one down first (``ray.shutdown()``); the next test starts it again."""
+def local_ray(ray_for_module):
+    """One local Ray for the in-process sweep and ``--workers`` tests of a module, started on first
+    use and kept until the module's tests are done (a sweep or a sharded run uses the Ray it finds
+    and leaves it up): each test then saves Ray's start and stop, about 7 s on a 2-core machine.
+    The process's SIGINT/SIGTERM handlers are kept (``sharding.ray_init``). A test that needs a Ray
+    of its own shuts this one down first (``ray.shutdown()``); the next test starts it again."""
     ray = pytest.importorskip("ray")
     from warp_sro import sharding
 

@@ -298,7 +298,7 @@ def test_a_missing_relative_map_is_refused_up_front_naming_where_it_was_looked_f
 
 
 @pytest.fixture(scope="module")
-def relative_map_sweep(tmp_path_factory):
+def relative_map_sweep(tmp_path_factory, ray_for_module):
     from warp_sro import sharding
 
     sharding.ray_init(None, 2)  # the local_ray fixture's Ray (a module fixture cannot take a function's)
