@@ -332,3 +332,42 @@ def test_a_failed_metrics_fsync_fails_the_checkpoint_not_silently(tmp_path, caps
     assert not (out / "checkpoint.npz").exists()
     status = json.loads((out / "status.json").read_text())
     assert status["state"] == "failed" and "injected" in status["reason"]
+
+
+def _write_many(path: str, tag: int, n: int) -> None:
+    for i in range(n):
+        files.write_json(path, {"writer": tag, "i": i, "pad": "x" * 2000})
+
+
+def test_two_processes_writing_one_file_each_rename_a_whole_file(tmp_path):
+    """A sweep's driver and a trial both write the trial's status.json when the trial is stopped:
+    each writer's temporary file is its own, so neither finds its file renamed away by the other,
+    and the file is always one writer's whole JSON."""
+    import multiprocessing as mp
+
+    path = tmp_path / "status.json"
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_write_many, args=(str(path), tag, 300)) for tag in (1, 2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert [p.exitcode for p in procs] == [0, 0]
+    assert json.loads(path.read_text())["writer"] in (1, 2)
+    assert [p.name for p in tmp_path.iterdir()] == ["status.json"]  # no temporary file left
+
+
+def test_a_stopped_trial_keeps_the_drivers_reason_whichever_writes_first(tmp_path):
+    from warp_sro.jobs import sweep_tune
+    from warp_sro.stop import Interrupted
+
+    for order in (("trial", "driver"), ("driver", "trial")):
+        folder = tmp_path / "-".join(order)
+        with pytest.raises(Interrupted), runfolder.RunFolder(folder, "evaluate", "new") as rf:
+            rf.start({"job": "evaluate", "config": {}})
+            raise Interrupted("the scheduler's stop request")  # as a trial its scheduler stopped ends
+        assert runfolder.read_status(folder)["state"] == "interrupted"
+        for who in order:
+            sweep_tune.mark_stopped(folder, f"{who}'s reason", driver=who == "driver")
+        status = runfolder.read_status(folder)
+        assert (status["state"], status["reason"]) == ("stopped", "driver's reason"), order

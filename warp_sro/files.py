@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import json
 import os
 import zipfile
@@ -21,11 +22,17 @@ class DamagedFile(ValueError):
     """A file of a run that cannot be read as what it should be; the message says what to do."""
 
 
+_WRITES = itertools.count()  # numbers each temporary file of this process
+
+
 def atomic(path: Path, write):
     """write(tmp_path), then rename into place; the temporary file is removed on failure
-    (a full disk leaves the old file, never a half-written one)."""
+    (a full disk leaves the old file, never a half-written one). The temporary file is this
+    writer's own (process id and a count in its name), so that two processes writing one file at
+    once (a sweep's driver and a trial marking the trial stopped) each rename a whole file: the
+    last one wins."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{next(_WRITES)}.tmp{path.suffix}")
     try:
         write(tmp)
         os.replace(tmp, path)

@@ -83,6 +83,32 @@ def read_status(out: Path) -> dict | None:
         return None
 
 
+@contextlib.contextmanager
+def briefly_locked(folder: Path, seconds: float = 60.0):
+    """The run folder's lock held for a short read and write of its files (a sweep's driver and a
+    trial both marking the trial stopped take turns); waits up to ``seconds`` for a run that holds
+    it, then goes on without it."""
+    import fcntl
+
+    fd = None
+    with contextlib.suppress(OSError):
+        fd = os.open(Path(folder) / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + seconds
+    try:
+        while fd is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError as err:
+                if err.errno not in (errno.EAGAIN, errno.EACCES) or time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)
+        yield
+    finally:
+        if fd is not None:
+            os.close(fd)  # closing the descriptor releases its lock
+
+
 class RunFolder:
     """The folder of one run, locked for its lifetime (a context manager).
 

@@ -72,12 +72,15 @@ def stop_reason(scheduler: str | None, metric: str | None, latest: dict, evals: 
 def mark_stopped(folder: Path, reason: str, driver: bool = False) -> None:
     """status.json of a trial the scheduler stopped (unless it completed): ``stopped``, the reason
     (the driver's, from the result the scheduler stopped it on, replaces the trial's own)."""
-    status = runfolder.read_status(folder) or {}
-    if status.get("state") == "complete" or not (folder / "config.json").exists():
+    if not (folder / "config.json").exists():
         return
-    if status.get("state") == STOPPED and (not driver or status.get("reason") == reason):
-        return
-    runfolder.RunFolder(folder, status.get("job") or "").set_status(STOPPED, reason=reason)
+    with runfolder.briefly_locked(folder):  # the driver and the trial's process may both be here at once
+        status = runfolder.read_status(folder) or {}
+        if status.get("state") == "complete":
+            return
+        if status.get("state") == STOPPED and (not driver or status.get("reason") == reason):
+            return
+        runfolder.RunFolder(folder, status.get("job") or "").set_status(STOPPED, reason=reason)
 
 
 def thread_timeout(seconds: int = 60) -> None:
