@@ -384,10 +384,9 @@ POINTS = [
      and _trial_states(sw).count("complete") < 2),
 ]
 # Where each signal is sent. SIGKILL at every point. SIGTERM while Ray starts (ray.init answers it
-# with sys.exit there) and while a trial runs; SIGINT while a trial runs and after one finished.
-# Elsewhere either signal only sets the driver's stop flag, as at the points named.
-KILL_POINTS = {signal.SIGINT: [POINTS[1], POINTS[2]], signal.SIGTERM: [POINTS[0], POINTS[1]],
-               signal.SIGKILL: POINTS}
+# with sys.exit there) and while a trial runs; SIGINT after a trial finished (while the other runs).
+# Once Ray is up both are the driver's own handler, which only sets its stop flag.
+KILL_POINTS = {signal.SIGINT: [POINTS[2]], signal.SIGTERM: [POINTS[0], POINTS[1]], signal.SIGKILL: POINTS}
 
 
 def _table(path: Path) -> str:
