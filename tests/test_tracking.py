@@ -58,13 +58,18 @@ def test_no_tensorboard_writes_no_events(tmp_path):
     assert metrics(out) and not (out / "tb").exists()
 
 
-def test_without_tensorboard_installed_the_run_works_and_writes_no_events(tmp_path):
+def _without(package: str, argv: list[str]) -> subprocess.CompletedProcess:
+    """``warp-sro argv`` in a fresh interpreter where ``package`` cannot be imported (as if not installed)."""
     code = ("import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
-            "        if name.split('.')[0] == 'tensorboard':\n"
+            f"        if name.split('.')[0] == {package!r}:\n"
             "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
             "sys.meta_path.insert(0, Block())\nfrom warp_sro.cli import main\n"
-            f"sys.exit(main({[*SG, '--out', str(tmp_path / 'sg')]!r}))\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+            f"sys.exit(main({argv!r}))\n")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+
+
+def test_without_tensorboard_installed_the_run_works_and_writes_no_events(tmp_path):
+    done = _without("tensorboard", [*SG, "--out", str(tmp_path / "sg")])
     assert done.returncode == 0, done.stderr
     assert metrics(tmp_path / "sg") and not (tmp_path / "sg" / "tb").exists()
 
@@ -165,12 +170,7 @@ def test_a_killed_evaluate_resumes_with_every_step_once_in_its_events(tmp_path):
 
 
 def test_wandb_without_the_extra_is_refused_in_one_line_before_any_folder(tmp_path):
-    code = ("import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
-            "        if name.split('.')[0] == 'wandb':\n"
-            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
-            "sys.meta_path.insert(0, Block())\nfrom warp_sro.cli import main\n"
-            f"sys.exit(main({[*SG, '--wandb', '--out', str(tmp_path / 'sg')]!r}))\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    done = _without("wandb", [*SG, "--wandb", "--out", str(tmp_path / "sg")])
     assert done.returncode == 2, done.stderr
     assert "--wandb needs the wandb extra (wandb not installed): pip install 'warp-sro[wandb]'" in done.stderr
     assert not (tmp_path / "sg").exists()

@@ -59,6 +59,17 @@ def figure_title(fig, text: str):
         fig.suptitle(textwrap.fill(text, int(fig.get_size_inches()[0] * 13)), fontsize=10)
 
 
+def each_panel(axes, panels):
+    """(axis, panel) for each panel in reading order (``panels``: a dict, whose items are the
+    panels, or a list); the axes left over are hidden."""
+    entries = list(panels.items()) if isinstance(panels, dict) else list(panels)
+    for i, ax in enumerate(axes.flat):
+        if i < len(entries):
+            yield ax, entries[i]
+        else:
+            ax.set_visible(False)
+
+
 def mean_band(y) -> tuple[np.ndarray, np.ndarray | None]:
     """Per-seed curves y (seeds, n) (or one curve (n,)) -> (mean (n,), standard error (n,)), each
     point's from ``stats.mean_se`` over the seeds; the error is None with one seed."""

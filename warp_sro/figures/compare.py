@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from warp_sro.figures.common import band, figure_title, legend_below, line_colour, plt, save
+from warp_sro.figures.common import band, each_panel, figure_title, legend_below, line_colour, plt, save
 
 
 def curve_grid(rows: dict, path, xlabel: str = "training steps", ylabel: str = "return", suptitle: str = "",
@@ -63,11 +63,7 @@ def metric_points(panels: dict, path, suptitle: str = ""):
     width = max(3.6, 0.9 * len(groups) + 1.2)
     fig, axes = plt.subplots(nrow, ncol, figsize=(width * ncol + 0.4, 3.2 * nrow + 0.9), squeeze=False)
     handles = {}
-    for i, ax in enumerate(axes.flat):
-        if i >= n:
-            ax.set_visible(False)
-            continue
-        title, lines = list(panels.items())[i]
+    for ax, (title, lines) in each_panel(axes, panels):
         for item, (gl, mean, err) in lines.items():
             j = order.index(item)
             off = (j - (len(order) - 1) / 2) * min(0.6 / max(len(order), 1), 0.15)
@@ -98,11 +94,7 @@ def profiles(panels: dict, path, xlabel: str = "tau", suptitle: str = ""):
     order = list(dict.fromkeys(lab for lines in panels.values() for lab in lines))
     fig, axes = plt.subplots(nrow, ncol, figsize=(max(3.7 * ncol + 0.6, 6.0), 3.0 * nrow + 1.0), squeeze=False)
     handles = {}
-    for i, ax in enumerate(axes.flat):
-        if i >= n:
-            ax.set_visible(False)
-            continue
-        title, lines = list(panels.items())[i]
+    for ax, (title, lines) in each_panel(axes, panels):
         for label, p in lines.items():
             j = order.index(label)
             (h,) = ax.step(p["tau"], p["fraction"], where="post", color=line_colour(j), lw=1.5,

@@ -9,7 +9,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from warp_sro import stats
-from warp_sro.figures.common import figure_title, legend_below, line_colour, plt, save
+from warp_sro.figures.common import each_panel, figure_title, legend_below, line_colour, plt, save
 
 VERDICT_COLOURS = {"holds": "#1f9e4a", "fails": "#d62728", "tie": "#8c8c8c", "n/a": "#cfcfcf"}
 PART_MARKERS = ("o", "s", "^", "D", "v", "P")
@@ -141,11 +141,7 @@ def study_heatmaps(panels: dict, path, suptitle: str = ""):
     w = max(len(first["cols"]) * 1.25 + 1.6, 3.4)
     h = max(len(first["rows"]) * 0.62 + 1.3, 2.4)
     fig, axes = plt.subplots(nrow, ncol, figsize=(w * ncol, h * nrow + 0.5), squeeze=False)
-    for i, ax in enumerate(axes.flat):
-        if i >= n:
-            ax.set_visible(False)
-            continue
-        title, p = list(panels.items())[i]
+    for ax, (title, p) in each_panel(axes, panels):
         img = np.ones((len(p["rows"]), len(p["cols"]), 3))
         for a, r in enumerate(p["rows"]):
             for b, c in enumerate(p["cols"]):
@@ -186,11 +182,7 @@ def study_seeds(panels: list, path, suptitle: str = ""):
     groups = list(dict.fromkeys(g for p in panels for g in p.get("groups", [])))
     colours = {"good": VERDICT_COLOURS["holds"], "bad": VERDICT_COLOURS["fails"]}
     handles = {}
-    for i, ax in enumerate(axes.flat):
-        if i >= n:
-            ax.set_visible(False)
-            continue
-        p = panels[i]
+    for ax, p in each_panel(axes, panels):
         if p["kind"] == "hist":
             top = int(p["top"])
             vals = [int(v) for v in p["values"]]

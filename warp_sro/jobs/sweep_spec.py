@@ -199,6 +199,16 @@ def _typed(section: str, table, types: dict, default: str) -> tuple[str, dict]:
     return kind, {k: v for k, v in table.items() if k != "type"}
 
 
+def _search(spec: dict) -> tuple[str, dict]:
+    """The [search] table's type and keys, an unknown key refused naming the keys its type takes."""
+    kind, keys = _typed("search", spec.get("search") or {}, SEARCHES, "grid")
+    for k, v in keys.items():
+        if k not in SEARCHES[kind]:
+            raise ConfigError(f"search.{k}", v, f"unknown key of a {kind} search; it takes "
+                              f"{', '.join(['type', *SEARCHES[kind]])}")
+    return kind, keys
+
+
 def _domain(axis: str, table):
     """The Tune domain of one [space] axis (``{loguniform = [0.01, 0.5]}``), checked."""
     from ray import tune
@@ -235,14 +245,10 @@ def drawn(spec: dict, points: list[dict]) -> list[dict]:
             raise ConfigError(f"space.{axis}", space[axis], f"{axis} is an axis of the grid too; "
                               "name it in one of [grid], [[zip]], [[variants]] and [space]")
     domains = {axis: _domain(axis, table) for axis, table in space.items()}
-    kind, keys = _typed("search", spec.get("search") or {}, SEARCHES, "grid")
+    kind, keys = _search(spec)
     if kind != "random" or "samples" not in keys:
         raise ConfigError("search", spec.get("search"), "a [space] is drawn by a random search: "
                           "[search] type = \"random\", samples = N (the points drawn), seed = S")
-    for k, v in keys.items():
-        if k not in SEARCHES[kind]:
-            raise ConfigError(f"search.{k}", v, f"unknown key of a {kind} search; it takes "
-                              f"{', '.join(['type', *SEARCHES[kind]])}")
     check_int("search.samples", keys["samples"], 1)
     check_int("search.seed", keys.get("seed", 0), 0)
     rng = np.random.RandomState(keys.get("seed", 0))
@@ -260,11 +266,7 @@ def drawn(spec: dict, points: list[dict]) -> list[dict]:
 def searched(spec: dict, trials: list) -> list:
     """The trials that run: every one ([search] type = "grid", the default), or ``samples`` of
     them drawn at random with ``seed`` (type = "random"), in the order drawn."""
-    kind, keys = _typed("search", spec.get("search") or {}, SEARCHES, "grid")
-    for k, v in keys.items():
-        if k not in SEARCHES[kind]:
-            raise ConfigError(f"search.{k}", v, f"unknown key of a {kind} search; it takes "
-                              f"{', '.join(['type', *SEARCHES[kind]])}")
+    kind, keys = _search(spec)
     if kind == "grid":
         return trials
     import random
