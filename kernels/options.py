@@ -76,3 +76,54 @@ def _option_policy(
     policy_out[w, o, s] = a
     # Termination: beta(s) = 1 where V(s) = max_a Q(s, a) <= 0 (and where the greedy action is no-op)
     beta_out[w, o, s] = wp.where(v <= 0.0 or a == 0, 1, 0)
+
+
+@wp.kernel
+def _exact_option_sweep(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    potential: wp.array2d(dtype=wp.float64),  # (nrow, nstate): phi, one option per row
+    v_in: wp.array2d(dtype=wp.float64),  # (nrow, nstate): V of the last sweep
+    gamma: wp.float64,
+    # out:
+    q_out: wp.array3d(dtype=wp.float64),  # (nrow, nstate, 5)
+    v_out: wp.array2d(dtype=wp.float64),  # (nrow, nstate): max_a of q_out
+    changed_out: wp.array(dtype=wp.int32),  # (1,): set to 1 where V moved (the caller zeroes it)
+):
+    # One sweep of value iteration on Eq. 3's reward: Q(s, a) = (phi[s'] - phi[s]) + gamma V(s'),
+    # s' = next_state[s, a], in float64 and in NumPy's order of operations (the same bits on the CPU).
+    row, s = wp.tid()
+    best = wp.float64(0.0)
+    for a in range(NUM_ACTIONS):
+        sn = next_state[s, a]
+        reward = potential[row, sn] - potential[row, s]
+        discounted = gamma * v_in[row, sn]
+        q = reward + discounted
+        q_out[row, s, a] = q
+        if a == 0 or q > best:
+            best = q
+    v_out[row, s] = best
+    if best != v_in[row, s]:
+        changed_out[0] = 1
+
+
+@wp.kernel
+def _option_lengths(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    policy: wp.array2d(dtype=wp.int32),  # (nrow, nstate): greedy action of each option
+    beta: wp.array2d(dtype=wp.int32),  # (nrow, nstate): 1 where the option stops
+    max_steps: int,
+    # out:
+    steps_out: wp.array2d(dtype=wp.int32),  # (nrow, nstate): primitive steps from each start until beta = 1
+    ends_out: wp.array2d(dtype=wp.int32),  # (nrow, nstate): 1 where it stopped within max_steps
+):
+    # Follow option `row` greedily from start state `s` until beta = 1 (at most max_steps moves).
+    row, s = wp.tid()
+    state = s
+    n = int(0)
+    while n < max_steps and beta[row, state] == 0:
+        state = next_state[state, policy[row, state]]
+        n += 1
+    steps_out[row, s] = n
+    ends_out[row, s] = wp.where(beta[row, state] == 1, 1, 0)

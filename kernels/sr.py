@@ -80,3 +80,24 @@ def _sr_td_transitions(
                 onehot = wp.where(j == s, 1.0, 0.0)
                 # Eq. 1: psi[s, j] += alpha * (1[s == j] + gamma * psi[s', j] - psi[s, j])
                 sr[worldid, s, j] = sr[worldid, s, j] + alpha * (onehot + gamma * sr[worldid, s_next, j] - sr[worldid, s, j])
+
+
+@wp.kernel
+def _exact_sr_sweep(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    sr_in: wp.array2d(dtype=wp.float64),  # (nstate, nstate): psi_k
+    gamma: wp.float64,
+    # out:
+    sr_out: wp.array2d(dtype=wp.float64),  # (nstate, nstate): psi_{k+1}
+):
+    # One Jacobi sweep of psi = I + gamma P psi for the uniform random walk over the 5 actions:
+    # psi_{k+1}[s, j] = [s == j] + gamma / 5 sum_a psi_k[next_state[s, a], j].
+    s, j = wp.tid()
+    total = wp.float64(0.0)
+    for a in range(NUM_ACTIONS):
+        total += sr_in[next_state[s, a], j]
+    eye = wp.float64(0.0)
+    if s == j:
+        eye = wp.float64(1.0)
+    sr_out[s, j] = eye + gamma * total / wp.float64(NUM_ACTIONS)

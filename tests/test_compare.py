@@ -10,7 +10,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from warp_sro import cli
+from warp_sro import cli, results
 from warp_sro.jobs import compare as cmp
 from warp_sro.jobs import compare_stats as cs
 
@@ -252,3 +252,43 @@ def test_intervals_iqm_improvement_and_profiles(runs, tmp_path, capsys):
                      str(tmp_path / "cli"), "--quiet"]) == 0
     assert cli.main(["compare", *map(str, paths), "--stat", "iqm", "--ci", "t", "--out", str(tmp_path / "x")]) == 2
     assert "the IQM's interval is the bootstrap's" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- round three's defects (issue 41)
+
+
+def test_a_run_named_twice_is_counted_once(runs, tmp_path):
+    once = cmp.compare([runs["a"]], out=tmp_path / "one")
+    thrice = cmp.compare([runs["a"], runs["a"] / "config.json", runs["a"] / "summary.json"], out=tmp_path / "three")
+    assert [r.stats for r in thrice.rows] == [r.stats for r in once.rows]
+    assert len(thrice.units) == 1 and sum("counted once" in n for n in thrice.notes) == 2
+
+
+def test_returns_of_another_run_or_all_nan_are_refused(runs, tmp_path, capsys):
+    import numpy as np
+
+    run = tmp_path / "other"
+    shutil.copytree(runs["a"], run)
+    with np.load(run / "returns.npz") as z:
+        d = {k: z[k] for k in z.files}
+    short = {**d, "returns": d["returns"][:2], "steps": d["steps"][:2]}  # 2 evaluations in a 4-evaluation run
+    np.savez(run / "returns.npz", **short)
+    with pytest.raises(results.ResultsError, match="evaluations 2 where config.json has 4"):
+        results.read_returns(run)
+    np.savez(run / "returns.npz", **{**d, "returns": np.full_like(d["returns"], np.nan)})
+    with pytest.raises(results.ResultsError, match="every return is NaN"):
+        results.read_returns(run)
+    assert cli.main(["compare", str(run), "--out", str(tmp_path / "o")]) == 2
+    assert "returns.npz does not belong to its run" in capsys.readouterr().err
+
+
+def test_a_failed_compare_keeps_the_earlier_comparison(runs, tmp_path):
+    out = tmp_path / "o"
+    assert cli.main(["compare", str(runs["a"]), "--out", str(out)]) == 0
+    before = {f: (out / f).read_bytes() for f in ("compare.md", "compare.csv", "compare.png", "compare_profile.png")}
+    run = tmp_path / "damaged"
+    shutil.copytree(runs["b"], run)
+    (run / "returns.npz").write_bytes(b"not a zip file")
+    assert cli.main(["compare", str(run), "--out", str(out)]) == 2
+    assert {f: (out / f).read_bytes() for f in before} == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".compare-")]  # no scratch folder left

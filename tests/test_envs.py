@@ -240,3 +240,19 @@ def test_registration_and_module_prefixed_id():
     assert isinstance(gym.make("warp_sro.envs:warp_sro/GridWorld-v0").unwrapped, GridWorldEnv)
     assert warp_sro.envs.ENV_ID in gym.registry
     assert warp_sro.fetch.ENV_ID in gym.registry  # the Fetch env keeps its own registration
+
+
+def test_seeds_the_streams_cannot_take_are_refused():
+    """rand_init has 31 bits of seed: 2**31 would repeat seed 0's episodes, so it is refused."""
+    venv = GridWorldVectorEnv(4, "grid-1")
+    venv.reset(seed=2**31 - 1)
+    with pytest.raises(ValueError, match=r"seeds 0..2,147,483,647"):
+        venv.reset(seed=2**31)
+
+
+def test_episode_limits_beyond_int32_and_too_many_worlds_are_refused(monkeypatch):
+    with pytest.raises(ValueError, match="max_episode_steps=2147483648: .* up to 2,147,483,647"):
+        GridWorldVectorEnv(2, "grid-1", max_episode_steps=2**31)
+    GridWorldVectorEnv(2, "grid-1", max_episode_steps=2**31 - 1)
+    with pytest.raises(ValueError, match=r"num_envs=2,147,483,648: .* at most about [\d,]+ worlds fit"):
+        gym.make_vec("warp_sro/GridWorld-v0", num_envs=2**31)

@@ -170,3 +170,28 @@ def test_a_stop_with_evaluations_queued_reads_them_and_resumes_to_the_same_bytes
     resumed.load_state_dict(first.state_dict())
     assert resumed.run() is True
     assert resumed.returns.tobytes() == whole.returns.tobytes()
+
+
+def _snapshot_points(every=0, seconds=0.0, tick=0.0, evals=6):
+    """The evaluations after which ``keep_snapshots`` takes a snapshot, on a clock where each
+    evaluation launched takes ``tick`` seconds (the snapshots consumed as a checkpoint would)."""
+    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.evaluator import Evaluator
+
+    w = gridworld.load("grid-1")
+    cfg = EvaluateConfig(env="grid-1", methods=("q",), pairs=4, seeds=1, steps=60, evals=evals).resolved(w)
+    ev = Evaluator(w, cfg, {}, "cpu")
+    ev.keep_snapshots(every, seconds=seconds, clock=lambda: ev.launched * tick)
+    taken = []
+    ev.run(on_eval=lambda i: taken.append(i) if ev.checkpoint_after(i) is not None else None)
+    return taken
+
+
+def test_checkpoints_fall_by_time_and_by_count():
+    # seconds: a snapshot once that much time has passed since the last (never after the last evaluation)
+    assert _snapshot_points(seconds=60.0, tick=61.0) == [0, 1, 2, 3, 4]
+    assert _snapshot_points(seconds=60.0, tick=25.0) == [2]  # at 75 s; the next would fall at 150 s
+    assert _snapshot_points(seconds=60.0, tick=1.0) == []  # a run shorter than the time: none
+    assert _snapshot_points(seconds=0.0, tick=100.0) == []  # 0: none by time
+    assert _snapshot_points(every=2) == [1, 3]  # by count, as before
+    assert _snapshot_points(every=4, seconds=60.0, tick=31.0) == [1, 3]  # whichever comes first

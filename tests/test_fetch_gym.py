@@ -176,3 +176,19 @@ def test_numpy_vector_env_returns_copies_and_reproduces_seeds(device, rng):
         FetchReachVectorEnv(2, device, autoreset_mode=AutoresetMode.DISABLED)
     with pytest.raises(ValueError, match="SAME_STEP"):
         vector_env(2, device=device, torch_views=True, autoreset_mode="NextStep")
+
+
+def test_non_finite_actions_and_seeds_beyond_31_bits_are_refused():
+    from warp_sro.fetch.env import FetchReachVec
+
+    env = FetchReachVec(2, "cpu", seed=0)
+    env.reset(seed=2**31 - 1)
+    for bad in (2**31, [0, 2**31]):
+        with pytest.raises(ValueError, match=r"seeds 0..2,147,483,647"):
+            env.reset(seed=bad)
+    for value in (float("nan"), float("inf"), -float("inf")):
+        actions = np.zeros((2, 4), np.float32)
+        actions[1, 2] = value
+        with pytest.raises(ValueError, match=f"world 1's action 2 is {value}"):
+            env.step(actions)
+    env.step(np.full((2, 4), 5.0, np.float32))  # finite numbers beyond [-1, 1] are clipped, as documented

@@ -199,3 +199,55 @@ def test_an_env_without_a_grid_is_drawn_over_its_state_indices(tmp_path):
     labels = np.r_[np.arange(480) % 4, np.full(20, -1)]
     path = figures.finite_subgoals(None, labels, [3, 250], np.arange(500) < 490, tmp_path / "taxi.png", "Taxi-v4")
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_gym_kwargs_read_true_false_and_none_in_any_case():
+    from warp_sro.jobs.subgoals_gym import parse_kwargs
+
+    assert parse_kwargs("is_slippery=false,a=TRUE,b=None,c=null,map_name=8x8,n=3") == {
+        "is_slippery": False, "a": True, "b": None, "c": None, "map_name": "8x8", "n": 3}
+
+
+def test_subgoals_gym_records_the_lake_it_used(tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["subgoals", "--gym", FL4, "--gym-kwargs", "is_slippery=false", "--k", "2", "--finite.transitions",
+                     "2000", "--sr.updates", "2000", "--quiet", "--no-rrd", "--out", str(out)]) == 0
+    assert json.loads((out / "config.json").read_text())["config"]["gym_kwargs"] == "is_slippery=false"
+    from warp_sro.jobs.subgoals_gym import parse_kwargs
+
+    kw = parse_kwargs(json.loads((out / "config.json").read_text())["config"]["gym_kwargs"])
+    assert kw == {"is_slippery": False} and finite.make_env(FL4, **kw).spec.kwargs["is_slippery"] is False
+    assert "'false'" not in (out / "subgoals.json").read_text()
+
+
+def test_a_value_the_env_refuses_and_a_model_too_large_are_named(tmp_path, capsys, monkeypatch):
+    assert cli.main(["subgoals", "--gym", "FrozenLake-v1", "--gym-kwargs", "map_name=9x9", "--quiet",
+                     "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warp-sro subgoals: error: ") and "gym_kwargs" in err and "9x9" in err
+    from warp_sro import memory
+
+    monkeypatch.setattr(memory, "host_available", lambda: 64 * 10 ** 2)  # room for a 10-state model only
+    assert cli.main(["subgoals", "--gym", FL4, "--quiet", "--out", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert "discovery on its model needs about" in err and "up to about 10 states fits" in err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+class _Outside(gym.Env):
+    """Declares Discrete(3) but returns state 7 after a step."""
+
+    observation_space = gym.spaces.Discrete(3)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        return 7, 0.0, False, False, {}
+
+
+def test_an_observation_outside_the_declared_space_is_named():
+    with pytest.raises(finite.SpaceError, match=r"observation 7 is outside its observation space Discrete\(3, start=0\)"):
+        finite.random_walk(_Outside(), 10)

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # The layers, lowest first; a module may import its own layer and those below.
 LAYERS = {
     "kernels": ["warp_sro.kernels"],
-    "base": ["warp_sro.config", "warp_sro.stats", "warp_sro.bootstrap", "warp_sro.stop", "warp_sro.device", "warp_sro.loops",
+    "base": ["warp_sro.config", "warp_sro.stats", "warp_sro.t_table", "warp_sro.bootstrap", "warp_sro.stop", "warp_sro.device", "warp_sro.loops",
              "warp_sro.memory"],
     "algorithms": ["warp_sro.gridworld", "warp_sro.sr", "warp_sro.kmeans", "warp_sro.options", "warp_sro.eigen",
                    "warp_sro.smdp", "warp_sro.evaluate", "warp_sro.evaluator", "warp_sro.incremental",

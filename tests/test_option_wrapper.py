@@ -153,3 +153,57 @@ def test_option_errors(corridor):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="the 2 options"):
         env.step(7)
+
+
+class _Shifted(gym.Wrapper):
+    """The corridor with its observations and actions numbered from 5 and 3 (Discrete(n, start))."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Discrete(env.observation_space.n, start=5)
+        self.action_space = gym.spaces.Discrete(env.action_space.n, start=3)
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        return int(obs) + 5, info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(int(action) - 3)
+        return int(obs) + 5, r, term, trunc, info
+
+
+def test_spaces_that_start_above_zero_are_offset(corridor):
+    plain = OptionsWrapper(GridWorldEnv(corridor, start=(1, 1), goal=(1, 5)), POLICY, BETA, gamma=GAMMA)
+    shifted = OptionsWrapper(_Shifted(GridWorldEnv(corridor, start=(1, 1), goal=(1, 5))), POLICY, BETA, gamma=GAMMA)
+    assert shifted.action_space == gym.spaces.Discrete(5 + 2, start=3)
+    o1, i1 = plain.reset(seed=0)
+    o2, i2 = shifted.reset(seed=0)
+    assert o2 == o1 + 5 and np.array_equal(i1["action_mask"], i2["action_mask"])
+    a, b = plain.step(5), shifted.step(5 + 3)  # option 0 (RIGHT to the end)
+    assert b[0] == a[0] + 5 and b[1:4] == a[1:4] and b[4]["option_steps"] == a[4]["option_steps"] == 4
+    with pytest.raises(ValueError, match=r"3..7 are the env's actions"):
+        shifted.step(2)
+
+
+@pytest.mark.parametrize("bad", [2.5, "5", float("nan"), None, True])
+def test_actions_that_are_not_integers_are_refused(corridor, bad):
+    env = OptionsWrapper(GridWorldEnv(corridor, start=(1, 1), goal=(1, 5)), POLICY, BETA)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="an integer"):
+        env.step(bad)
+    assert env.step(np.int64(1))[4]["option"] == -1 and env.step(np.array(5))[4]["option"] == 0
+
+
+def test_max_option_steps_zero_is_refused_as_the_vector_wrapper_does(corridor):
+    with pytest.raises(ValueError, match="max_option_steps=0: at least 1 step"):
+        OptionsWrapper(GridWorldEnv(corridor), POLICY, BETA, max_option_steps=0)
+
+
+def test_an_observation_outside_the_space_is_named(corridor):
+    class Outside(gym.Wrapper):
+        def reset(self, **kw):
+            return 99, {}
+
+    env = OptionsWrapper(Outside(GridWorldEnv(corridor)), POLICY, BETA)
+    with pytest.raises(ValueError, match=r"observation 99 is not in the env's observation space Discrete\(5\)"):
+        env.reset()

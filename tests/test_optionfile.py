@@ -126,3 +126,45 @@ def test_save_refuses_what_it_could_not_read_back(tmp_path):
         optionfile.save_options(tmp_path / "o.npz", np.zeros((2, 4)), np.zeros((2, 4)), name="x", env="e",
                                 digest="0" * 64, nactions=2, arrays={"metadata": np.zeros(1)})
     assert not (tmp_path / "o.npz").exists()
+
+
+@pytest.mark.parametrize("change,needle", [
+    (lambda d, m: m.update(version=True), "version True; this warp-sro reads version 1"),
+    (lambda d, m: m.pop("name"), "its metadata has no name"),
+    (lambda d, m: m.pop("digest"), "its metadata has no digest"),
+])
+def test_metadata_that_is_missing_or_not_an_int_is_refused(tmp_path, grid1, change, needle):
+    path = _rewrite(_save(tmp_path / "o.npz", grid1), tmp_path / "bad.npz", change)
+    with pytest.raises(optionfile.OptionFileError, match=needle):
+        optionfile.load_options(path)
+
+
+def test_a_member_larger_than_its_metadata_allows_is_not_decompressed(tmp_path, grid1, monkeypatch):
+    """A small file whose extra array decompresses to far more than the metadata's sizes allow is
+    refused from the zip's directory, before anything is read (a zip bomb)."""
+    path = _save(tmp_path / "o.npz", grid1)
+    with np.load(path, allow_pickle=False) as z:
+        d = {k: z[k] for k in z.files}
+    big = tmp_path / "big.npz"
+    np.savez_compressed(big, **{**d, "cells": np.zeros(20 * 2**20, np.int32)})  # 80 MB of zeros, compressed
+    assert big.stat().st_size < 2**20
+    read = []
+    original = np.lib.format.read_array
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: read.append(1) or original(*a, **k))
+    with pytest.raises(optionfile.OptionFileError, match="cells would decompress to 83,886,208 bytes"):
+        optionfile.load_options(big)
+    assert len(read) == 1  # the metadata only
+
+
+def test_options_whose_sizes_were_edited_are_refused_for_the_env(tmp_path):
+    """A 121-state option set whose digest was edited to grid-3's is refused: its sizes are not grid-3's."""
+    g1, g3 = gridworld.load("grid-1"), gridworld.load("grid-3")
+    path = _save(tmp_path / "o.npz", g1, digest=map_digest(g3))
+    with pytest.raises(optionfile.OptionFileError, match="over 121 states and 5 actions; grid-3 has 616 and 5"):
+        optionfile.load_options(path, g3)
+
+
+def test_an_explicit_default_keyword_is_the_same_env():
+    a, b = finite.make_env("FrozenLake-v1"), finite.make_env("FrozenLake-v1", is_slippery=True)
+    c = finite.make_env("FrozenLake-v1", is_slippery=False)
+    assert finite.env_digest(a) == finite.env_digest(b) != finite.env_digest(c)

@@ -203,3 +203,37 @@ def test_the_default_options_converge_on_every_shipped_map(env):
         assert all(d <= options.TERMINATION_TOLERANCE for d in q["terminal_distance"][0])
         for got, want in zip(q["mean_steps"][0], q["mean_steps_exact"][0]):
             assert abs(got - want) <= 0.1 * want
+
+
+def test_value_iteration_kernel_gives_numpys_options(device, rng):
+    """The run's value iteration (Warp kernels on its device) against NumPy's: the same bits on the
+    CPU (float64 in the same order of operations; stopping at the fixed point keeps them), within
+    rounding on a GPU; the same options (policy, termination) from both."""
+    w = gridworld.load("grid-2")
+    psi = sr.exact_sr(w, 0.95)
+    pot = np.concatenate([options.subgoal_potential(psi, rng.choice(w.nstate, (2, 3), replace=False)),
+                          rng.standard_normal((2, 2, w.nstate))], axis=1).astype(np.float32)  # + eigenvector-like
+    want = options.exact_option_q(w, pot, 0.9999)
+    got = options.exact_option_q_on(w, pot, 0.9999, device)
+    if device == "cpu":
+        np.testing.assert_array_equal(got, want)
+    else:
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    if device == "cpu":  # a fixed number of sweeps (no stop at the fixed point): NumPy's sweeps, bit for bit
+        np.testing.assert_array_equal(options.exact_option_q_on(w, pot, 0.9999, device, iterations=3),
+                                      options.exact_option_q(w, pot, 0.9999, iterations=3))
+    host, dev = options.exact_options(w, pot, 0.9999), options.exact_options(w, pot, 0.9999, device=device)
+    np.testing.assert_array_equal(dev.policy, host.policy)
+    np.testing.assert_array_equal(dev.beta, host.beta)
+
+
+def test_option_lengths_kernel_is_numpys(device, rng):
+    w = gridworld.load("grid-2")
+    policy = rng.integers(0, 5, (2, 3, w.nstate)).astype(np.int32)
+    beta = (rng.random((2, 3, w.nstate)) < 0.1).astype(np.int32)
+    beta[1, 2] = 0  # an option that never stops: every start loops or wanders to the cap
+    want_steps, want_ends = options.option_lengths(w, policy, beta)
+    steps, ends = options.option_lengths(w, policy, beta, device)
+    np.testing.assert_array_equal(steps, want_steps)
+    np.testing.assert_array_equal(ends, want_ends)
+    assert not ends[1, 2].any() and ends.any()

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from interrupting import sigint_in_training
 
@@ -60,6 +61,37 @@ def reference(tmp_path_factory):
 KILL_POINTS = [("sr", 2, "INT"), ("sr", 5, "KILL"), ("options", 3, "KILL"), ("options", 2, "TERM"),
                ("train", 5, "INT"), ("train", 11, "KILL"), ("train", 22, "TERM"), ("eval", 3, "INT"),
                ("eval", 5, "KILL"), ("save", 4, "KILL"), ("save", 7, "INT"), ("figure", 1, "KILL")]
+
+
+# Checkpoints by time (after every evaluation here, the time set tiny), stopped at the 10th file write.
+BY_TIME = [*SMALL[:SMALL.index("--checkpoint-every")], "--checkpoint-every", "0", "--checkpoint-seconds", "1e-6",
+           *SMALL[SMALL.index("--checkpoint-every") + 2:]]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["KILL", "INT"])
+def test_checkpoints_by_time_resume_to_the_same_bytes(reference, tmp_path, sig):
+    out = tmp_path / "run"
+    first = _driver("save", 10, sig, ["evaluate", *BY_TIME, "--out", str(out)], tmp_path)
+    assert first.returncode == (-9 if sig == "KILL" else 130), (first.returncode, first.stderr[-2000:])
+    kept = np.load(out / "checkpoint.npz")
+    assert 0 < int(kept["evals_done"]) < 8  # a checkpoint written by time, mid-run
+    assert cli.main(["evaluate", "--resume", str(out), "--quiet"]) == 0
+    for f in ("curves.csv", "returns.npz"):
+        assert (out / f).read_bytes() == (reference / f).read_bytes()
+    assert _summary(out / "summary.json") == _summary(reference / "summary.json")
+
+
+def test_a_short_run_writes_no_checkpoint(tmp_path, monkeypatch):
+    """With the default checkpoint_seconds (60 s), a run of a few seconds writes no checkpoint."""
+    from warp_sro import checkpoint
+
+    saves = []
+    original = checkpoint.Checkpointer.save
+    monkeypatch.setattr(checkpoint.Checkpointer, "save", lambda self, *a, **k: saves.append(1) or original(self, *a, **k))
+    args = [a for i, a in enumerate(SMALL) if a != "--checkpoint-every" and SMALL[i - 1] != "--checkpoint-every"]
+    assert cli.main(["evaluate", *args, "--out", str(tmp_path / "run")]) == 0
+    assert saves == [] and not (tmp_path / "run" / "checkpoint.npz").exists()
 
 
 @pytest.mark.slow

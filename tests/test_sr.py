@@ -215,3 +215,15 @@ def test_the_evaluation_estimate_asks_the_gpu_only_about_a_large_run(monkeypatch
                                           r"train .* but 1\.0 GiB are free there; lower --pairs"):
         memory.check_evaluation(big, 121, METHODS, 4)
     assert asked == ["host", "cuda:9"]
+
+
+@pytest.mark.parametrize("env", ["grid-1", "grid-2"])
+def test_exact_sr_kernel_is_the_inverse(device, env):
+    """(I - gamma P)^-1 by Jacobi sweeps on the device against LAPACK's inverse: within the sweeps'
+    stated relative error."""
+    w = gridworld.load(env)
+    want = sr.exact_sr(w, 0.95)
+    got = sr.exact_sr_on(w, 0.95, device).numpy()
+    assert got.dtype == np.float64 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=0, atol=10 * sr.EXACT_SR_TOLERANCE * np.abs(want).max())
+    np.testing.assert_allclose(sr.exact_sr(w, 0.5, device), sr.exact_sr(w, 0.5), rtol=0, atol=1e-11)

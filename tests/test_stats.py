@@ -92,6 +92,31 @@ def test_t_interval_by_hand():
     assert stats.t_quantile(2) == pytest.approx(12.7062047, abs=1e-6)
 
 
+def test_t_table_is_scipys_quantiles():
+    """The table the intervals read (so that a run does not import scipy.stats) holds the bits of
+    scipy.stats.t.ppf for every d.o.f. it covers; other levels and larger d.o.f. ask SciPy."""
+    from scipy.stats import t
+
+    from warp_sro import t_table
+
+    assert len(t_table.T975) == 1000
+    for df, value in enumerate(t_table.T975, start=1):
+        assert value == float(t.ppf(0.975, df)), df
+    assert stats.t_quantile(1001) == float(t.ppf(0.975, 1000))
+    assert stats.t_quantile(2000) == float(t.ppf(0.975, 1999))
+    assert stats.t_quantile(5, level=0.9) == float(t.ppf(0.95, 4))
+
+
+def test_an_interval_does_not_import_scipy_stats():
+    import subprocess
+    import sys
+
+    code = ("import sys; from warp_sro import stats; stats.t_interval([1.0, 2.0, 4.0]); "
+            "stats.interval_of(1.0, 0.5, 5); print('scipy.stats' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
 def test_one_seed_has_no_interval():
     assert stats.t_interval([0.5]) is None and stats.t_quantile(1) is None
     assert stats.interval_of(0.5, None, 1) is None

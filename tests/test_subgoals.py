@@ -86,3 +86,21 @@ def test_existing_run_needs_force(tmp_path, capsys):
 def test_bad_arguments_are_clear_errors(tmp_path, capsys, args, needle):
     assert cli.main(["subgoals", *SMALL, "--out", str(tmp_path / "x"), *args]) == 2
     assert needle in capsys.readouterr().err
+
+
+def test_an_interrupted_subgoals_folder_is_not_told_to_resume(tmp_path, capsys):
+    """subgoals has no --resume: rerunning into its interrupted folder says it starts again."""
+    import json
+
+    from warp_sro import cli
+
+    out = tmp_path / "run"
+    argv = ["subgoals", "--env", "grid-1", "--k", "2", "--sr.updates", "20000", "--options.steps", "10000",
+            "--quiet", "--no-rrd", "--out", str(out)]
+    assert cli.main(argv) == 0
+    status = json.loads((out / "status.json").read_text())
+    (out / "status.json").write_text(json.dumps({**status, "state": "interrupted"}))
+    capsys.readouterr()
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "cannot resume" in err and "--resume" not in err and "--force" in err

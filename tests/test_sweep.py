@@ -521,3 +521,29 @@ def test_a_subgoals_sweep_reads_each_trials_subgoals_json(tmp_path, local_ray):
         assert json.loads((tmp_path / "sw" / r["folder"] / "config.json").read_text())["config"]["k"] == k
         got = json.loads((tmp_path / "sw" / r["folder"] / "subgoals.json").read_text())
         assert float(r["sr_error"]) == got["sr_error"] and r["terminates"] == str(got["options_terminate_from_every_state"])
+
+
+@pytest.mark.parametrize("text,field", [("- job: evaluate\n", "spec"), ("job: evaluate\ngrid: 5\n", "grid"),
+                                        ("job: evaluate\nzip: [1]\n", "zip")])
+def test_a_spec_of_the_wrong_shape_is_named(tmp_path, capsys, text, field):
+    from warp_sro import cli
+
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(text)
+    assert cli.main(["sweep", str(spec), "--list"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("warp-sro sweep: error: ") and field in err and "Traceback" not in err
+
+
+def test_a_huge_search_is_refused_before_it_is_planned(tmp_path, capsys):
+    from warp_sro import cli
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('job = "evaluate"\n[space]\n"sr.alpha" = {uniform = [0.01, 0.5]}\n'
+                    '[search]\ntype = "random"\nsamples = 100000000\n')
+    assert cli.main(["sweep", str(spec), "--list"]) == 2
+    assert "search.samples" in capsys.readouterr().err
+    spec.write_text('job = "evaluate"\n[grid]\nseed = ' + str(list(range(200))) + '\npairs = ' + str(list(range(1, 101)))
+                    + "\n")
+    assert cli.main(["sweep", str(spec), "--list"]) == 2
+    assert "20,000 trials; a sweep holds at most 10,000" in capsys.readouterr().err

@@ -1,5 +1,5 @@
 """Scale benchmarks: the paper's protocol with --workers N beside one worker, and the overhead
-of a sweep against the same jobs run directly. Prints a table and writes bench_scale.json.
+of a sweep against the same jobs run directly. Prints a table and writes bench_scale_WHAT.json.
 
     python tools/bench_scale.py workers [--protocol full|reduced] [--workers 2] [--device cpu]
     python tools/bench_scale.py sweep [--trials 8] [--workers 2]
@@ -27,7 +27,10 @@ import tempfile
 import time
 from pathlib import Path
 
-PROTOCOL = {"full": [], "reduced": ["--seeds", "2", "--pairs", "100", "--steps-scale", "0.1"]}
+PROTOCOL = {"full": [], "reduced": ["--seeds", "2", "--pairs", "100", "--steps-scale", "0.1"],
+            # a smoke run (the tools' test): a few learners, short discovery
+            "tiny": ["--seeds", "1", "--pairs", "4", "--steps-scale", "0.001", "--evals", "2", "--methods", "q,sr",
+                     "--sr.updates", "20000", "--options.steps", "20000"]}
 CLI = [sys.executable, "-m", "warp_sro.cli"]
 
 

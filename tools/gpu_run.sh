@@ -14,6 +14,13 @@
 #             100 pairs, into /tmp/study/<spec>_<gpu> and <spec>_<gpu>_p100; $OUT/study.tgz holds them
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
+#   CHECK=1   what issue 37 asks of one H100, in one call ($OUT/check.txt and the logs beside it): the
+#             CUDA tests but Fetch's, `reproduce --device cuda` with an empty and a filled kernel cache,
+#             tools/bench.py --protocol full --protocol-only (the kernels in memory) beside it,
+#             tools/timeline.py of the cached reproduce, and the tie_cap sweep at 500 pairs against
+#             its largest trial
+#   FETCH=1   (full) tools/fetch_determinism.py on cuda (both opt.deterministic settings), then the
+#             Fetch CUDA tests ($OUT/fetch.txt, $OUT/fetch_tests.txt)
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
 set -uo pipefail
 T0=$(date +%s)
@@ -46,6 +53,57 @@ if [ "${TESTS:-0}" = 1 ]; then
   say "option learning per map"
   python3 tools/bench.py --devices cuda --options-per-map --protocol-only --out /tmp/bo > "$OUT/options_per_map.txt" 2>&1
   tail -5 "$OUT/options_per_map.txt"
+fi
+if [ "${CHECK:-0}" = 1 ]; then
+  export PYTHONUNBUFFERED=1
+  say "CUDA tests (Fetch's apart)"
+  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
+    --ignore=tests/test_fetch_learning.py --ignore=tests/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
+  say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
+  for cache in empty filled; do
+    [ "$cache" = empty ] && rm -rf /tmp/warpcache_rp
+    t=$(date +%s.%N)
+    WARP_CACHE_PATH=/tmp/warpcache_rp python3 -m warp_sro.cli reproduce --device cuda --no-rrd --quiet --force \
+      --out /tmp/rp_$cache > "$OUT/reproduce_$cache.log" 2>&1
+    rc=$?
+    echo "reproduce --device cuda, kernel cache $cache: $(python3 -c "import time; print(f'{time.time() - $t:.1f}')") s (rc $rc)" \
+      | tee -a "$OUT/check.txt"
+  done
+  cp /tmp/rp_filled/report.md "$OUT/report_cuda.md" 2>/dev/null
+  say "bench.py --protocol full (kernels in memory)"
+  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/bench.py --devices cuda --protocol full --protocol-only --out "$OUT" \
+    > "$OUT/bench.txt" 2>&1
+  grep "total" "$OUT/bench.txt" | tee -a "$OUT/check.txt"
+  say "timeline of the cached reproduce"
+  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/timeline.py --out "$OUT" -- reproduce --device cuda --no-rrd --quiet \
+    --force --out /tmp/rp_tl > "$OUT/timeline.txt" 2>&1
+  tail -2 "$OUT/timeline.txt" | tee -a "$OUT/check.txt"
+  say "sweep tie_cap at 500 pairs"
+  sed -e 's/^name = .*/name = "tie_cap_check"/' warp_sro/studies/tie_cap.toml > /tmp/tie_cap_check.toml
+  t=$(date +%s.%N)
+  WARP_CACHE_PATH=/tmp/warpcache_rp timeout 400 python3 -m warp_sro.cli sweep /tmp/tie_cap_check.toml \
+    --out /tmp/study/tie_cap_check --device cuda --set pairs=500 --no-rrd --quiet > "$OUT/sweep.log" 2>&1
+  rc=$?
+  python3 - "$t" "$rc" <<'PY' | tee -a "$OUT/check.txt"
+import pathlib, sys, time
+wall = time.time() - float(sys.argv[1])
+# a trial's wall time: from its config.json (written at its start) to its status.json (its end)
+trials = [(p.parent / "status.json").stat().st_mtime - p.stat().st_mtime
+          for p in pathlib.Path("/tmp/study/tie_cap_check").rglob("config.json") if (p.parent / "verdicts.json").exists()]
+big = max(trials, default=float("nan"))
+print(f"sweep tie_cap --set pairs=500: {wall:.1f} s (rc {sys.argv[2]}), {len(trials)} trials, the largest {big:.1f} s: "
+      f"{wall / big:.2f}x")
+PY
+fi
+if [ "${FETCH:-0}" = 1 ]; then
+  export PYTHONUNBUFFERED=1
+  say "Fetch determinism on cuda"
+  timeout 420 python3 tools/fetch_determinism.py --device cuda --worlds 64 --steps 20 --out "$OUT" > "$OUT/fetch.txt" 2>&1
+  say "determinism rc=$?"; tail -8 "$OUT/fetch.txt"
+  say "Fetch CUDA tests"
+  timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_fetch_env.py tests/test_fetch_gym.py \
+    tests/test_fetch_learning.py -k cuda > "$OUT/fetch_tests.txt" 2>&1
+  say "fetch tests rc=$?"; tail -5 "$OUT/fetch_tests.txt"
 fi
 if [ "${BENCH:-0}" = 1 ]; then
   mkdir -p "$OUT/bench"

@@ -7,7 +7,12 @@ the times are the job's own (unlike cProfile's, which slow Python-heavy stages s
     python tools/timeline.py [--out runs/timeline] -- reproduce --device cuda --no-rrd --quiet --force
 
 Spans are host time: a stage that launches GPU work and does not wait for it looks short, and
-the next stage that waits for the device carries the rest.
+the next stage that waits for the device carries the rest. Every ``wp.launch``,
+``wp.capture_launch`` and fill of an array (``zero_``, ``fill_``: device memory) is timed too: on
+the CPU a launch returns when its kernel is done, so a span's ``kernels`` are the seconds its
+kernels (and fills) took and the rest is the job's own work around them
+(``tools/bench_overhead.py`` reads that split). ``--lenient`` skips probes that name nothing (an
+older version of the package).
 """
 
 from __future__ import annotations
@@ -27,20 +32,66 @@ from pathlib import Path
 PROBES = [
     "warp_sro.jobs:launch",
     "warp_sro.jobs.reproduce:prepare", "warp_sro.jobs.evaluate:prepare",
-    "warp_sro.jobs.evaluate:Run.begin", "warp_sro.jobs.evaluate:Run.discovery", "warp_sro.jobs.evaluate:discover",
-    "warp_sro.pipeline:learn_sr", "warp_sro.pipeline:find_subgoals", "warp_sro.pipeline:learn_options",
+    "warp_sro.jobs.evaluate:Run.begin", "warp_sro.jobs.evaluate:Run.discovery",
+    "warp_sro.jobs.evaluate:discover_options", "warp_sro.pipeline:learn_sr", "warp_sro.pipeline:exact_sr",
+    "warp_sro.pipeline:find_subgoals", "warp_sro.pipeline:learn_options", "warp_sro.pipeline:exact_options",
+    "warp_sro.pipeline:option_quality", "warp_sro.discovery:FoundOptions.save",
     "warp_sro.jobs.evaluate:Evaluator.__init__", "warp_sro.jobs.evaluate:Run.start_figures",
     "warp_sro.jobs.evaluate:visitation", "warp_sro.jobs.evaluate:Run._log",
-    "warp_sro.evaluate:Together.add", "warp_sro.evaluate:Together.run", "warp_sro.evaluate:Evaluator.run",
-    "warp_sro.jobs.evaluate:Run.save_checkpoint", "warp_sro.evaluate:Evaluator.snapshot",
+    "warp_sro.evaluator:Together.add", "warp_sro.evaluator:Together.run", "warp_sro.evaluator:Evaluator.run",
+    "warp_sro.checkpoint:Checkpointer.save", "warp_sro.checkpoint:Checkpointer.wait",
+    "warp_sro.evaluator:Evaluator.snapshot", "warp_sro.files:save_npz", "warp_sro.files:save_arrays",
     "warp_sro.jobs.evaluate:Run.end", "warp_sro.jobs.evaluate:Run.finish", "warp_sro.jobs.evaluate:summary_of",
-    "warp_sro.jobs.evaluate:Run.wait_writes", "warp_sro.jobs.evaluate:print_summary",
+    "warp_sro.jobs.evaluate:write_returns", "warp_sro.tracking:TensorBoard.close",
+    "warp_sro.jobs.evaluate:print_summary",
     "warp_sro.jobs.reproduce:verdicts", "warp_sro.jobs.reproduce:report", "warp_sro.jobs.reproduce:draw_figure4c",
-    "warp_sro.figures.painter:Painter.__enter__", "warp_sro.figures.painter:Painter.__exit__", "warp_sro.runfolder:RunFolder.__exit__",
+    "warp_sro.figures.painter:Painter.__enter__", "warp_sro.figures.painter:Painter.__exit__",
+    "warp_sro.runfolder:RunFolder.__exit__",
 ]
 
 SPANS: list[dict] = []
 _depth = threading.local()
+_kernels = threading.local()  # .seconds: this thread's time inside launches so far
+KERNEL_SECONDS: dict[str, float] = {}  # thread name -> seconds inside launches
+
+
+def kernel_seconds() -> float:
+    return getattr(_kernels, "seconds", 0.0)
+
+
+def time_launches(wp):
+    """Time every launch (on the CPU: the kernel's run) and every fill of device memory, by the
+    thread that made it."""
+    for name in ("launch", "capture_launch"):
+        fn = getattr(wp, name)
+
+        def timed(*args, _fn=fn, **kwargs):
+            t = time.perf_counter()
+            try:
+                return _fn(*args, **kwargs)
+            finally:
+                dt = time.perf_counter() - t
+                _kernels.seconds = kernel_seconds() + dt
+                who = threading.current_thread().name
+                KERNEL_SECONDS[who] = KERNEL_SECONDS.get(who, 0.0) + dt
+
+        setattr(wp, name, functools.wraps(fn)(timed))
+    # Filling device memory (wp.zeros, a Q table's zero_) is device work too: on the CPU it is page
+    # faults and memset, seconds for a GB; on a GPU a fraction of a millisecond.
+    for name in ("zero_", "fill_"):
+        fn = getattr(wp.array, name)
+
+        def filled(self, *args, _fn=fn, **kwargs):
+            t = time.perf_counter()
+            try:
+                return _fn(self, *args, **kwargs)
+            finally:
+                dt = time.perf_counter() - t
+                _kernels.seconds = kernel_seconds() + dt
+                who = threading.current_thread().name
+                KERNEL_SECONDS[who] = KERNEL_SECONDS.get(who, 0.0) + dt
+
+        setattr(wp.array, name, functools.wraps(fn)(filled))
 
 
 def process_age() -> float:
@@ -60,22 +111,28 @@ T0 = time.perf_counter() - process_age()  # perf_counter at the process's start
 def span(name: str):
     """Times ``name`` (nested spans are indented by their depth)."""
     depth = getattr(_depth, "n", 0)
-    _depth.n, t = depth + 1, time.perf_counter()
+    _depth.n, t, k = depth + 1, time.perf_counter(), kernel_seconds()
     try:
         yield
     finally:
         _depth.n = depth
         SPANS.append({"name": name, "start": t - T0, "seconds": time.perf_counter() - t, "depth": depth,
-                      "thread": threading.current_thread().name})
+                      "thread": threading.current_thread().name, "kernels": kernel_seconds() - k})
 
 
-def wrap(probe: str):
+def wrap(probe: str, lenient: bool = False):
     mod_name, attr = probe.split(":")
     owner = importlib.import_module(mod_name)
     *path, leaf = attr.split(".")
-    for p in path:
-        owner = getattr(owner, p)
-    fn = getattr(owner, leaf)
+    try:
+        for p in path:
+            owner = getattr(owner, p)
+        fn = getattr(owner, leaf)
+    except AttributeError:
+        if lenient:
+            return
+        raise SystemExit(f"tools/timeline.py: the probe {probe} names nothing in {mod_name} (renamed or moved?); "
+                         "update PROBES") from None
 
     @functools.wraps(fn)
     def timed(*args, **kwargs):
@@ -88,6 +145,7 @@ def wrap(probe: str):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="runs/timeline")
+    p.add_argument("--lenient", action="store_true", help="skip probes that name nothing (an older package)")
     p.add_argument("command", nargs=argparse.REMAINDER, help="-- then the warp-sro command and its flags")
     a = p.parse_args()
     argv = a.command[1:] if a.command[:1] == ["--"] else a.command
@@ -97,22 +155,25 @@ def main():
         import warp as wp
     with span("warp.init"):
         wp.init()
+    time_launches(wp)
     with span("import warp_sro (the job's modules)"):
         from warp_sro import cli
 
         for probe in PROBES:
-            wrap(probe)
+            wrap(probe, a.lenient)
     with span(f"warp-sro {argv[0]}"):
         rc = cli.main(argv)
     end = time.perf_counter() - T0
-    print(f"{'start':>7} {'seconds':>8}  stage")
+    print(f"{'start':>7} {'seconds':>8} {'kernels':>8}  stage")
     for s in sorted(SPANS, key=lambda s: s["start"]):
         where = "" if s["thread"] == "MainThread" else f"  [{s['thread']}]"
-        print(f"{s['start']:7.2f} {s['seconds']:8.3f}  {'  ' * s['depth']}{s['name']}{where}")
+        print(f"{s['start']:7.2f} {s['seconds']:8.3f} {s['kernels']:8.3f}  {'  ' * s['depth']}{s['name']}{where}")
     print(f"{end:7.2f}           end of the command (the interpreter's exit follows)")
+    print("kernels (seconds inside launches): " + ", ".join(f"{t} {v:.2f} s" for t, v in KERNEL_SECONDS.items()))
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "timeline.json").write_text(json.dumps({"argv": argv, "end": end, "spans": SPANS}, indent=1) + "\n")
+    (out / "timeline.json").write_text(json.dumps({"argv": argv, "end": end, "spans": SPANS,
+                                                      "kernel_seconds": KERNEL_SECONDS}, indent=1) + "\n")
     sys.exit(rc)
 
 

@@ -63,7 +63,8 @@ class ProtocolConfig:
     evals: int = 100  # greedy evaluations, evenly spaced along training
     seed: int = 0  # random seed of the run
     device: str = "cpu"  # cpu, cuda or cuda:N
-    checkpoint_every: int = 25  # evaluations between checkpoints (a kill loses at most this many)
+    checkpoint_seconds: float = 60.0  # seconds of work between checkpoints: a kill loses at most about this much (0: none by time)
+    checkpoint_every: int = 0  # also a checkpoint every this many evaluations (0: by time only)
     smdp: SMDPConfig = dataclasses.field(default_factory=SMDPConfig)
     sr: SRConfig = dataclasses.field(default_factory=SRConfig)
     kmeans: KMeansConfig = dataclasses.field(default_factory=KMeansConfig)
@@ -90,7 +91,9 @@ class ProtocolConfig:
         check_int("seeds", self.seeds, 1, 10**5)
         check_int("evals", self.evals, 1, 10**6)
         check_seed("seed", self.seed)
-        check_int("checkpoint_every", self.checkpoint_every, 0, hint=" (0: checkpoint only when interrupted)")
+        check_float("checkpoint_seconds", self.checkpoint_seconds, 0.0, 10.0**7,
+                    hint=" (0 and checkpoint_every 0: a checkpoint only when interrupted)")
+        check_int("checkpoint_every", self.checkpoint_every, 0, hint=" (0: by checkpoint_seconds only)")
         self.smdp.validate()
         self.sr.validate()
         self.kmeans.validate()

@@ -75,6 +75,7 @@ class Evaluator:
         self._queued = collections.deque()  # evaluations launched, not read yet: (index, host returns, event)
         self._spare = []  # host buffers of read evaluations, for the next ones
         self._snapshot_every, self._before_snapshot = 0, None
+        self._snapshot_seconds, self._clock, self._last_snapshot = 0.0, time.monotonic, 0.0
         self.snapshots = {}  # evaluation index -> the learners' Snapshot right after it (keep_snapshots)
 
     def boundaries(self) -> np.ndarray:
@@ -105,16 +106,28 @@ class Evaluator:
     def can_launch(self) -> bool:
         return self.launched < self.cfg.evals and len(self._queued) < self.window
 
-    def keep_snapshots(self, every: int, before: Callable[[], None] | None = None):
-        """Take a snapshot of the learners right after each evaluation i with (i + 1) % every == 0
-        (but the last), in stream order, i.e. the state a checkpoint after evaluation i holds, however
-        far training has been queued beyond it; it waits in ``snapshots[i]``. ``before()`` runs
-        before each (e.g. waits until the previous snapshot is written: the host buffers are
-        reused); the window shrinks to ``every``, so that snapshot i is read before i + every is
-        taken."""
+    def keep_snapshots(self, every: int = 0, before: Callable[[], None] | None = None, seconds: float = 0.0,
+                       clock: Callable[[], float] = time.monotonic):
+        """Take a snapshot of the learners right after an evaluation i (but the last), in stream
+        order, i.e. the state a checkpoint after evaluation i holds, however far training has been
+        queued beyond it; it waits in ``snapshots[i]``. One is taken when ``seconds`` (> 0) have
+        passed on ``clock`` since the run started or the last snapshot was taken, and after each
+        i with (i + 1) % every == 0 (``every`` > 0); never while an earlier one waits unread (the
+        host buffers are reused). ``before()`` runs before each (e.g. waits until the previous
+        snapshot is written). With ``every``, the window shrinks to it, so that snapshot i is read
+        before i + every is due."""
         self._snapshot_every, self._before_snapshot = int(every), before
+        self._snapshot_seconds, self._clock = float(seconds), clock
+        self._last_snapshot = clock()
         if every:
             self.window = min(self.window, int(every))
+
+    def _snapshot_due(self, i: int) -> bool:
+        if i + 1 >= self.cfg.evals or self.snapshots:
+            return False
+        every, seconds = self._snapshot_every, self._snapshot_seconds
+        return bool((every and (i + 1) % every == 0)
+                    or (seconds > 0 and self._clock() - self._last_snapshot >= seconds))
 
     def advance(self, stop=None) -> bool:
         """Queue the training up to the next evaluation, the evaluation and the copy of its returns
@@ -128,11 +141,11 @@ class Evaluator:
         cuda = self.learners.device.is_cuda
         host = self._spare.pop() if self._spare else wp.empty(len(self.spec), dtype=float, device="cpu", pinned=cuda)
         self._queued.append((i, host, self.learners.evaluate_launch(self.cfg.eval_horizon, into=host)))
-        every = self._snapshot_every
-        if every and (i + 1) % every == 0 and i + 1 < self.cfg.evals:
+        if self._snapshot_due(i):
             if self._before_snapshot is not None:
                 self._before_snapshot()
             self.snapshots[i] = self.learners.snapshot()
+            self._last_snapshot = self._clock()
         return True
 
     def collect(self) -> int:

@@ -111,6 +111,7 @@ def load_npz(path: str | Path, what: str, fix: str) -> dict:
 
 
 _writer = None
+_queued: list = []  # the background writes not yet waited for by wait_background
 
 
 def in_background(fn, *args, **kwargs):
@@ -120,11 +121,19 @@ def in_background(fn, *args, **kwargs):
         from concurrent.futures import ThreadPoolExecutor
 
         _writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="warp_sro_writer")
-    return _writer.submit(fn, *args, **kwargs)
+    future = _writer.submit(fn, *args, **kwargs)
+    _queued.append(future)
+    return future
 
 
-def wait_background():
-    """Wait until every write queued so far on the background writer has run (each write's own
-    Future reports its failure)."""
-    if _writer is not None:
-        _writer.submit(lambda: None).result()
+def wait_background(errors: bool = True):
+    """Wait until every write queued so far on the background writer has run; re-raises the first
+    that failed (e.g. a full disk), or with ``errors`` False only waits (a run that is failing
+    anyway keeps its own error)."""
+    done, _queued[:] = list(_queued), []
+    first = None
+    for future in done:
+        err = future.exception()
+        first = first or err
+    if errors and first is not None:
+        raise first

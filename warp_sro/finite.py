@@ -153,6 +153,12 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
         if bar is not None:
             bar.close()
     s, a, s2, t = (np.concatenate([np.asarray(p[i]) for p in parts])[:transitions] for i in range(4))
+    for obs in (s, s2):
+        outside = (obs < s0) | (obs >= s0 + nstate)
+        if outside.any():
+            raise SpaceError(f"{env_name(env) if not own else env}: observation {obs[outside][0].item()!r} is outside its "
+                             f"observation space Discrete({nstate}, start={s0}) (states {s0}..{s0 + nstate - 1}); "
+                             "the env's observation_space must hold every observation it returns")
     return Walk((s - s0).astype(np.int32), a.astype(np.int32), (s2 - s0).astype(np.int32), t.astype(bool),
                 nstate, nactions)
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib
+import inspect
 import json
 
 import gymnasium as gym
@@ -185,12 +186,30 @@ def grid_layout(env) -> Layout | None:
     return Layout(tiles.astype("<U1"), cells)
 
 
+def _identifying_kwargs(env, spec) -> dict:
+    """The env's keyword arguments, less those given explicitly with the value the env's constructor
+    takes without them (FrozenLake-v1 made with is_slippery=True is FrozenLake-v1)."""
+    if spec is None:
+        return {}
+    kwargs = dict(spec.kwargs)
+    try:
+        registered = dict(gym.spec(spec.id).kwargs)
+    except Exception:  # an env made from an EnvSpec that is not registered
+        registered = {}
+    try:
+        params = inspect.signature(type(env.unwrapped).__init__).parameters
+    except (TypeError, ValueError):
+        return kwargs
+    defaults = {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
+    return {k: v for k, v in kwargs.items() if k in registered or k not in defaults or defaults[k] != v}
+
+
 def env_digest(env) -> str:
     """SHA-256 of what identifies a finite env: its id and keyword arguments, the sizes of its spaces
     and its grid layout (where it has one)."""
     spec = getattr(env, "spec", None)
     nstate, nactions, _, _ = check_spaces(env)
     layout = grid_layout(env)
-    ident = {"env": env_name(env), "kwargs": dict(spec.kwargs) if spec is not None else {}, "nstate": nstate,
+    ident = {"env": env_name(env), "kwargs": _identifying_kwargs(env, spec), "nstate": nstate,
              "nactions": nactions, "tiles": layout.tiles.tolist() if layout is not None else None}
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()

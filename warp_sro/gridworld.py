@@ -88,8 +88,12 @@ class GridWorld:
         One breadth-first search from every state at once: the frontier holds the (source, state)
         pairs first reached at distance d, as flat indices source * nstate + state, and
         d(src, s') = d + 1 for each successor s' = next_state[s, a] not yet reached. Each pair
-        enters the frontier once, so the whole matrix costs O(5 nstate^2) NumPy work.
+        enters the frontier once, so the whole matrix costs O(5 nstate^2) NumPy work. Computed once
+        per world and kept (read-only).
         """
+        kept = self.__dict__.get("_distances")
+        if kept is not None:
+            return kept
         n = self.nstate
         dist = np.full(n * n, -1, dtype=np.int32)
         frontier = np.arange(n, dtype=np.int64) * (n + 1)  # the pairs (src, src), at distance 0
@@ -103,7 +107,10 @@ class GridWorld:
             d += 1
             dist[reach] = d
             frontier = np.unique(reach)
-        return dist.reshape(n, n)
+        dist = dist.reshape(n, n)
+        dist.setflags(write=False)
+        object.__setattr__(self, "_distances", dist)  # a frozen dataclass: its one cache
+        return dist
 
     def bottom_left(self) -> int:
         """The free cell with the largest row, then the smallest column (the paper's start)."""
@@ -288,6 +295,17 @@ class RandomWalkers:
             outputs=[self.state, self.state_prev, self.rng],
             device=self.device,
         )
+
+
+SEED_LIMIT = 2**31  # rand_init takes a 31-bit seed: larger seeds would repeat smaller ones' streams
+
+
+def check_stream_seed(seed) -> int:
+    """A seed the worlds' random streams can take (0 .. 2**31 - 1), else a ValueError saying why."""
+    if not 0 <= int(seed) < SEED_LIMIT:
+        raise ValueError(f"seed={seed}: the worlds' random streams take seeds 0..{SEED_LIMIT - 1:,} (Warp's rand_init "
+                         "has 31 bits of seed; a larger one would repeat a smaller one's episodes)")
+    return int(seed)
 
 
 def init_rng(seed: int, shape, device, offset: int = 0) -> wp.array:

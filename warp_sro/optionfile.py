@@ -20,14 +20,16 @@ the env or map it is for, options that belong to another one."""
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from warp_sro import files, finite
 from warp_sro.discovery import map_digest
-from warp_sro.gridworld import GridWorld
+from warp_sro.gridworld import NUM_ACTIONS, GridWorld
 
 FORMAT = "warp-sro-options"
 VERSION = 1
@@ -120,6 +122,66 @@ def check(d: dict, meta: dict, path: Path):
         bad(f"the arrays {', '.join(missing)} named in its metadata are missing")
 
 
+# What an options file may hold beyond its arrays' sizes (npy headers, and the extra arrays' room):
+# members that would decompress to more are refused before they are read (a zip bomb, or not ours).
+HEADER_BYTES = 4096
+EXTRA_BYTES = 64 * 2**20
+METADATA_BYTES = 2**20
+
+
+def _read_members(path: Path, fix: str) -> tuple[dict, dict]:
+    """(metadata, arrays) of an options file, each member's size checked against the metadata
+    before it is decompressed."""
+    def damaged(why):
+        return files.DamagedFile(f"the options file {path} is damaged ({why}); {fix}")
+
+    try:
+        z = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as err:
+        raise damaged(f"{type(err).__name__}: {err}") from None
+    with z:
+        members = {i.filename[:-4]: i for i in z.infolist() if i.filename.endswith(".npy")}
+        info = members.get("metadata")
+        if info is None or info.file_size > METADATA_BYTES:
+            raise OptionFileError(f"{path} is not a warp-sro options file (no JSON metadata); {fix}")
+
+        def array(name):
+            try:
+                return np.lib.format.read_array(io.BytesIO(z.read(members[name])), allow_pickle=False)
+            except Exception as err:  # BadZipFile (a CRC error), ValueError (not npy, or pickled)
+                raise damaged(f"{name}: {type(err).__name__}: {err}") from None
+
+        try:
+            meta = json.loads(str(array("metadata")))
+        except ValueError:
+            meta = None
+        if not isinstance(meta, dict):
+            raise OptionFileError(f"{path} is not a warp-sro options file (no JSON metadata); {fix}")
+        counts = [meta.get(k) for k in ("noptions", "nstate")]
+        if not all(type(c) is int and c >= 0 for c in counts):
+            return meta, {}  # check() names the bad count
+        k, n = counts
+        room = {"policy": 8 * k * n, "beta": 8 * k * n, "subgoals": 8 * k}
+        extra = 0
+        for name, i in members.items():
+            limit = room.get(name, EXTRA_BYTES) + HEADER_BYTES
+            extra += i.file_size if name not in room and name != "metadata" else 0
+            if i.file_size > limit or extra > EXTRA_BYTES:
+                raise OptionFileError(f"options file {path}: {name} would decompress to {i.file_size:,} bytes, more "
+                                      f"than its metadata allows ({limit:,}: noptions {k}, nstate {n}); {fix}")
+        return meta, {name: array(name) for name in members if name != "metadata"}
+
+
+def _sizes_of(target) -> tuple[int, int] | None:
+    """(nstate, nactions) of a GridWorld or finite env; None for a digest given as text."""
+    if isinstance(target, GridWorld):
+        return target.nstate, NUM_ACTIONS
+    if isinstance(target, str):
+        return None
+    nstate, nactions, _, _ = finite.check_spaces(target)
+    return nstate, nactions
+
+
 def load_options(path: str | Path, expect=None) -> OptionFile:
     """The option set in ``path``, checked (see the module's docstring). expect: the GridWorld, finite
     gymnasium env or digest the options must belong to (None: not checked)."""
@@ -127,18 +189,15 @@ def load_options(path: str | Path, expect=None) -> OptionFile:
     fix = "write it again (rerun warp-sro subgoals)"
     if not path.is_file():
         raise FileNotFoundError(f"no options file at {path}")
-    d = files.load_npz(path, "the options file", fix)
-    try:
-        meta = json.loads(str(d.pop("metadata")))
-    except (KeyError, ValueError):
-        meta = None
-    if not isinstance(meta, dict):
-        raise OptionFileError(f"{path} is not a warp-sro options file (no JSON metadata); {fix}")
+    meta, d = _read_members(path, fix)
     if meta.get("format") != FORMAT:
         raise OptionFileError(f"{path} is not a warp-sro options file (format {meta.get('format')!r})")
-    if meta.get("version") != VERSION:
+    if type(meta.get("version")) is not int or meta["version"] != VERSION:
         raise OptionFileError(f"{path} is an options file of version {meta.get('version')!r}; this warp-sro reads "
                               f"version {VERSION}: use the warp-sro that wrote it, or {fix}")
+    lacking = [key for key in ("name", "env", "digest") if not isinstance(meta.get(key), str)]
+    if lacking:
+        raise OptionFileError(f"options file {path}: its metadata has no {', '.join(lacking)} (text); {fix}")
     check(d, meta, path)
     if expect is not None:
         name, digest = digest_of(expect)
@@ -146,6 +205,11 @@ def load_options(path: str | Path, expect=None) -> OptionFile:
             raise OptionFileError(f"{path.name} belongs to {meta.get('env')} (digest {str(meta.get('digest'))[:12]}...); "
                                   f"this env is {name} (digest {digest[:12]}...): load the options made for {name}, "
                                   f"or make them with warp-sro subgoals")
+        sizes = _sizes_of(expect)
+        if sizes is not None and sizes != (meta["nstate"], meta["nactions"]):
+            raise OptionFileError(f"{path.name} holds options over {meta['nstate']} states and {meta['nactions']} "
+                                  f"actions; {name} has {sizes[0]} and {sizes[1]} (the file's metadata was edited?); "
+                                  f"{fix}")
     extra = {key: d[key] for key in d if key not in ARRAYS}
     return OptionFile(d["policy"].astype(np.int32), d["beta"].astype(np.int32), d["subgoals"].astype(np.int32),
                       str(meta["name"]), str(meta["env"]), str(meta["digest"]), meta["nstate"], meta["nactions"],

@@ -193,7 +193,8 @@ def learn_options(world: GridWorld, potential, config: OptionConfig | None = Non
     config = config or OptionConfig()
     config.validate()
     if config.solver == "exact":
-        return exact_options(world, potential.numpy() if isinstance(potential, wp.array) else potential, config.gamma)
+        return exact_options(world, potential.numpy() if isinstance(potential, wp.array) else potential, config.gamma,
+                             device=device)
     learner = OptionLearner(world, potential, config, seed, device)
     hook = (lambda step: on_log(step, learner)) if on_log is not None else None
     learner.run(on_chunk=hook, progress=progress, log_every=log_every, stop=stop)
@@ -301,20 +302,55 @@ def termination_report(world: GridWorld, options: Options, world_index: int = 0)
     return {"terminates": ok, "ends_at_local_max": local_max, "length": length}
 
 
-def exact_options(world: GridWorld, potential: np.ndarray, gamma: float) -> Options:
+def exact_option_q_on(world: GridWorld, potential, gamma: float, device=None,
+                      iterations: int | None = None) -> np.ndarray:
+    """``exact_option_q`` by Warp kernels on ``device`` (a sweep a launch, float64, in NumPy's order
+    of operations: on the CPU the same bits); returns Q* (..., nstate, 5) float64 on the host.
+
+    Once a sweep leaves every V bit for bit as it was, every later sweep does too (Q is a function
+    of V), so the sweeps stop there (checked every ``CHECK_EVERY``): the bits of all
+    ``nstate + 1`` sweeps in about the map's diameter."""
+    dev = _device.get(device)
+    phi = np.asarray(potential.numpy() if isinstance(potential, wp.array) else potential, dtype=np.float64)
+    lead, n = phi.shape[:-1], world.nstate
+    rows = int(np.prod(lead, dtype=np.int64))
+    table = world.device_table(dev)
+    pot = wp.array(np.ascontiguousarray(phi.reshape(rows, n)), dtype=wp.float64, device=dev)
+    v = [wp.zeros((rows, n), dtype=wp.float64, device=dev), wp.empty((rows, n), dtype=wp.float64, device=dev)]
+    q = wp.zeros((rows, n, NUM_ACTIONS), dtype=wp.float64, device=dev)
+    changed = wp.zeros(1, dtype=wp.int32, device=dev)
+    for k in range(iterations or n + 1):
+        check = (k + 1) % CHECK_EVERY == 0 and iterations is None
+        if check:
+            changed.zero_()
+        wp.launch(_k._exact_option_sweep, dim=(rows, n), inputs=[table, pot, v[k % 2], wp.float64(gamma)],
+                  outputs=[q, v[(k + 1) % 2], changed], device=dev)
+        if check and not int(changed.numpy()[0]):
+            break
+    return q.numpy().reshape(*lead, n, NUM_ACTIONS)
+
+
+CHECK_EVERY = 8  # value-iteration sweeps between tests for the fixed point (a host read each)
+
+
+def exact_options(world: GridWorld, potential: np.ndarray, gamma: float, device=None) -> Options:
     """The options value iteration gives for the potentials (nworld, nopt, nstate): Q* of
-    r = phi[s'] - phi[s] (``exact_option_q``, float64; kept as float32), its greedy policy and the
-    termination beta = V* <= 0 or the no-op, as the policy kernel reads a learnt Q."""
+    r = phi[s'] - phi[s] (float64; kept as float32), its greedy policy and the termination
+    beta = V* <= 0 or the no-op, as the policy kernel reads a learnt Q. ``device`` None: NumPy on
+    the host (``exact_option_q``); a device: Warp kernels there (``exact_option_q_on``)."""
     phi = np.asarray(potential, dtype=np.float64)
-    q = exact_option_q(world, phi, gamma)
+    q = exact_option_q(world, phi, gamma) if device is None else exact_option_q_on(world, phi, gamma, device)
     policy, beta = policy_and_termination(q)
     return Options(q.astype(np.float32), policy, beta, phi.astype(np.float32))
 
 
-def option_lengths(world: GridWorld, policy: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def option_lengths(world: GridWorld, policy: np.ndarray, beta: np.ndarray, device=None) -> tuple[np.ndarray, np.ndarray]:
     """From every state, the primitive steps each option takes until beta = 1, following its greedy
     policy (..., nstate) int32; and whether it terminates at all (a deterministic loop does not):
-    (steps, terminates), both (..., nstate). All starts are followed at once (nstate + 1 steps)."""
+    (steps, terminates), both (..., nstate). All starts are followed at once (nstate + 1 steps), in
+    NumPy (``device`` None) or by a Warp kernel on ``device``, a thread per (option, start)."""
+    if device is not None:
+        return _option_lengths_on(world, policy, beta, device)
     policy, beta = np.asarray(policy), np.asarray(beta)
     lead = policy.shape[:-1]
     n = world.nstate
@@ -330,6 +366,20 @@ def option_lengths(world: GridWorld, policy: np.ndarray, beta: np.ndarray) -> tu
         steps += going
     done = flat_beta[rows, s] == 1
     return steps.reshape(*lead, n), done.reshape(*lead, n)
+
+
+def _option_lengths_on(world: GridWorld, policy, beta, device) -> tuple[np.ndarray, np.ndarray]:
+    dev = _device.get(device)
+    policy, beta = np.asarray(policy, dtype=np.int32), np.asarray(beta, dtype=np.int32)
+    lead, n = policy.shape[:-1], world.nstate
+    rows = int(np.prod(lead, dtype=np.int64))
+    steps = wp.empty((rows, n), dtype=wp.int32, device=dev)
+    ends = wp.empty((rows, n), dtype=wp.int32, device=dev)
+    wp.launch(_k._option_lengths, dim=(rows, n),
+              inputs=[world.device_table(dev), wp.array(policy.reshape(rows, n), dtype=wp.int32, device=dev),
+                      wp.array(beta.reshape(rows, n), dtype=wp.int32, device=dev), n + 1],
+              outputs=[steps, ends], device=dev)
+    return steps.numpy().astype(np.int64).reshape(*lead, n), (ends.numpy() == 1).reshape(*lead, n)
 
 
 def set_distance(dist: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
@@ -350,17 +400,18 @@ TERMINATION_TOLERANCE = 2
 LENGTH_TOLERANCE = 0.10
 
 
-def option_quality(world: GridWorld, learnt: Options, exact: Options) -> dict:
+def option_quality(world: GridWorld, learnt: Options, exact: Options, device=None) -> dict:
     """The learnt options against the exact ones (value iteration on the same potentials), per
     world and option (nworld, nopt) lists: the number of terminating states (learnt, exact), the
     distance between the two terminating sets (``set_distance``), the mean steps to termination
     from every state (learnt, exact; a start whose option never terminates is left out and counted
     in ``never_terminates``; None where no start terminates, as the distance is None where one set is
     empty), the share of the states where the exact option acts at which the
-    learnt greedy action is optimal (Q*(s, a) = V*(s) up to rounding), and ``converged``."""
+    learnt greedy action is optimal (Q*(s, a) = V*(s) up to rounding), and ``converged``. The
+    lengths are followed on ``device`` (``option_lengths``; None: NumPy on the host)."""
     dist = world.distances()
-    steps_l, ends_l = option_lengths(world, learnt.policy, learnt.beta)
-    steps_e, ends_e = option_lengths(world, exact.policy, exact.beta)
+    steps_l, ends_l = option_lengths(world, learnt.policy, learnt.beta, device)
+    steps_e, ends_e = option_lengths(world, exact.policy, exact.beta, device)
     q = exact.q.astype(np.float64)
     v = q.max(axis=-1)
     qa = np.take_along_axis(q, learnt.policy[..., None].astype(np.int64), axis=-1)[..., 0]

@@ -8,6 +8,7 @@ potentials are gathered there); the SR comes to the host once, as an output (``D
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -18,7 +19,7 @@ from warp_sro import device as _device
 from warp_sro import eigen, gridworld
 from warp_sro.kmeans import KMeansConfig, Subgoals, check_k, find_subgoals
 from warp_sro.options import OptionConfig, Options, exact_options, learn_options, option_quality, subgoal_potential
-from warp_sro.sr import SRConfig, exact_sr, learn_sr, sr_error
+from warp_sro.sr import SRConfig, exact_sr, exact_sr_on, learn_sr, sr_error
 
 
 @dataclasses.dataclass
@@ -65,18 +66,24 @@ def discover(
     option_config = option_config or OptionConfig()
     dev = _device.get(device)
     check_k(k, world.nstate)
-    # Host work that needs only the map runs in threads while the SR is learnt on the device (LAPACK
-    # releases the GIL): the exact SR (I - gamma P)^-1, for the SR's error, and the Laplacian's
-    # eigenvectors, for Eigen-options. The same calls in the same process, so the same bits.
+    # Work that needs only the map runs beside the SR's learning: the exact SR (I - gamma P)^-1, for
+    # the SR's error, on a GPU by Warp kernels queued before the SR's (milliseconds there), on the
+    # CPU by LAPACK in a thread (faster than a kernel there; LAPACK releases the GIL); and the
+    # Laplacian's eigenvectors, for Eigen-options, in a thread. The same calls in the same process,
+    # so the same bits.
     host = ThreadPoolExecutor(max_workers=2, thread_name_prefix="warp_sro_host")
-    exact = host.submit(exact_sr, world, sr_config.gamma)
+    if dev.is_cuda:
+        exact_d = exact_sr_on(world, sr_config.gamma, dev)
+        exact_sr_of = functools.cache(exact_d.numpy)  # read to the host once, when first needed
+    else:
+        exact_sr_of = host.submit(exact_sr, world, sr_config.gamma).result
     eigen_potential = host.submit(eigen.eigen_potentials, world, k) if eigen_options else None
     host.shutdown(wait=False)  # the two run to their end; nothing else is queued
     seconds = {}
 
     def log_sr(step, sr):
         psi = sr.numpy()
-        on_sr(step, psi, float(sr_error(psi[0], exact.result())))
+        on_sr(step, psi, float(sr_error(psi[0], exact_sr_of())))
 
     t = time.perf_counter()
     log_every = max(sr_config.steps // 50, 1) if on_sr is not None else 0
@@ -84,7 +91,7 @@ def discover(
                     on_log=log_sr if on_sr is not None else None, progress=progress, stop=stop)
     seconds["sr"] = time.perf_counter() - t
     sr = sr_d.numpy().copy()  # an output (sr.npy, the error): the SR's one trip to the host
-    err = sr_error(sr, exact.result())
+    err = sr_error(sr, exact_sr_of())
 
     t = time.perf_counter()
     subgoals = find_subgoals(sr_d, k, kmeans_config, seed)  # k-means and the sub-goals on the SR's device
@@ -115,10 +122,12 @@ def discover(
     eig_opts = _slice(opts, k, potential.shape[1]) if eigen_options else None
     # The learnt options against the exact ones (value iteration on the same potentials).
     t = time.perf_counter()
-    exact = opts if option_config.solver == "exact" else exact_options(world, opts.potential, option_config.gamma)
-    quality = {"sr": option_quality(world, sr_opts, _slice(exact, 0, k))}
+    # On the run's device: value iteration and the options' lengths are Warp kernels there.
+    exact = opts if option_config.solver == "exact" else exact_options(world, opts.potential, option_config.gamma,
+                                                                       device=dev)
+    quality = {"sr": option_quality(world, sr_opts, _slice(exact, 0, k), dev)}
     if eigen_options:
-        quality["eigen"] = option_quality(world, eig_opts, _slice(exact, k, potential.shape[1]))
+        quality["eigen"] = option_quality(world, eig_opts, _slice(exact, k, potential.shape[1]), dev)
     seconds["option_quality"] = time.perf_counter() - t
     return Discovery(sr, err, subgoals, sr_opts, eig_opts, seconds, quality)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import re
 from pathlib import Path
 
@@ -384,7 +385,27 @@ def read_returns(path) -> Returns | None:
         raise ResultsError(f"{path} is damaged (" + (f"no {', '.join(lacking)}" if lacking else
                            f"returns {getattr(r, 'shape', None)} do not match its steps, methods and seeds")
                            + f"); {_fix(path)}")
-    return Returns(r, [str(m) for m in d["methods"]], d["steps"], d["seeds"], d.get("starts"), d.get("goals"))
+    out = Returns(r, [str(m) for m in d["methods"]], d["steps"], d["seeds"], d.get("starts"), d.get("goals"))
+    why = _returns_disagree(out, path.parent / "config.json")
+    if why:
+        raise ResultsError(f"{path} does not belong to its run ({why}); {_fix(path)}")
+    return out
+
+
+def _returns_disagree(r: Returns, config_path: Path) -> str:
+    """Why returns.npz is not its run's (another run's file, or no return at all); "" when it is."""
+    if r.returns.size and np.isnan(r.returns).all():
+        return "every return is NaN"
+    try:
+        c = json.loads(config_path.read_text()).get("config", {})
+    except (OSError, ValueError):
+        return ""  # no config to check against (read_run reports a missing or damaged one)
+    want = {"evaluations": c.get("evals"), "methods": list(c["methods"]) if "methods" in c else None,
+            "seeds": c.get("seeds"), "pairs": c.get("pairs")}
+    have = {"evaluations": int(r.returns.shape[0]), "methods": r.methods, "seeds": int(r.returns.shape[2]),
+            "pairs": int(r.returns.shape[3])}
+    off = [f"{k} {have[k]} where config.json has {want[k]}" for k in want if want[k] is not None and have[k] != want[k]]
+    return "; ".join(off)
 
 
 def pooled_curves(folders) -> dict:

@@ -116,10 +116,11 @@ class RunFolder:
     (continue an interrupted run: the folder must hold one).
     """
 
-    def __init__(self, out: str | Path, job: str, mode: str = "new"):
+    def __init__(self, out: str | Path, job: str, mode: str = "new", resumable: bool = True):
         self.out = Path(out)
         self.job = job
         self.mode = mode
+        self.resumable = resumable  # whether the job can --resume (the refusals say what to do)
         self._lock_fd = None
         self._created: list[Path] = []  # folders this run created, outermost first
         self._created_lock = False  # the .lock file is this run's
@@ -140,11 +141,18 @@ class RunFolder:
         self._announce()
         try:
             if exc_type is None:
-                wait_background()  # nothing queued on the writer is outstanding in a complete run
+                try:
+                    wait_background()  # nothing queued on the writer is outstanding in a complete run
+                except BaseException as err:
+                    with contextlib.suppress(OSError):
+                        self.set_status("failed", reason=f"{type(err).__name__}: {err}")
+                    raise
                 self.set_status("complete")
             elif issubclass(exc_type, (Interrupted, KeyboardInterrupt)):
+                wait_background(errors=False)
                 self.set_status("interrupted", reason=str(exc) or exc_type.__name__)
             else:
+                wait_background(errors=False)
                 with contextlib.suppress(OSError):
                     self.set_status("failed", reason=f"{exc_type.__name__}: {exc}")
         except OSError as err:
@@ -270,7 +278,10 @@ class RunFolder:
             self.move_aside()  # nothing of a failed run is final; it is kept all the same
             return
         what = {"complete": "a finished run", "interrupted": "an interrupted run", "running": "an interrupted run"}
-        hint = f" (continue it with --resume --out {out})" if state in ("interrupted", "running") else ""
+        hint = ""
+        if state in ("interrupted", "running"):
+            hint = (f" (continue it with --resume --out {out})" if self.resumable else
+                    f" (warp-sro {self.job} cannot resume: it starts again)")
         raise RunFolderError(f"{out} already holds {what.get(state, 'a run')}{hint}; pass --force to move it into "
                              f"{out / PREVIOUS} and start again, or choose another --out")
 

@@ -75,7 +75,7 @@ def run_shard(cfg_d: dict, found: FoundOptions, shard: tuple[int, int], checkpoi
                         background=False)
     if ckpt.exists():
         ckpt.load(ev)
-    ev.keep_snapshots(cfg.checkpoint_every)  # each written (in line) before the next is taken
+    ev.keep_snapshots(cfg.checkpoint_every, seconds=cfg.checkpoint_seconds)  # each written (in line) before the next
 
     def on_eval(i):
         state = ev.checkpoint_after(i)

@@ -4,6 +4,7 @@ random policy, and the exact SR (I - gamma P)^-1 as a reference."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import warp as wp
@@ -65,10 +66,34 @@ def check_memory(world: GridWorld, nworld: int, device, field: str = "env"):
                           f"{free}; the largest map that fits has about {fits:,} free cells (fewer seeds also help)")
 
 
-def exact_sr(world: GridWorld, gamma: float) -> np.ndarray:
-    """The SR of the uniform random walk, (I - gamma P)^-1, (nstate, nstate) float64."""
+def exact_sr(world: GridWorld, gamma: float, device=None) -> np.ndarray:
+    """The SR of the uniform random walk, (I - gamma P)^-1, (nstate, nstate) float64: by LAPACK on
+    the host (``device`` None), or by Warp kernels on ``device`` (``exact_sr_on``)."""
+    if device is not None:
+        return exact_sr_on(world, gamma, device).numpy()
     P = world.transition_matrix()
     return np.linalg.inv(np.eye(world.nstate) - gamma * P)
+
+
+EXACT_SR_TOLERANCE = 1e-12  # relative error of exact_sr_on: gamma^sweeps <= this
+
+
+def exact_sr_on(world: GridWorld, gamma: float, device=None) -> wp.array:
+    """(I - gamma P)^-1 on ``device`` as a (nstate, nstate) float64 Warp array, by Jacobi sweeps of
+    psi = I + gamma P psi from psi = I (launched, not waited for): after k sweeps every entry is
+    within gamma^(k+1) / (1 - gamma) of the SR, whose rows sum to 1 / (1 - gamma), so
+    ceil(log(EXACT_SR_TOLERANCE) / log(gamma)) sweeps give it to that relative error (539 at
+    gamma = 0.95). The run's device computes it beside the SR it learns (on a GPU, milliseconds;
+    on the CPU LAPACK's inverse is faster, and the pipeline uses that)."""
+    dev = _device.get(device)
+    n = world.nstate
+    sweeps = max(1, math.ceil(math.log(EXACT_SR_TOLERANCE) / math.log(gamma))) if gamma > 0 else 1
+    table = world.device_table(dev)
+    psi = [wp.array(np.eye(n), dtype=wp.float64, device=dev), wp.empty((n, n), dtype=wp.float64, device=dev)]
+    for k in range(sweeps):
+        wp.launch(_k._exact_sr_sweep, dim=(n, n), inputs=[table, psi[k % 2], wp.float64(gamma)],
+                  outputs=[psi[(k + 1) % 2]], device=dev)
+    return psi[sweeps % 2]
 
 
 def sr_error(sr: np.ndarray, exact: np.ndarray) -> np.ndarray:

@@ -6,7 +6,8 @@ seeds, so with one it is ``None`` (JSON null; written "1 seed" in tables), never
 
 Intervals are 95 % intervals as the field reports them (Agarwal et al., NeurIPS 2021, "Deep RL at
 the edge of the statistical precipice"): a Student-t interval of a mean at n - 1 degrees of freedom
-(``t_interval``: the quantile from ``scipy.stats.t.ppf``, 2.78 at 4 d.o.f., not 2), the
+(``t_interval``: the quantile of ``scipy.stats.t.ppf``, 2.78 at 4 d.o.f., not 2; at 95 % and up to
+1,000 d.o.f. read from ``warp_sro.t_table``, so that a run does not import ``scipy.stats`` for it), the
 interquartile mean (``iqm``: ``scipy.stats.trim_mean`` with 25 % cut at each end, which is what
 rliable's ``aggregate_iqm`` computes), and stratified bootstrap intervals, probability of
 improvement and performance profiles in ``warp_sro.bootstrap``. NumPy and SciPy only (rliable is
@@ -19,6 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from warp_sro import t_table
 
 LEVEL = 0.95  # every interval's coverage
 
@@ -95,7 +98,11 @@ def clear(mean: float, err: float | None) -> bool:
 def t_quantile(n: int, level: float = LEVEL) -> float | None:
     """The two-sided Student-t quantile for a mean of n values (n - 1 degrees of freedom): 2.776 for
     n = 5 at 95 %; None for fewer than two values."""
-    return float(scipy_stats().t.ppf(0.5 + level / 2, n - 1)) if n > 1 else None
+    if n < 2:
+        return None
+    if level == t_table.LEVEL and n - 1 <= len(t_table.T975):
+        return t_table.T975[n - 2]  # scipy.stats.t.ppf's value, without importing scipy.stats (1.3 s)
+    return float(scipy_stats().t.ppf(0.5 + level / 2, n - 1))
 
 
 def t_interval(x, level: float = LEVEL) -> tuple[float, float] | None:
@@ -164,3 +171,14 @@ def fmt_ci(point: float, ci: tuple[float, float] | None, n: int | None = None, d
         return fmt(point, None, 1, digits=digits)
     d = decimals((ci[1] - ci[0]) / 4, point) if digits is None else digits
     return f"{point:.{d}f} [{ci[0]:.{d}f}, {ci[1]:.{d}f}]"
+
+
+def mean_band(y) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per-seed curves y (seeds, n) (or one curve (n,)) -> (mean (n,), standard error (n,)), each
+    point's from ``stats.mean_se`` over the seeds; the error is None with one seed."""
+    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
+    cols = [mean_se(y[:, t]) for t in range(y.shape[1])]
+    mean = np.array([c["mean"] for c in cols])
+    if len(y) < 2:
+        return mean, None
+    return mean, np.array([c["se"] for c in cols], dtype=np.float64)

@@ -27,7 +27,9 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from warp_sro import device as _device
-from warp_sro.gridworld import NUM_ACTIONS, GridWorld, init_rng, load
+from warp_sro import memory
+from warp_sro.config import INT32_MAX
+from warp_sro.gridworld import NUM_ACTIONS, GridWorld, check_stream_seed, init_rng, load
 from warp_sro.kernels import env as _k
 from warp_sro.smdp import SMDPConfig
 
@@ -174,6 +176,20 @@ class GridWorldEnv(gym.Env):
         return draw(self.world, self._image, self.state, self.goal, self.cell_pixels)
 
 
+# Bytes a world of the vector env holds, beside its observations (three copies: the device's, the
+# host's and the final observation): its state, RNG, counters, rewards and flags.
+WORLD_BYTES = 64
+
+
+def check_worlds(num_envs: int, space: gym.Space, device):
+    """Refuse, before allocating, more worlds than the memory holds (naming how many fit)."""
+    per = WORLD_BYTES + 3 * int(np.prod(space.shape or (1,))) * np.dtype(space.dtype or np.int64).itemsize
+    have = memory.host_available() if not device.is_cuda else min(memory.host_available(), memory.device_available(device))
+    if num_envs * per > have:
+        raise ValueError(f"num_envs={num_envs:,}: {memory.size(num_envs * per)} for the worlds, but "
+                         f"{memory.size(have)} are free on {device}; at most about {have // per:,} worlds fit")
+
+
 class GridWorldVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` grid worlds on ``device`` (default "cpu"), every step one Warp launch
     (``kernels/env.py``: step, reward, termination, truncation and autoreset, with a per-world RNG
@@ -203,8 +219,9 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode={mode}: GridWorldVectorEnv resets by itself, NEXT_STEP or SAME_STEP")
-        if max_episode_steps is not None and int(max_episode_steps) < 0:
-            raise ValueError(f"max_episode_steps={max_episode_steps}: a positive number of steps, or None (no limit)")
+        if max_episode_steps is not None and not 0 <= int(max_episode_steps) <= INT32_MAX:
+            raise ValueError(f"max_episode_steps={max_episode_steps}: a positive number of steps up to {INT32_MAX:,} "
+                             "(the kernel counts steps in int32), or None (no limit)")
         self.world = world = as_world(map)
         self.num_envs = n = int(num_envs)
         self.device = _device.get(device)
@@ -216,6 +233,7 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         self.render_mode = render_mode
         self.obs_mode = obs
         self.single_observation_space = observation_space(world, obs)
+        check_worlds(n, self.single_observation_space, self.device)
         self.single_action_space = gym.spaces.Discrete(NUM_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
@@ -326,6 +344,8 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         if seed is not None or not self._seeded:
             if seed is not None and not isinstance(seed, (int, np.integer)):
                 raise ValueError(f"seed={seed!r}: one int seeds every world (world i's stream is rand_init(seed, i))")
+            if seed is not None:
+                check_stream_seed(seed)
             stream = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
             fresh = init_rng(stream, (n,), self.device)
             if mask.all():

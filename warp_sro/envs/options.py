@@ -34,6 +34,12 @@ from warp_sro.sr import SRConfig, exact_sr
 GAMMA = SMDPConfig.gamma  # 0.99, the SMDP learner's discount
 
 
+def _is_int(x) -> bool:
+    """An integer (Python's, NumPy's, or a 0-d integer array), not a bool, float or text."""
+    x = x.item() if isinstance(x, np.ndarray) and x.ndim == 0 else x
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
 def option_arrays(policy, beta=None, nstate: int | None = None, n_actions: int = NUM_ACTIONS,
                   world: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """K options as (policy, beta), both (K, nstate) int32, checked.
@@ -81,49 +87,60 @@ class OptionsWrapper(gym.Wrapper):
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise TypeError(f"OptionsWrapper extends a Discrete action space, got {env.action_space}")
         self.n_actions = int(env.action_space.n)
+        self.action_start = int(env.action_space.start)  # Discrete(n, start=a): actions a..a+n-1
         nstate = int(env.observation_space.n)
+        self.state_start = int(env.observation_space.start)  # Discrete(n, start=s0): state index = obs - s0
+        self.nstate = nstate
         self.policy, self.beta = option_arrays(policy, beta, nstate, self.n_actions, world)
         self.nopt = int(self.policy.shape[0])
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma={gamma}: the discount of an option's return is in (0, 1]")
         self.gamma = float(gamma)
-        self.max_option_steps = int(max_option_steps or nstate)
-        if self.max_option_steps < 1:
-            raise ValueError(f"max_option_steps={max_option_steps}: at least 1 step")
-        self.action_space = gym.spaces.Discrete(self.n_actions + self.nopt)
+        if max_option_steps is not None and (not _is_int(max_option_steps) or int(max_option_steps) < 1):
+            raise ValueError(f"max_option_steps={max_option_steps!r}: at least 1 step (None: nstate, {nstate})")
+        self.max_option_steps = int(max_option_steps if max_option_steps is not None else nstate)
+        self.action_space = gym.spaces.Discrete(self.n_actions + self.nopt, start=self.action_start)
         self._s = 0
+
+    def _state(self, obs) -> int:
+        """The state index of an observation of the env's Discrete(nstate, start) space."""
+        if not _is_int(obs) or not 0 <= int(obs) - self.state_start < self.nstate:
+            raise ValueError(f"observation {obs!r} is not in the env's observation space "
+                             f"{self.env.observation_space} (states {self.state_start}..{self.state_start + self.nstate - 1})")
+        return int(obs) - self.state_start
 
     def action_mask(self, state: int | None = None) -> np.ndarray:
         """(n_actions + K,) bool: every action, and the options that may start at ``state``
         (default: the current state), beta_k(s) = 0."""
-        s = self._s if state is None else int(state)
+        s = self._s if state is None else self._state(state)
         return np.concatenate([np.ones(self.n_actions, bool), self.beta[:, s] == 0])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._s = int(obs)
+        self._s = self._state(obs)
         return obs, {**info, "action_mask": self.action_mask()}
 
     def step(self, action):
-        c = int(action)
-        if not 0 <= c < self.n_actions + self.nopt:
-            raise ValueError(f"action {action!r}: 0..{self.n_actions - 1} are actions, "
-                             f"{self.n_actions}..{self.n_actions + self.nopt - 1} the {self.nopt} options")
+        a0, n = self.action_start, self.n_actions
+        if not _is_int(action) or not 0 <= int(action) - a0 < n + self.nopt:
+            raise ValueError(f"action {action!r}: an integer; {a0}..{a0 + n - 1} are the env's actions, "
+                             f"{a0 + n}..{a0 + n + self.nopt - 1} the {self.nopt} options")
+        c = int(action) - a0
         if c < self.n_actions:
-            obs, reward, terminated, truncated, info = self.env.step(c)
+            obs, reward, terminated, truncated, info = self.env.step(c + a0)
             ret, tau, k = float(reward), 1, -1
         else:
             k = c - self.n_actions
             ret, disc, tau = 0.0, 1.0, 0
             while True:
-                obs, reward, terminated, truncated, info = self.env.step(int(self.policy[k, self._s]))
-                self._s = int(obs)
+                obs, reward, terminated, truncated, info = self.env.step(int(self.policy[k, self._s]) + a0)
+                self._s = self._state(obs)
                 ret += disc * float(reward)  # R = sum_j gamma^j r_{t+j}
                 disc *= self.gamma
                 tau += 1
                 if terminated or truncated or self.beta[k, self._s] == 1 or tau >= self.max_option_steps:
                     break
-        self._s = int(obs)
+        self._s = self._state(obs)
         return obs, ret, terminated, truncated, {**info, "option": k, "option_steps": tau,
                                                  "action_mask": self.action_mask()}
 

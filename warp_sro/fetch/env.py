@@ -36,9 +36,17 @@ import torch
 import warp as wp
 
 from warp_sro import device as devices
-from warp_sro.fetch.model import OBS_DIM, FetchConfig, initial_state, load_model, start_states, task_spec
+from warp_sro.fetch.model import (
+    OBS_DIM,
+    FetchConfig,
+    initial_state,
+    load_model,
+    set_determinism,
+    start_states,
+    task_spec,
+)
 from warp_sro.fetch.render import WorldRenderer
-from warp_sro.gridworld import init_rng
+from warp_sro.gridworld import check_stream_seed, init_rng
 from warp_sro.kernels import fetch as kernels
 from warp_sro.kernels import grid as grid_kernels
 
@@ -135,6 +143,8 @@ class FetchReachVec(_Base):
         dev = self.device
         with wp.ScopedDevice(dev):
             self.m = mjw.put_model(mjm)
+            # a GPU's runs vary in the last bits without it; Warp runs CPU kernels in order anyway
+            self.deterministic = set_determinism(self.m, config.deterministic and dev.is_cuda)
             self.d = mjw.put_data(mjm, init.data, nworld=nworld, nconmax=config.nconmax, njmax=config.njmax)
         spec = task_spec(mjm, config)
         # not ``self.spec``: gymnasium keeps the registered EnvSpec there (make_vec sets it; repr reads it)
@@ -245,18 +255,21 @@ class FetchReachVec(_Base):
         if seed is None:
             return
         if isinstance(seed, (int, np.integer)):
-            self._rng = init_rng(int(seed), (self.nworld,), self.device)
+            self._rng = init_rng(check_stream_seed(seed), (self.nworld,), self.device)
             self._graph = None  # a new array: the captured graph holds the old one
             return
         seeds = list(seed)
         if len(seeds) != self.nworld or not all(s is None or isinstance(s, (int, np.integer)) for s in seeds):
             raise ValueError(f"seed must be None, an int or a sequence of {self.nworld} ints or None, got {seed!r}")
+        for s in seeds:
+            if s is not None:
+                check_stream_seed(s)
         # one launch per seeded world, writing in place (the captured step graph keeps its array):
         # init_rng_streams on a one-element view writes rand_init(seed, 0) there
         with self._stream():
             for w, s in enumerate(seeds):
                 if s is not None:
-                    wp.launch(grid_kernels.init_rng_streams, dim=1, inputs=[int(s) & 0x7FFFFFFF, 0], outputs=[self._rng[w:w + 1]],
+                    wp.launch(grid_kernels.init_rng_streams, dim=1, inputs=[int(s), 0], outputs=[self._rng[w:w + 1]],
                               device=self.device)
 
     def step(self, actions):
@@ -272,6 +285,10 @@ class FetchReachVec(_Base):
         a = torch.as_tensor(actions, dtype=torch.float32, device=self.action.device)
         if a.shape != (self.nworld, 4):
             raise ValueError(f"actions must have shape ({self.nworld}, 4), got {tuple(a.shape)}")
+        if not bool(torch.isfinite(a).all()):  # clipping would run NaN as -1 and inf as +1 without a word
+            bad = torch.nonzero(~torch.isfinite(a))[0].tolist()
+            raise ValueError(f"actions must be finite numbers (clipped to [-1, 1]); world {bad[0]}'s action "
+                             f"{bad[1]} is {a[bad[0], bad[1]].item()}")
         with self._stream():
             self.action.copy_(a)
             if self.device.is_cuda:

@@ -44,12 +44,27 @@ class FetchConfig:
     distance_threshold: float = 0.05
     nconmax: int = 32  # contacts: 4 at rest, 12 seen against joint limits / the table
     njmax: int = 160  # constraint rows: 23 at rest, 71 seen (64 overflows)
+    # mujoco_warp's run-to-run determinism on a GPU (opt.deterministic: contacts sorted, constraint
+    # rows in canonical order, float atomics in a fixed order), so that the same seed and actions
+    # give the same observations; False is faster and differs in the last bits between runs.
+    deterministic: bool = True
 
     def validate(self):
         if self.reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type {self.reward_type!r}: choose 'sparse' or 'dense'")
         if self.max_episode_steps < 1 or self.n_substeps < 1:
             raise ValueError("max_episode_steps and n_substeps must be >= 1")
+
+
+def set_determinism(m, on: bool) -> bool:
+    """Turn mujoco_warp's run-to-run determinism (``opt.deterministic``: every DeterminismType
+    flag) on or off on the device model ``m``; returns whether this mujoco_warp has the option
+    (earlier versions run without it, and a GPU's float atomics and contact order then vary from
+    run to run in the last bits)."""
+    if not hasattr(m.opt, "deterministic"):
+        return False
+    m.opt.deterministic = bool(on)
+    return True
 
 
 def load_model() -> mujoco.MjModel:

@@ -15,13 +15,27 @@ them; every drawing function is re-exported here under its own name (``figures.c
 Every drawing function takes the output path and returns it as a ``Path``.
 """
 
-from warp_sro.figures.common import save
-from warp_sro.figures.compare import curve_grid, metric_points, profiles
-from warp_sro.figures.fetch import fetch_clusters, fetch_trajectories
-from warp_sro.figures.finite import finite_subgoals
-from warp_sro.figures.grid import curve, curve_panels, sr_of_state, subgoal_panels, visitation
-from warp_sro.figures.incremental import final_subgoals, l1_norms
-from warp_sro.figures.study import VERDICT_COLOURS, study_forest, study_heatmaps, study_seeds, study_verdict_matrix
+import importlib
+
+# Each drawing function's module, imported on first use (PEP 562): a job that draws in a painter
+# process does not import matplotlib in its own (about 0.5 s of every start).
+_MODULE = {
+    "save": "common",
+    "curve_grid": "compare", "metric_points": "compare", "profiles": "compare",
+    "fetch_clusters": "fetch", "fetch_trajectories": "fetch",
+    "finite_subgoals": "finite",
+    "curve": "grid", "curve_panels": "grid", "sr_of_state": "grid", "subgoal_panels": "grid", "visitation": "grid",
+    "final_subgoals": "incremental", "l1_norms": "incremental",
+    "VERDICT_COLOURS": "study", "study_forest": "study", "study_heatmaps": "study", "study_seeds": "study",
+    "study_verdict_matrix": "study",
+}
+
+
+def __getattr__(name: str):
+    if name not in _MODULE:
+        raise AttributeError(f"module 'warp_sro.figures' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"warp_sro.figures.{_MODULE[name]}"), name)
+
 
 __all__ = [
     "save",

@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 
 from warp_sro import bootstrap, files, stats  # noqa: E402
 from warp_sro.palette import PALETTE  # noqa: E402
+from warp_sro.stats import mean_band  # noqa: E402
 
 __all__ = ["plt", "save", "map_axes", "legend_below", "figure_title", "mean_band", "band", "line_colour"]
 
@@ -22,7 +23,10 @@ __all__ = ["plt", "save", "map_axes", "legend_below", "figure_title", "mean_band
 def save(fig, path, dpi: int = 120, **kwargs) -> Path:
     """Write ``fig`` to ``path`` through ``files.save_figure`` (a temporary file renamed into place:
     a failed write leaves the old file or none, never a partial one) and close it, also when the
-    write fails. The format comes from the suffix."""
+    write fails. The format comes from the suffix; a PNG is compressed at zlib level 1 (a fifth
+    larger than matplotlib's default, written in about three quarters of the time)."""
+    if str(path).endswith(".png"):
+        kwargs.setdefault("pil_kwargs", {"compress_level": 1})
     try:
         return files.save_figure(fig, path, dpi=dpi, **kwargs)
     finally:
@@ -68,17 +72,6 @@ def each_panel(axes, panels):
             yield ax, entries[i]
         else:
             ax.set_visible(False)
-
-
-def mean_band(y) -> tuple[np.ndarray, np.ndarray | None]:
-    """Per-seed curves y (seeds, n) (or one curve (n,)) -> (mean (n,), standard error (n,)), each
-    point's from ``stats.mean_se`` over the seeds; the error is None with one seed."""
-    y = np.atleast_2d(np.asarray(y, dtype=np.float64))
-    cols = [stats.mean_se(y[:, t]) for t in range(y.shape[1])]
-    mean = np.array([c["mean"] for c in cols])
-    if len(y) < 2:
-        return mean, None
-    return mean, np.array([c["se"] for c in cols], dtype=np.float64)
 
 
 def interval_band(y, stat: str = "mean", ci: str = "t"):

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import ctypes
+import importlib
 import os
 import signal
 import sys
+
+
+CPU_LEARNERS = 10_000  # on the CPU, a run of this many learners draws in painter processes
 
 
 class Painter:
@@ -30,22 +35,31 @@ class Painter:
             self._pending = [self._pool.submit(_painter_start) for _ in range(workers)]
 
     @staticmethod
-    def workers_for(device: str, figures: int) -> int:
+    def workers_for(device: str, figures: int, learners: int = 0) -> int:
         """Processes for a job's ``figures`` on ``device``: on a GPU, where the host's cores are
         otherwise idle and the figures would be a large share of a short job, one per figure (as
-        many as the cores allow); on the CPU none (the kernels use the cores; a process's start
-        would cost about what it saves), and none in a process where Ray runs (a sweep's trial: its
-        threads make a fork unsafe, and the trials beside it keep the GPU busy)."""
+        many as the cores allow); on the CPU, for a run of ``CPU_LEARNERS`` learners or more, as
+        many as the cores where there are two or more (Warp runs a CPU kernel on one thread, so the
+        other cores are free for matplotlib, and all of them while the job waits for its last
+        figures), and none for a smaller run (a process's start and its import of matplotlib,
+        about 0.6 s of a core, cost more than its figures); none in a process where Ray runs (a
+        sweep's trial: its threads make a fork unsafe, and the trials beside it keep the cores
+        busy)."""
         ray = sys.modules.get("ray")
-        if not str(device).startswith("cuda") or (ray is not None and ray.is_initialized()):
+        if ray is not None and ray.is_initialized():
             return 0
-        return max(0, min(figures, (os.cpu_count() or 1) - 1))
+        cores = os.cpu_count() or 1
+        if not str(device).startswith("cuda"):
+            return min(figures, cores) if cores >= 2 and learners >= CPU_LEARNERS else 0
+        return max(0, min(figures, cores - 1))
 
     def draw(self, fn, *args, **kwargs):
+        """Queue ``fn(*args, **kwargs)``; ``fn`` a drawing function or the name of one of
+        ``warp_sro.figures`` (then only the painter process imports its module and matplotlib)."""
         if self._pool is None:
-            fn(*args, **kwargs)
+            _draw(fn, *args, **kwargs)
         else:
-            self._pending.append(self._pool.submit(fn, *args, **kwargs))
+            self._pending.append(self._pool.submit(_draw, fn, *args, **kwargs))
 
     def __enter__(self):
         return self
@@ -69,8 +83,32 @@ class Painter:
                 self._pool = None
 
 
+def _draw(fn, *args, **kwargs):
+    if isinstance(fn, str):
+        fn = getattr(importlib.import_module("warp_sro.figures"), fn)
+    return fn(*args, **kwargs)
+
+
+def _die_with_parent():
+    """Linux: this process gets SIGKILL when the job's process dies (a job killed by SIGKILL would
+    otherwise leave its painters waiting on their queue for ever, holding its pipes open)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the job died before the call: go now
+        os._exit(0)
+
+
+PR_SET_PDEATHSIG = 1  # prctl(2)
+
+
 def _painter_start():
-    """A painter process's start: SIGINT is the job's (its stop request), matplotlib imported."""
+    """A painter process's start: it dies with the job, SIGINT is the job's (its stop request),
+    matplotlib imported."""
+    _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import matplotlib
 

@@ -237,7 +237,7 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
     if opts.resume and spec.check_resume is not None:
         spec.check_resume(prepared, out)
     mode = "resume" if opts.resume else ("force" if opts.force else "new")
-    with interrupts.interrupts(), runfolder.RunFolder(out, spec.name, mode) as folder:
+    with interrupts.interrupts(), runfolder.RunFolder(out, spec.name, mode, spec.resumable) as folder:
         if not opts.resume or not (out / "config.json").exists():
             rec = runfolder.config_record(spec.name, prepared.cfg, prepared.device, opts.record())
             if maps:

@@ -21,6 +21,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import json
+import os
+import tempfile
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -31,9 +33,9 @@ from warp_sro.config import flatten
 from warp_sro.jobs import compare_stats as cs
 
 OUT = "runs/compare"
-# Not grouped by default: seed tells replicates apart; checkpoint_every changes no result; a
+# Not grouped by default: seed tells replicates apart; the checkpoint settings change no result; a
 # reproduce run's grids list says nothing about one grid's results.
-NOT_GROUPED = ("seed", "checkpoint_every", "grids")
+NOT_GROUPED = ("seed", "checkpoint_every", "checkpoint_seconds", "grids")
 _MISSING = object()
 # Jobs whose results compare alike: a reproduce run's grids are evaluate runs.
 KIND = {"reproduce": "evaluate"}
@@ -123,14 +125,20 @@ def collect(paths) -> tuple[list[Unit], list[str]]:
     """The units of every path (runs and sweeps) and notes on what was left out; all of one job."""
     if not paths:
         raise CompareError("name at least one run folder or sweep folder (warp-sro compare RUN_OR_SWEEP ...)")
-    units, notes = [], []
+    units, notes, seen = [], [], {}
     for path in paths:
         p = Path(path)
         if p.is_dir() and (p / "compare.md").is_file() and not (results.is_run(p) or results.is_sweep(p)):
             notes.append(f"{p}: a comparison's folder (compare.md), left out")
             continue
         p = results.folder(p)
-        units += _sweep_units(p, notes) if results.is_sweep(p) else _run_units(p, str(p), notes)
+        for u in _sweep_units(p, notes) if results.is_sweep(p) else _run_units(p, str(p), notes):
+            key = Path(u.folder).resolve()
+            if key in seen:  # a run named twice (its folder and its config.json, or a sweep and its trial)
+                notes.append(f"{path}: {u.folder} is {seen[key]} again, counted once")
+                continue
+            seen[key] = u.folder
+            units.append(u)
     jobs = {}
     for u in units:
         jobs.setdefault(KIND.get(u.job, u.job), u.run)
@@ -346,10 +354,24 @@ def compare(paths, by=(), out=OUT, every: bool = False, stat: str = "mean", ci: 
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise CompareError(f"--out {out}: cannot create it ({err.strerror})") from None
-    figure, why = draw(c, out / "compare.png")
+    # Everything is made in a scratch folder first and moved into --out only once all of it is made:
+    # a comparison that fails (a damaged returns.npz) leaves the earlier comparison's files as they were.
+    with tempfile.TemporaryDirectory(dir=out, prefix=".compare-") as scratch:
+        made = _write(c, Path(scratch), by, stat, ci)
+        c.files = []
+        for name in made:
+            os.replace(Path(scratch) / name, out / name)
+            c.files.append(out / name)
+    return c
+
+
+def _write(c: Comparison, tmp: Path, by, stat: str, ci: str | None) -> list[str]:
+    """The comparison's files, in ``tmp``; returns the names made."""
+    units, fields, rule, job = c.units, c.fields, c.rule, c.job
+    figure, why = draw(c, tmp / "compare.png")
     if not figure:
         c.notes.append(f"no compare.png: {why}")
-    profile, why = cs.draw_profiles(c, out / "compare_profile.png", lambda g: group_label(fields, g), figures)
+    profile, why = cs.draw_profiles(c, tmp / "compare_profile.png", lambda g: group_label(fields, g), figures)
     if not profile:
         c.notes.append(f"no compare_profile.png: {why}")
     n_runs = len({u.run for u in units})
@@ -372,10 +394,10 @@ def compare(paths, by=(), out=OUT, every: bool = False, stat: str = "mean", ci: 
     md += ["## Runs", "", _runs_md(c), ""]
     if c.notes:
         md += ["## Notes", "", *(f"- {n}" for n in c.notes), ""]
-    c.files = [files.write_text(out / "compare.md", "\n".join(md)),
-               files.write_text(out / "compare.csv", cs.csv_text(c, _show))]
-    c.files += [out / f for f, made in (("compare.png", figure), ("compare_profile.png", profile)) if made]
-    return c
+    files.write_text(tmp / "compare.md", "\n".join(md))
+    files.write_text(tmp / "compare.csv", cs.csv_text(c, _show))
+    return [name for name, made in (("compare.md", True), ("compare.csv", True), ("compare.png", figure),
+                                    ("compare_profile.png", profile)) if made]
 
 
 # ---------------------------------------------------------------- the figure

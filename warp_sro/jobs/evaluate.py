@@ -8,8 +8,11 @@ segments).
 returns.npz: every learner's greedy return at every evaluation (``warp_sro.jobs.evaluate_files``).
 
 Exactness: a checkpoint holds every learner array and the step counter, written at safe points
-(every ``checkpoint_every`` evaluations, and when SIGINT/SIGTERM stops the run); training does not
-depend on where it was split, so a resumed run ends byte-identical to an uninterrupted one.
+(after the first evaluation once ``checkpoint_seconds`` of work have passed since the last one, and
+every ``checkpoint_every`` evaluations where set; when SIGINT/SIGTERM stops the run), on the
+background writer; training does not depend on where it was split, so a resumed run ends
+byte-identical to an uninterrupted one. A run shorter than ``checkpoint_seconds`` writes none
+unless it is stopped.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, results, runfolder, sharding, stats
+from warp_sro import files, gridworld, interrupts, results, runfolder, sharding, stats
 from warp_sro import recording as rec
 from warp_sro.checkpoint import Checkpointer
 from warp_sro.config import to_jsonable
@@ -42,7 +45,6 @@ from warp_sro.evaluate import (
     summarise,
 )
 from warp_sro.evaluator import Evaluator
-from warp_sro.figures.common import mean_band
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
@@ -165,7 +167,7 @@ class Run:
         self.found = self.discovery()
         self.seconds["discovery"] = time.perf_counter() - t
         self.ev = ev = Evaluator(self.p.world, c, self.found.sets(), self.p.device)
-        ev.keep_snapshots(c.checkpoint_every, before=self.checkpoint.wait)
+        ev.keep_snapshots(c.checkpoint_every, before=self.checkpoint.wait, seconds=c.checkpoint_seconds)
         self.start_figures(self.found)
         resumed = self.checkpoint.exists()
         if resumed:
@@ -182,7 +184,7 @@ class Run:
         log.time(int(boundaries(c)[i]), "train_step")
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(ev.curves[j, :, i].mean()))
-        state = ev.checkpoint_after(i)  # kept right after evaluation i (every checkpoint_every)
+        state = ev.checkpoint_after(i)  # kept right after evaluation i (checkpoint_seconds, checkpoint_every)
         if state is not None:
             self.checkpoint.save(ev, {"recording_id": self.recording_id}, state=state, after=log.flush())
             self.write_curves(ev.curves, ev.evals_done)
@@ -283,8 +285,8 @@ class Run:
         visits, vis, e_vis = self.visited
         summary = {**summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device), **extra}
         files.write_json(self.out / "summary.json", summary)
-        if outcome.returns is not None:
-            write_returns(self.out / RETURNS, c, world, outcome.returns)
+        if outcome.returns is not None:  # on the background writer (the run is complete once it is written)
+            files.in_background(write_returns, self.out / RETURNS, c, world, outcome.returns)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         written = as_written(outcome.curves)
         self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}
@@ -326,7 +328,7 @@ def draw(out: Path, world, c: EvaluateConfig, curves: np.ndarray, bounds, visits
 
 
 def draw_visitation(painter: Painter, out: Path, world, visits, subgoals, e_vis):
-    painter.draw(figures.visitation, world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
+    painter.draw("visitation", world, visits, subgoals, [f"options : actions = 1 : {r:g}" for r in e_vis],
                  out / "visitation.png")
 
 
@@ -334,15 +336,16 @@ def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarr
     """curves.png: each method's mean return over seeds with a +-1 s.e. band (no band with one seed)."""
     labels = [METHODS[m].label for m in c.methods]
     written = as_written(curves)  # plot redraws this figure from curves.csv
-    lines = {lab: mean_band(written[j]) for j, lab in enumerate(labels)}
-    painter.draw(figures.curve, bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
+    lines = {lab: stats.mean_band(written[j]) for j, lab in enumerate(labels)}
+    painter.draw("curve", bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",
                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds" + (" (band: +-1 s.e. over seeds)" if c.seeds > 1 else ""),
                  bands={lab: (m - e, m + e) for lab, (m, e) in lines.items() if e is not None})
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
-    with Painter(Painter.workers_for(p.device, FIGURES)) as painter:
+    learners = len(p.cfg.methods) * p.cfg.seeds * p.cfg.pairs
+    with Painter(Painter.workers_for(p.device, FIGURES, learners)) as painter:
         summary = Run(p, folder, opts, painter).execute()
     print_summary(summary, p.cfg, folder.out, opts)
     return summary

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import figures, files, interrupts, results, runfolder, sharding, stats
+from warp_sro import files, interrupts, results, runfolder, sharding, stats
 from warp_sro.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.discovery import FoundOptions
 from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
@@ -108,7 +108,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     discovery at once, then the grids' training one after another)."""
     out = folder.out
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
-    with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1)) as painter:
+    learners = sum(len(g.cfg.methods) * g.cfg.seeds * g.cfg.pairs for g in p.grids.values())
+    with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
         results, total, curves = _train(p, folder, opts, painter)
         v = verdicts(results)
         files.write_text(out / "report.md", report(results, v, total))
@@ -191,7 +192,7 @@ def _train_together(runs: dict, out: Path) -> dict:
 
 def draw_figure4c(painter: Painter, out: Path, curves: dict):
     """figure4c.png: a panel per grid; curves {grid: {method: (steps, returns (seeds, evals))}}."""
-    painter.draw(figures.curve_panels, {g: {METHODS[m].label: xy for m, xy in c.items()} for g, c in curves.items()},
+    painter.draw("curve_panels", {g: {METHODS[m].label: xy for m, xy in c.items()} for g, c in curves.items()},
                  out / "figure4c.png")
 
 

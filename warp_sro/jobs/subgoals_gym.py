@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import figures, files, finite, interrupts, optionfile, results, runfolder
+from warp_sro import figures, files, finite, interrupts, memory, optionfile, results, runfolder
 from warp_sro import recording as rec
 from warp_sro.config import ConfigError, check_seed
 from warp_sro.jobs import RunOptions, progress_flag, run_log, say, warn
@@ -40,18 +40,33 @@ class Prepared:
         return {self.cfg.gym: self.digest}
 
 
+# Words that mean a boolean or None however they are written (YAML's and JSON's spellings too), so
+# that is_slippery=false is False, not the (truthy) text "false".
+WORDS = {"true": True, "false": False, "none": None, "null": None}
+
+
 def parse_kwargs(text: str) -> dict:
-    """--gym-kwargs "map_name=8x8,is_slippery=False": each value a Python literal, else text."""
+    """--gym-kwargs "map_name=8x8,is_slippery=False": each value a Python literal (true, false,
+    none and null in any case too), else text."""
     out = {}
     for item in filter(None, (s.strip() for s in str(text or "").split(","))):
         key, eq, value = item.partition("=")
         if not eq or not key.strip().isidentifier():
             raise ConfigError("gym_kwargs", text, "write KEY=VALUE[,KEY=VALUE...], e.g. map_name=8x8,is_slippery=False")
+        value = value.strip()
+        if value.lower() in WORDS:
+            out[key.strip()] = WORDS[value.lower()]
+            continue
         try:
-            out[key.strip()] = ast.literal_eval(value.strip())
+            out[key.strip()] = ast.literal_eval(value)
         except (ValueError, SyntaxError):
-            out[key.strip()] = value.strip()
+            out[key.strip()] = value
     return out
+
+
+# Host memory of discovery on an env's model, per state squared: about eight float64 (n, n)
+# arrays at once (the model's P, I - gamma P and its inverse, the TD SR, their differences).
+FINITE_BYTES_PER_STATE2 = 64
 
 
 def prepare(cfg) -> Prepared:
@@ -63,8 +78,12 @@ def prepare(cfg) -> Prepared:
         stage.validate()
     try:
         env = finite.make_env(c.gym, **kwargs)
-    except TypeError as err:  # a keyword the env does not take
-        raise ConfigError("gym_kwargs", c.gym_kwargs, f"{c.gym} refused them ({err})") from None
+    except ConfigError:
+        raise
+    except Exception as err:  # a keyword the env does not take, or a value it refuses (map_name=9x9: KeyError)
+        if not kwargs:
+            raise
+        raise ConfigError("gym_kwargs", c.gym_kwargs, f"{c.gym} refused them ({type(err).__name__}: {err})") from None
     try:
         nstate, nactions, _, _ = finite.check_spaces(env, c.gym)
         layout, digest = finite.grid_layout(env), finite.env_digest(env)
@@ -76,6 +95,12 @@ def prepare(cfg) -> Prepared:
         raise ConfigError("k", c.k, str(err).split(": ", 1)[-1]) from None
     dev = _device.get(c.device)
     check_memory(types.SimpleNamespace(nstate=nstate, name=c.gym), 1, dev, field="gym")  # the SR: nstate^2
+    need, have = FINITE_BYTES_PER_STATE2 * nstate ** 2, memory.host_available()
+    if need > have:
+        fits = int((have / FINITE_BYTES_PER_STATE2) ** 0.5)
+        raise ConfigError("gym", c.gym, f"{nstate:,} states: discovery on its model needs about {memory.size(need)} "
+                          f"on the host (about eight float64 {nstate:,} x {nstate:,} arrays), but {memory.size(have)} "
+                          f"are free; an env of up to about {fits:,} states fits")
     return Prepared(c, kwargs, nstate, nactions, digest, layout, str(dev))
 
 

@@ -70,6 +70,7 @@ from warp_sro.jobs import sweep_tune
 from warp_sro.jobs.sweep_spec import (
     Trial,
     check_fits,
+    check_shape,
     headline,
     plan,
     resources,
@@ -219,7 +220,7 @@ def sweep(opts: SweepOptions) -> list[dict]:
         if opts.spec in studies.NAMES:  # a study shipped with the package: `warp-sro sweep tie_cap`
             opts = dataclasses.replace(opts, spec=studies.path(opts.spec))
     spec = load_file(opts.spec, run_config=False) if not isinstance(opts.spec, dict) else opts.spec
-    spec = with_settings(spec, opts.set)
+    spec = with_settings(check_shape(spec, str(opts.spec)), opts.set)
     root = Path(str(opts.spec)).resolve().parent if not isinstance(opts.spec, dict) else Path.cwd()
     job, base, trials, prepared = plan(spec, opts.device, root)
     res = resources(spec, next(iter(prepared.values())).device)

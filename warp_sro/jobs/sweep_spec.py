@@ -20,6 +20,32 @@ from warp_sro.evaluate import summarise
 SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "space", "resources", "scheduler", "search"}
 
 
+# The shape of each part of a spec: (a test of the value, what it should be).
+SHAPES = {
+    "grid": (lambda v: isinstance(v, dict), "a table of axes: [grid] k = [2, 4]"),
+    "zip": (lambda v: isinstance(v, dict) or (isinstance(v, list) and all(isinstance(b, dict) for b in v)),
+            "tables of axes zipped together: [[zip]] k = [2, 4] and e = [5, 10]"),
+    "variants": (lambda v: isinstance(v, list) and all(isinstance(b, dict) for b in v),
+                 "a list of tables of overrides ([[variants]] in TOML)"),
+    "config": (lambda v: isinstance(v, dict), "a table of the job's settings: [config] pairs = 100"),
+    "space": (lambda v: isinstance(v, dict), "a table of axes: [space] \"sr.lr\" = {loguniform = [0.01, 0.5]}"),
+    "resources": (lambda v: isinstance(v, dict), "a table: [resources] cpu = 1"),
+    "scheduler": (lambda v: isinstance(v, dict), "a table: [scheduler] type = \"asha\""),
+    "search": (lambda v: isinstance(v, dict), "a table: [search] type = \"random\""),
+}
+
+
+def check_shape(spec, where="the spec") -> dict:
+    """Refuse a spec whose parts are not the tables and lists they must be, naming the part."""
+    if not isinstance(spec, dict):
+        raise ConfigError("spec", type(spec).__name__, f"{where} holds a {type(spec).__name__}; a sweep spec is a table: "
+                          "job = \"evaluate\", [config], [grid], [[zip]], [[variants]], [space], [search]")
+    for key, (ok, what) in SHAPES.items():
+        if spec.get(key) is not None and not ok(spec[key]):
+            raise ConfigError(key, spec[key], what)
+    return spec
+
+
 RESOURCES = {"cpu": "the CPUs each trial asks of Ray", "gpu": "the share of a GPU each GPU trial asks of Ray"}
 
 
@@ -30,6 +56,9 @@ class Trial:
     folder: str
 
 
+MAX_TRIALS = 10_000  # trials one sweep plans at most (each is a folder and a Ray trial)
+
+
 def slug(value) -> str:
     text = json.dumps(value) if not isinstance(value, str) else value
     return "".join(c if c.isalnum() or c in "-._" else "_" for c in text)
@@ -37,14 +66,21 @@ def slug(value) -> str:
 
 def expand(spec: dict) -> list[dict]:
     """The overrides of every trial: the grid's product, crossed with each zip block's rows."""
+    check_shape(spec)
     grid = spec.get("grid", {}) or {}
     for k, v in grid.items():
         if not isinstance(v, list) or not v:
             raise ConfigError(f"grid.{k}", v, "an axis is a non-empty list of values")
-    points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())] if grid else [{}]
     zips = spec.get("zip", []) or []
     if isinstance(zips, dict):
         zips = [zips]
+    count = math.prod(len(v) for v in grid.values())
+    for block in zips:
+        count *= max((len(v) for v in block.values() if isinstance(v, list)), default=1)
+    if count > MAX_TRIALS:
+        raise ConfigError("grid", {k: len(v) for k, v in grid.items()}, f"{count:,} trials; a sweep holds at most "
+                          f"{MAX_TRIALS:,} (split it, or draw fewer with a [space] and a random [search])")
+    points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())] if grid else [{}]
     for block in zips:
         lengths = {k: len(v) if isinstance(v, list) else -1 for k, v in block.items()}
         if len(set(lengths.values())) != 1 or -1 in lengths.values() or 0 in lengths.values():
@@ -133,7 +169,7 @@ def plan(spec: dict, device: str | None = None, root: str | Path | None = None):
     an unknown field or a bad value names the field and the trial. Relative map paths are read
     from ``root`` (the spec's folder; default: the working folder)."""
     root = Path(root if root is not None else Path.cwd()).resolve()
-
+    check_shape(spec)
     unknown = set(spec) - SPEC_KEYS
     if unknown:
         raise ConfigError(sorted(unknown)[0], spec[sorted(unknown)[0]],
@@ -249,7 +285,8 @@ def drawn(spec: dict, points: list[dict]) -> list[dict]:
     if kind != "random" or "samples" not in keys:
         raise ConfigError("search", spec.get("search"), "a [space] is drawn by a random search: "
                           "[search] type = \"random\", samples = N (the points drawn), seed = S")
-    check_int("search.samples", keys["samples"], 1)
+    check_int("search.samples", keys["samples"], 1, max(1, MAX_TRIALS // max(len(points), 1)),
+              hint=f" (a sweep holds at most {MAX_TRIALS:,} trials; each draw is crossed with {len(points)} grid point(s))")
     check_int("search.seed", keys.get("seed", 0), 0)
     rng = np.random.RandomState(keys.get("seed", 0))
     out = []
