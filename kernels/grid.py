@@ -77,3 +77,33 @@ def random_walk_record(
         path_out[worldid, (t + 1) * nwalker + i] = s
     state[worldid, i] = s
     rng[worldid, i] = r
+
+
+@wp.kernel
+def _distances(
+    # in:
+    next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)
+    # out:
+    dist_out: wp.array2d(dtype=wp.int32),  # (nstate, nstate): moves from source to state, -1 unreachable
+    queue: wp.array2d(dtype=wp.int32),  # (nstate, nstate) scratch: each source's breadth-first queue
+):
+    # Breadth-first search from one source: d(src, s') = d(src, s) + 1 for s' = next_state[s, a]
+    # first reached from s.
+    src = wp.tid()
+    n = next_state.shape[0]
+    for s in range(n):
+        dist_out[src, s] = -1
+    dist_out[src, src] = 0
+    queue[src, 0] = src
+    head = int(0)
+    tail = int(1)
+    while head < tail:
+        s = queue[src, head]
+        head += 1
+        d = dist_out[src, s] + 1
+        for a in range(NUM_ACTIONS):
+            t = next_state[s, a]
+            if dist_out[src, t] < 0:
+                dist_out[src, t] = d
+                queue[src, tail] = t
+                tail += 1

@@ -83,31 +83,17 @@ class GridWorld:
         return P
 
     def distances(self) -> np.ndarray:
-        """All-pairs shortest-path lengths (nstate, nstate) in moves (-1 where unreachable).
-
-        One breadth-first search from every state at once: the frontier holds the (source, state)
-        pairs first reached at distance d, as flat indices source * nstate + state, and
-        d(src, s') = d + 1 for each successor s' = next_state[s, a] not yet reached. Each pair
-        enters the frontier once, so the whole matrix costs O(5 nstate^2) NumPy work. Computed once
-        per world and kept (read-only).
-        """
+        """All-pairs shortest-path lengths (nstate, nstate) in moves (-1 where unreachable): a
+        breadth-first search from every state, a Warp CPU kernel thread each (O(5 nstate^2), a few
+        milliseconds for grid-3). Computed once per world and kept (read-only)."""
         kept = self.__dict__.get("_distances")
         if kept is not None:
             return kept
         n = self.nstate
-        dist = np.full(n * n, -1, dtype=np.int32)
-        frontier = np.arange(n, dtype=np.int64) * (n + 1)  # the pairs (src, src), at distance 0
-        dist[frontier] = 0
-        succ = self.next_state.astype(np.int64)
-        d = 0
-        while frontier.size:
-            src, s = np.divmod(frontier, n)
-            reach = (src[:, None] * n + succ[s]).ravel()
-            reach = reach[dist[reach] < 0]
-            d += 1
-            dist[reach] = d
-            frontier = np.unique(reach)
-        dist = dist.reshape(n, n)
+        dist = wp.empty((n, n), dtype=wp.int32, device="cpu")
+        queue = wp.empty((n, n), dtype=wp.int32, device="cpu")
+        wp.launch(_k._distances, dim=n, inputs=[self.device_table("cpu")], outputs=[dist, queue], device="cpu")
+        dist = dist.numpy().copy()
         dist.setflags(write=False)
         object.__setattr__(self, "_distances", dist)  # a frozen dataclass: its one cache
         return dist

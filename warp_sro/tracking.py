@@ -22,9 +22,11 @@ from __future__ import annotations
 import contextlib
 import csv
 import hashlib
+import importlib
 import importlib.util
 import json
 import os
+import threading
 from pathlib import Path
 
 TB_FOLDER = "tb"
@@ -50,6 +52,19 @@ def _tb_logged(logdir: Path) -> set:
                 for v in event.summary.value:
                     seen.add((v.tag, int(event.step)))
     return seen
+
+
+def preload_tensorboard():
+    """Import TensorBoard's writer in a thread now (its import, protobuf's, takes about 0.2 s), so
+    that the run's first ``TensorBoard`` finds it loaded; nothing where it is not installed."""
+    if installed("tensorboard"):
+        threading.Thread(target=_import_writer, name="warp_sro_tb_import", daemon=True).start()
+
+
+def _import_writer():
+    with contextlib.suppress(Exception):  # a broken install shows up where the writer is made
+        importlib.import_module("tensorboard.summary.writer.event_file_writer")
+        importlib.import_module("tensorboard.compat.proto.event_pb2")
 
 
 class TensorBoard:

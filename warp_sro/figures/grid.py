@@ -43,9 +43,11 @@ def subgoal_panels(world, panels, path, suptitle: str | None = None):
     return save(fig, path, dpi=120)
 
 
-def curve(x, ys: dict, path, xlabel: str, ylabel: str, title: str = "", logy: bool = False, bands: dict | None = None):
+def curve(x, ys: dict, path, xlabel: str, ylabel: str, title: str = "", logy: bool = False, bands: dict | None = None,
+          margins: dict | None = None):
     """Line plot of named series ``ys`` over ``x`` (or a dict of x per name), with optional shaded
-    bands {name: (lo, hi)}."""
+    bands {name: (lo, hi)}; ``margins`` (``subplots_adjust``'s) instead of measuring the labels
+    (``tight_layout``, a third of the figure's time) where the caller knows them."""
     fig, ax = plt.subplots(figsize=(6, 4))
     for i, (name, y) in enumerate(ys.items()):
         col = line_colour(i)
@@ -62,7 +64,10 @@ def curve(x, ys: dict, path, xlabel: str, ylabel: str, title: str = "", logy: bo
         ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
+    if margins:
+        fig.subplots_adjust(**margins)
+    else:
+        fig.tight_layout()
     return save(fig, path, dpi=120)
 
 
@@ -80,7 +85,8 @@ def curve_panels(panels: dict, path, xlabel: str = "training steps", ylabel: str
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel(ylabel)
     axes[0, -1].legend(fontsize=8)
-    fig.tight_layout()
+    # fixed margins for this fixed shape (tight_layout measured every label: a third of the figure's time)
+    fig.subplots_adjust(left=0.18 / len(panels), right=0.99, bottom=0.15, top=0.92, wspace=0.2)
     return save(fig, path, dpi=110)
 
 

@@ -8,7 +8,6 @@ import os
 import signal
 import sys
 
-
 CPU_LEARNERS = 10_000  # on the CPU, a run of this many learners draws in painter processes
 
 

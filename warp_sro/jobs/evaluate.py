@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro import device as _device
-from warp_sro import files, gridworld, interrupts, results, runfolder, sharding, stats
+from warp_sro import files, gridworld, interrupts, results, runfolder, sharding, stats, tracking
 from warp_sro import recording as rec
 from warp_sro.checkpoint import Checkpointer
 from warp_sro.config import to_jsonable
@@ -64,6 +64,7 @@ PROTOCOL_ALIASES = {
 CHECKPOINT = "checkpoint.npz"
 DISCOVERY = "discovery.npz"
 FIGURES = 2  # an evaluate run's figures: visitation.png and curves.png
+CURVES_MARGINS = {"left": 0.13, "right": 0.97, "bottom": 0.12, "top": 0.92}  # curves.png's labels and title
 
 
 @dataclasses.dataclass
@@ -340,10 +341,12 @@ def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarr
     painter.draw("curve", bounds, {lab: m for lab, (m, _) in lines.items()}, out / "curves.png",
                  "training steps", "return (greedy, mean over pairs)",
                  f"{c.env}: {c.pairs} pairs x {c.seeds} seeds" + (" (band: +-1 s.e. over seeds)" if c.seeds > 1 else ""),
-                 bands={lab: (m - e, m + e) for lab, (m, e) in lines.items() if e is not None})
+                 bands={lab: (m - e, m + e) for lab, (m, e) in lines.items() if e is not None}, margins=CURVES_MARGINS)
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
+    if opts.tensorboard:
+        tracking.preload_tensorboard()  # imported beside the option discovery
     learners = len(p.cfg.methods) * p.cfg.seeds * p.cfg.pairs
     with Painter(Painter.workers_for(p.device, FIGURES, learners)) as painter:
         summary = Run(p, folder, opts, painter).execute()

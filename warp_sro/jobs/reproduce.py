@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import files, interrupts, results, runfolder, sharding, stats
+from warp_sro import files, interrupts, results, runfolder, sharding, stats, tracking
 from warp_sro.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.discovery import FoundOptions
 from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
@@ -107,6 +107,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     with --workers N each grid's learners are split over N Ray workers instead (every grid's option
     discovery at once, then the grids' training one after another)."""
     out = folder.out
+    if opts.tensorboard:
+        tracking.preload_tensorboard()  # imported beside the first grid's option discovery
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     learners = sum(len(g.cfg.methods) * g.cfg.seeds * g.cfg.pairs for g in p.grids.values())
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
