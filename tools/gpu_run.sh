@@ -19,8 +19,9 @@
 #             tools/bench.py --protocol full --protocol-only (the kernels in memory) beside it,
 #             tools/timeline.py of the cached reproduce, and the tie_cap sweep at 500 pairs against
 #             its largest trial
-#   FETCH=1   (full) tools/fetch_determinism.py on cuda (both opt.deterministic settings), then the
-#             Fetch CUDA tests ($OUT/fetch.txt, $OUT/fetch_tests.txt)
+#   FETCH=1   (full) tools/fetch_determinism.py on cuda (both opt.deterministic settings; $OUT/fetch.txt),
+#             stopped after LIMIT s (default 540): mujoco_warp's first compilation takes minutes
+#   FETCH_TESTS=1 (full) the Fetch CUDA tests ($OUT/fetch_tests.txt), in the call after FETCH=1
 #   bash tools/gpu_run.sh                       e.g. BENCH=1 WARM=1 bash tools/gpu_run.sh
 set -uo pipefail
 T0=$(date +%s)
@@ -35,11 +36,9 @@ ln -sfn "$PWD/kernels" warp_sro/kernels  # the package maps warp_sro.kernels to 
 export PYTHONPATH=$site:$PWD WARP_CACHE_PATH=/tmp/warpcache
 python3 -c "import warp, tyro; warp.init()" 2>&1 | tail -2
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-if [ "${TESTS:-0}" = 1 ]; then
-  say "CUDA tests"
-  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
-    --ignore=tests/test_fetch_learning.py > "$OUT/tests.txt" 2>&1
-  say "tests rc=$?"; tail -5 "$OUT/tests.txt"
+# `warp-sro reproduce --device cuda` with an empty kernel cache, then with it filled: the wall times
+# appended to the file $1, the cached run's report.md as $OUT/report_cuda.md
+reproduce_twice() {
   for cache in empty filled; do
     [ "$cache" = empty ] && rm -rf /tmp/warpcache_rp
     t=$(date +%s.%N)
@@ -47,9 +46,16 @@ if [ "${TESTS:-0}" = 1 ]; then
       --out /tmp/rp_$cache > "$OUT/reproduce_$cache.log" 2>&1
     rc=$?
     echo "reproduce --device cuda, kernel cache $cache: $(python3 -c "import time; print(f'{time.time() - $t:.1f}')") s (rc $rc)" \
-      | tee -a "$OUT/reproduce.txt"
+      | tee -a "$1"
   done
   cp /tmp/rp_filled/report.md "$OUT/report_cuda.md" 2>/dev/null
+}
+if [ "${TESTS:-0}" = 1 ]; then
+  say "CUDA tests"
+  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
+    --ignore=tests/test_fetch_learning.py > "$OUT/tests.txt" 2>&1
+  say "tests rc=$?"; tail -5 "$OUT/tests.txt"
+  reproduce_twice "$OUT/reproduce.txt"
   say "option learning per map"
   python3 tools/bench.py --devices cuda --options-per-map --protocol-only --out /tmp/bo > "$OUT/options_per_map.txt" 2>&1
   tail -5 "$OUT/options_per_map.txt"
@@ -60,16 +66,7 @@ if [ "${CHECK:-0}" = 1 ]; then
   timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
     --ignore=tests/test_fetch_learning.py --ignore=tests/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
   say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
-  for cache in empty filled; do
-    [ "$cache" = empty ] && rm -rf /tmp/warpcache_rp
-    t=$(date +%s.%N)
-    WARP_CACHE_PATH=/tmp/warpcache_rp python3 -m warp_sro.cli reproduce --device cuda --no-rrd --quiet --force \
-      --out /tmp/rp_$cache > "$OUT/reproduce_$cache.log" 2>&1
-    rc=$?
-    echo "reproduce --device cuda, kernel cache $cache: $(python3 -c "import time; print(f'{time.time() - $t:.1f}')") s (rc $rc)" \
-      | tee -a "$OUT/check.txt"
-  done
-  cp /tmp/rp_filled/report.md "$OUT/report_cuda.md" 2>/dev/null
+  reproduce_twice "$OUT/check.txt"
   say "bench.py --protocol full (kernels in memory)"
   WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/bench.py --devices cuda --protocol full --protocol-only --out "$OUT" \
     > "$OUT/bench.txt" 2>&1
@@ -97,11 +94,15 @@ PY
 fi
 if [ "${FETCH:-0}" = 1 ]; then
   export PYTHONUNBUFFERED=1
-  say "Fetch determinism on cuda"
-  timeout 420 python3 tools/fetch_determinism.py --device cuda --worlds 64 --steps 20 --out "$OUT" > "$OUT/fetch.txt" 2>&1
+  say "Fetch determinism on cuda (mujoco_warp's first compilation: over 5 minutes with mujoco-warp 4.2.0)"
+  timeout "${LIMIT:-540}" python3 tools/fetch_determinism.py --device cuda --worlds 64 --steps 20 --out "$OUT" \
+    > "$OUT/fetch.txt" 2>&1
   say "determinism rc=$?"; tail -8 "$OUT/fetch.txt"
+fi
+if [ "${FETCH_TESTS:-0}" = 1 ]; then  # the next call, while the machine (and /tmp/warpcache) is kept
+  export PYTHONUNBUFFERED=1
   say "Fetch CUDA tests"
-  timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_fetch_env.py tests/test_fetch_gym.py \
+  timeout "${LIMIT:-540}" python3 -m pytest -q -p no:cacheprovider tests/test_fetch_env.py tests/test_fetch_gym.py \
     tests/test_fetch_learning.py -k cuda > "$OUT/fetch_tests.txt" 2>&1
   say "fetch tests rc=$?"; tail -5 "$OUT/fetch_tests.txt"
 fi
