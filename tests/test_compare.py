@@ -273,7 +273,7 @@ def test_returns_of_another_run_or_all_nan_are_refused(runs, tmp_path, capsys):
         d = {k: z[k] for k in z.files}
     short = {**d, "returns": d["returns"][:2], "steps": d["steps"][:2]}  # 2 evaluations in a 4-evaluation run
     np.savez(run / "returns.npz", **short)
-    with pytest.raises(results.ResultsError, match="evaluations 2 where config.json has 4"):
+    with pytest.raises(results.ResultsError, match="evals 2 where config.json has 4"):
         results.read_returns(run)
     np.savez(run / "returns.npz", **{**d, "returns": np.full_like(d["returns"], np.nan)})
     with pytest.raises(results.ResultsError, match="every return is NaN"):

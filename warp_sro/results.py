@@ -386,8 +386,7 @@ def read_returns(path) -> Returns | None:
                            f"returns {getattr(r, 'shape', None)} do not match its steps, methods and seeds")
                            + f"); {_fix(path)}")
     out = Returns(r, [str(m) for m in d["methods"]], d["steps"], d["seeds"], d.get("starts"), d.get("goals"))
-    why = _returns_disagree(out, path.parent / "config.json")
-    if why:
+    if why := _returns_disagree(out, path.parent / "config.json"):
         raise ResultsError(f"{path} does not belong to its run ({why}); {_fix(path)}")
     return out
 
@@ -400,12 +399,9 @@ def _returns_disagree(r: Returns, config_path: Path) -> str:
         c = json.loads(config_path.read_text()).get("config", {})
     except (OSError, ValueError):
         return ""  # no config to check against (read_run reports a missing or damaged one)
-    want = {"evaluations": c.get("evals"), "methods": list(c["methods"]) if "methods" in c else None,
-            "seeds": c.get("seeds"), "pairs": c.get("pairs")}
-    have = {"evaluations": int(r.returns.shape[0]), "methods": r.methods, "seeds": int(r.returns.shape[2]),
-            "pairs": int(r.returns.shape[3])}
-    off = [f"{k} {have[k]} where config.json has {want[k]}" for k in want if want[k] is not None and have[k] != want[k]]
-    return "; ".join(off)
+    have = {"evals": r.returns.shape[0], "methods": r.methods, "seeds": r.returns.shape[2], "pairs": r.returns.shape[3]}
+    return "; ".join(f"{k} {have[k]} where config.json has {c[k]}" for k in have
+                     if k in c and (list(c[k]) if k == "methods" else c[k]) != have[k])
 
 
 def pooled_curves(folders) -> dict:
