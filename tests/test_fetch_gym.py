@@ -10,7 +10,9 @@ import torch
 
 pytest.importorskip("mujoco_warp")
 
-ENV_ID = "warp_sro/FetchReach-v4"
+import warp_sro.fetch  # noqa: E402  (registers ENV_ID: each test finds it whatever ran before it)
+
+ENV_ID = warp_sro.fetch.ENV_ID
 
 
 # ---- gymnasium users' contract: the single env, the NumPy vector env, NEXT_STEP, the wrappers -------

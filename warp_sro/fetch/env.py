@@ -282,10 +282,15 @@ class FetchReachVec(_Base):
         FetchReach-v4 masks it out: FetchReach-v4's reset info is empty). ``info["final_info"] =
         {"is_success", "_is_success": truncated}`` and ``info["_final_info"] = truncated`` as in
         SyncVectorEnv; ``info["_is_success"]`` is all True."""
+        # Host actions (NumPy, a CPU tensor: gymnasium's users) are checked to be finite here, where
+        # it costs nothing: clipping would run NaN as -1 and inf as +1 without a word. A tensor on the
+        # GPU (the zero-copy path of the project's own PPO) is not: reading the check back would make
+        # every step wait for the device.
+        host = not (isinstance(actions, torch.Tensor) and actions.is_cuda)
         a = torch.as_tensor(actions, dtype=torch.float32, device=self.action.device)
         if a.shape != (self.nworld, 4):
             raise ValueError(f"actions must have shape ({self.nworld}, 4), got {tuple(a.shape)}")
-        if not bool(torch.isfinite(a).all()):  # clipping would run NaN as -1 and inf as +1 without a word
+        if host and not bool(torch.isfinite(a).all()):
             bad = torch.nonzero(~torch.isfinite(a))[0].tolist()
             raise ValueError(f"actions must be finite numbers (clipped to [-1, 1]); world {bad[0]}'s action "
                              f"{bad[1]} is {a[bad[0], bad[1]].item()}")
