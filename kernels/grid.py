@@ -79,7 +79,9 @@ def random_walk_record(
     rng[worldid, i] = r
 
 
-@wp.kernel
+# A module of its own: the jobs need the distances while they validate their config, before the
+# other kernels are compiled side by side (warp_sro.device.preload), so this compile stays short.
+@wp.kernel(module="unique")
 def _distances(
     # in:
     next_state: wp.array2d(dtype=wp.int32),  # (nstate, 5)

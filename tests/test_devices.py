@@ -1,10 +1,13 @@
-"""The device goes everywhere: a run on one device allocates nothing on another. Needs a CUDA
-GPU (two for the cuda:1 case); on a machine without one these tests are skipped."""
+"""The device goes everywhere: a run on one device allocates nothing on another (needs a CUDA
+GPU, two for the cuda:1 case; skipped without one); and the latency-floor kernels of
+warp_sro.device against NumPy on each device."""
 
+import numpy as np
 import pytest
 import warp as wp
 
 from warp_sro import cli
+from warp_sro import device as ws_device
 
 NGPU = wp.get_cuda_device_count()
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet",
@@ -37,3 +40,28 @@ def test_a_cpu_run_allocates_nothing_on_a_gpu(tmp_path, job):
 def test_a_run_on_cuda_1_allocates_only_there(tmp_path, job):
     text = _allocations([*job, "--device", "cuda:1", "--out", str(tmp_path / "g1")])
     assert "cuda:1" in text and "cuda:0" not in text, text[:3000]
+
+
+def test_chase_follows_the_numpy_chain(device):
+    """kernels/latency.py's chase (the latency floor of tools/bench.py) against NumPy."""
+    rng = np.random.default_rng(3)
+    nxt = rng.integers(0, 500, 500)
+    start = rng.integers(0, 500, 40)
+    want = start.copy()
+    for _ in range(13):
+        want = nxt[want]
+    assert np.array_equal(ws_device.chase(nxt, start, 13, device), want)
+
+
+def test_row_chase_takes_the_lowest_argmax(device):
+    """row_chase: s <- nxt[s, argmax_c q[s, c]], ties (q drawn from 3 values) to the lowest c."""
+    rng = np.random.default_rng(4)
+    q = rng.integers(0, 3, (300, 16)).astype(np.float32)
+    nxt = rng.integers(0, 300, (300, 16))
+    start = rng.integers(0, 300, 40)
+    want = start.copy()
+    for _ in range(11):
+        want = nxt[want, q[want].argmax(axis=1)]  # NumPy's argmax takes the first maximum
+    assert np.array_equal(ws_device.chase(nxt, start, 11, device, q=q), want)
+    with pytest.raises(ValueError, match=r"\(n, 16\)"):
+        ws_device.chase(nxt[:, :8], start, 1, device, q=q[:, :8])

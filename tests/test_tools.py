@@ -58,8 +58,12 @@ def test_bench_overhead_splits_the_job_from_its_kernels(tmp_path):
 
 
 def test_bench_quick(tmp_path):
-    tool("bench.py", "--quick", "--devices", "cpu", "--out", tmp_path)
-    assert json.loads((tmp_path / "bench.json").read_text())
+    r = tool("bench.py", "--quick", "--latency", "--devices", "cpu", "--out", tmp_path)
+    res = json.loads((tmp_path / "bench.json").read_text())
+    assert res["rows"] and {x["what"].split(":")[0] for x in res["latency"]} >= {"floor", "row chase"}
+    smdp = [x for x in res["latency"] if x["what"].startswith("SMDP")]
+    assert len(smdp) == 1 and smdp[0]["s_per_step"] > 0 and smdp[0]["floors"] > 0
+    assert "ns/step" in r.stdout
 
 
 def test_bench_env_small(tmp_path):

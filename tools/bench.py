@@ -208,6 +208,62 @@ def memcpy_gbs(dev, nbytes=1 << 28):
     return 2 * nbytes / t / 1e9
 
 
+def one_cycle(n: int, rng) -> np.ndarray:
+    """nxt of a single random cycle through n slots (Sattolo's shape: every chain walks all n, so
+    no chain settles into a short cycle that a cache holds)."""
+    order = rng.permutation(n).astype(np.int32)
+    nxt = np.empty(n, np.int32)
+    nxt[order] = np.roll(order, -1)
+    return nxt
+
+
+def bench_latency(dev, quick: bool) -> list[dict]:
+    """The latency floor beside the SMDP step, on one device in one run. Each row is seconds per
+    step of one launch whose threads each follow a chain of dependent loads through tables larger
+    than the caches (on a GPU the chains run at once, so a launch's step is the latency of its
+    chain's step; Warp's CPU runs them one after another): the floor (one 4-byte load a step), a
+    row chase (16 floats of a row loaded together, their argmax, then the next state: an SMDP
+    step's critical path), and the SMDP training step itself (grid-3, the protocol's 15,000
+    learners: learners / learner-steps per second). The multiples of the floor say how far a step
+    is from the memory latency it cannot beat; lanes per learner can only shorten what lies above
+    the row chase."""
+    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.jobs.evaluate import Evaluation
+
+    cuda = dev.is_cuda
+    rng = np.random.default_rng(0)
+    n = (1 << 26 if cuda else 1 << 22) if not quick else 1 << 16  # int32 slots: 256 MB on a GPU
+    rows_n = (1 << 22 if cuda else 1 << 20) if not quick else 1 << 12  # 16-float rows: 256 MB on a GPU
+    steps = (2000 if cuda else 100) if not quick else 10
+    learners = (500 * 5 * 6) if not quick else 24
+    nxt = one_cycle(n, rng)
+    q = rng.random((rows_n, 16), dtype=np.float32)
+    row_nxt = rng.integers(0, rows_n, (rows_n, 16), dtype=np.int32)
+    out = []
+    for chains in (learners, 4 * learners):
+        start = rng.integers(0, n, chains)
+        _, floor = _device.chase(nxt, start, steps, dev, timed=True)
+        _, row = _device.chase(row_nxt, start % rows_n, steps, dev, q=q, timed=True)
+        out += [{"device": str(dev), "what": "floor: one dependent 4-byte load", "chains": chains, "s_per_step": floor},
+                {"device": str(dev), "what": "row chase: a 16-float row, its argmax, the next state", "chains": chains,
+                 "s_per_step": row, "floors": row / floor}]
+    smdp_steps = (50_000 if cuda else 1_000) if not quick else 50
+    cfg = EvaluateConfig(env="grid-3", pairs=500 if not quick else 4, seeds=5 if not quick else 1, steps=smdp_steps,
+                         evals=2, checkpoint_every=0)
+    Evaluation(EvaluateConfig(env="grid-3", pairs=4, seeds=1, steps=50, evals=2, checkpoint_every=0), None, dev,
+               progress=False).run()  # compiles
+    summary = Evaluation(cfg, None, dev, progress=False).run()
+    step = summary["learners"] / summary["learner_steps_per_s"]
+    floor = next(r["s_per_step"] for r in out if r["chains"] == learners and r["what"].startswith("floor"))
+    out.append({"device": str(dev), "what": "SMDP training step (grid-3, kernels/smdp.py)", "chains": summary["learners"],
+                "s_per_step": step, "floors": step / floor})
+    if cuda:
+        resident = dev.sm_count * 2048  # threads an H100-class SM holds at once: 2,048
+        for r in out:
+            r["occupancy"] = min(1.0, r["chains"] / resident)
+    return out
+
+
 def bench_protocol(dev, scale: str, out: Path):
     """The paper's evaluation protocol end to end (option discovery, training, 100 evaluations,
     the visitation maps; in memory: no files, figures or checkpoints) on the four grids, one after
@@ -306,11 +362,13 @@ def main(argv=None):
     p.add_argument("--protocol", choices=("none", "reduced", "full"), default="none",
                    help="also time the evaluation protocol on the four grids")
     p.add_argument("--protocol-only", action="store_true", help="no kernel rows (the protocol or --options-per-map alone)")
+    p.add_argument("--latency", action="store_true",
+                   help="the latency floor (dependent loads) beside the SMDP training step, per device")
     p.add_argument("--options-per-map", action="store_true",
                    help="time option learning at the defaults on each paper grid (beside value iteration)")
     args = p.parse_args(argv)
-    if args.protocol_only and args.protocol == "none" and not args.options_per_map:
-        p.error("--protocol-only (no kernel rows) needs --protocol reduced or full, or --options-per-map")
+    if args.protocol_only and args.protocol == "none" and not (args.options_per_map or args.latency):
+        p.error("--protocol-only (no kernel rows) needs --protocol reduced or full, --options-per-map or --latency")
     devices = args.devices.split(",") if args.devices else _device.available()
     result = {"host": platform.node(), "cpu_count": os.cpu_count(), "warp": wp.__version__, "numpy": np.__version__,
               "devices": {}, "rows": []}
@@ -325,6 +383,8 @@ def main(argv=None):
         for name in devices:
             bench_protocol(name, "warmup", out)  # untimed: keeps compilation out of the timings
             result["devices"][name]["protocol"] = bench_protocol(name, args.protocol, out)
+    if args.latency:
+        result["latency"] = [r for name in devices for r in bench_latency(_device.get(name), args.quick)]
     if args.options_per_map:
         result["options_per_map"] = [r for name in devices for r in bench_options_per_map(_device.get(name))]
     (out / "bench.json").write_text(json.dumps(result, indent=2))
@@ -345,6 +405,13 @@ def main(argv=None):
                   f"{r['wall_s']:.1f} s ({r['learner_steps_per_s']:.3g} learner-steps/s while training)")
         if info.get("protocol"):
             print(f"  protocol ({info['protocol'][0]['scale']}) total: {sum(r['wall_s'] for r in info['protocol']):.1f} s")
+    if result.get("latency"):
+        print(f"\n{'device':<8} {'latency: a launch step of chains of dependent loads':<56} {'chains':>7} "
+              f"{'ns/step':>9} {'floors':>7} {'occupancy':>9}")
+    for r in result.get("latency", []):
+        occ = f"{100 * r['occupancy']:.1f}%" if "occupancy" in r else "-"
+        floors = f"{r['floors']:.1f}" if "floors" in r else "1"
+        print(f"{r['device']:<8} {r['what']:<56} {r['chains']:>7} {1e9 * r['s_per_step']:>9.1f} {floors:>7} {occ:>9}")
     print(f"\n{'device':<8} {'measure':<50} {'size':<20} {'warp':>10} {'numpy':>10} {'ratio':>7}")
     for r in result["rows"]:
         print(f"{r['device']:<8} {r['what']:<50} {r['size']:<20} {r['warp']:>10.3g} {r['numpy']:>10.3g} "

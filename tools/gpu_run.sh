@@ -14,9 +14,10 @@
 #             100 pairs, into /tmp/study/<spec>_<gpu> and <spec>_<gpu>_p100; $OUT/study.tgz holds them
 #   SEEDS=0,1 (full) `warp-sro sweep fetch_seeds` over those seeds into /tmp/sweeps/fetch_<gpu>_s0_1,
 #             stopped after LIMIT s (default 540); $OUT/sweeps.tgz holds the folders (no weights)
-#   CHECK=1   what issue 37 asks of one H100, in one call ($OUT/check.txt and the logs beside it): the
-#             CUDA tests but Fetch's, `reproduce --device cuda` with an empty and a filled kernel cache,
-#             tools/bench.py --protocol full --protocol-only (the kernels in memory) beside it,
+#   CHECK=1   what issue 37 asks of one H100, in one call ($OUT/check.txt, and $OUT/check.tgz with the
+#             logs, bench.json and timeline.json): the CUDA tests but Fetch's, `reproduce --device cuda`
+#             with an empty and a filled kernel cache, tools/bench.py --protocol full --protocol-only
+#             --latency (the kernels in memory, and the latency floor beside the SMDP step) beside it,
 #             tools/timeline.py of the cached reproduce, and the tie_cap sweep at 500 pairs against
 #             its largest trial
 #   FETCH=1   (full) tools/fetch_determinism.py on cuda (both opt.deterministic settings; $OUT/fetch.txt),
@@ -68,12 +69,15 @@ if [ "${CHECK:-0}" = 1 ]; then
   say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
   reproduce_twice "$OUT/check.txt"
   say "bench.py --protocol full (kernels in memory)"
-  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/bench.py --devices cuda --protocol full --protocol-only --out "$OUT" \
-    > "$OUT/bench.txt" 2>&1
-  grep "total" "$OUT/bench.txt" | tee -a "$OUT/check.txt"
+  mkdir -p "$OUT/check"
+  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/bench.py --devices cuda --protocol full --protocol-only --latency \
+    --out "$OUT/check" > "$OUT/bench.txt" 2>&1
+  grep -E "total|floor|chase|SMDP" "$OUT/bench.txt" | tee -a "$OUT/check.txt"
   say "timeline of the cached reproduce"
-  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/timeline.py --out "$OUT" -- reproduce --device cuda --no-rrd --quiet \
-    --force --out /tmp/rp_tl > "$OUT/timeline.txt" 2>&1
+  WARP_CACHE_PATH=/tmp/warpcache_rp python3 tools/timeline.py --out "$OUT/check" -- reproduce --device cuda --no-rrd \
+    --quiet --force --out /tmp/rp_tl > "$OUT/timeline.txt" 2>&1
+  grep -E "^ +[0-9.]+ +[0-9.]+ +[0-9.]+ +(import|warp|jobs.launch|evaluate.prepare|painter|reproduce|evaluator.Together.run)" \
+    "$OUT/timeline.txt" | head -20 | tee -a "$OUT/check.txt"
   tail -2 "$OUT/timeline.txt" | tee -a "$OUT/check.txt"
   say "sweep tie_cap at 500 pairs"
   sed -e 's/^name = .*/name = "tie_cap_check"/' warp_sro/studies/tie_cap.toml > /tmp/tie_cap_check.toml
@@ -91,6 +95,8 @@ big = max(trials, default=float("nan"))
 print(f"sweep tie_cap --set pairs=500: {wall:.1f} s (rc {sys.argv[2]}), {len(trials)} trials, the largest {big:.1f} s: "
       f"{wall / big:.2f}x")
 PY
+  mv "$OUT"/*.log "$OUT"/tests.txt "$OUT"/bench.txt "$OUT"/timeline.txt "$OUT/check/" 2>/dev/null
+  tar czf "$OUT/check.tgz" -C "$OUT" check && rm -rf "$OUT/check"  # few files back (the transfer's limit)
 fi
 if [ "${FETCH:-0}" = 1 ]; then
   export PYTHONUNBUFFERED=1

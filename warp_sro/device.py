@@ -1,10 +1,15 @@
-"""Device selection: ``cpu``, ``cuda`` (the first GPU) or ``cuda:N``, with clear errors."""
+"""Device selection: ``cpu``, ``cuda`` (the first GPU) or ``cuda:N``, with clear errors; and the
+device's latency floor (``chase``: chains of dependent loads, for ``tools/bench.py --latency``)."""
 
 from __future__ import annotations
 
 import os
+import time
 
+import numpy as np
 import warp as wp
+
+from warp_sro.kernels import latency
 
 # Quiet by default: no "Module ... load" lines (set WARP_SRO_VERBOSE=1 to see them).
 if not os.environ.get("WARP_SRO_VERBOSE"):
@@ -40,3 +45,43 @@ def available() -> list[str]:
     """Names of the devices present: ``cpu`` and each ``cuda:N``."""
     wp.init()
     return ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
+
+
+def chase(nxt: np.ndarray, start: np.ndarray, steps: int, device=None, q: np.ndarray | None = None,
+          timed: bool = False):
+    """Follow ``len(start)`` chains of dependent loads on ``device`` (``kernels/latency.py``) and
+    return where each ends (and, with ``timed``, the seconds per step of the chains, the launch
+    timed after an untimed one). Without ``q``: s <- nxt[s] (``nxt`` (n,)); with ``q`` (n, 16):
+    s <- nxt[s, argmax_c q[s, c]] (``nxt`` (n, 16), ties to the lowest c)."""
+    dev = get(device)
+    nxt_w = wp.array(np.ascontiguousarray(nxt, dtype=np.int32), dtype=wp.int32, device=dev)
+    start_w = wp.array(np.asarray(start, dtype=np.int32), dtype=wp.int32, device=dev)
+    out = wp.empty(len(start), dtype=wp.int32, device=dev)
+    if q is None:
+        kernel, inputs = latency.chase, [nxt_w, start_w, int(steps)]
+    else:
+        if q.shape[1] != latency.ROW or nxt.shape != q.shape:
+            raise ValueError(f"q and nxt must be (n, {latency.ROW}), got {q.shape} and {nxt.shape}")
+        q_w = wp.array(np.ascontiguousarray(q, dtype=np.float32), dtype=float, device=dev)
+        kernel, inputs = latency.row_chase, [q_w, nxt_w, start_w, int(steps)]
+    wp.launch(kernel, dim=len(start), inputs=inputs, outputs=[out], device=dev)
+    if not timed:
+        return out.numpy()
+    wp.synchronize_device(dev)
+    t = time.perf_counter()
+    wp.launch(kernel, dim=len(start), inputs=inputs, outputs=[out], device=dev)
+    wp.synchronize_device(dev)
+    return out.numpy(), (time.perf_counter() - t) / max(1, steps)
+
+
+def preload(modules, device=None, workers: int | None = None):
+    """Compile (or load from Warp's kernel cache) the Warp ``modules`` on ``device`` at once, in
+    ``workers`` threads (default: one per module, up to the cores): a job that names the modules
+    it will launch before its first launch compiles them side by side instead of one after another
+    at each first launch (an empty cache's compile then takes about its longest module's time on a
+    machine with the cores). Modules already loaded cost a hash check."""
+    modules = list(dict.fromkeys(modules))
+    if not modules:
+        return
+    n = workers if workers is not None else min(len(modules), os.cpu_count() or 1)
+    wp.force_load(device=get(device), modules=modules, max_workers=n)

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from warp_sro import gridworld
+from warp_sro import gridworld, pipeline, smdp
 from warp_sro.evaluate import (
     METHODS,
     EvaluateConfig,
@@ -29,6 +29,15 @@ from warp_sro.evaluate import (
     summarise,
 )
 from warp_sro.smdp import LearnerSpec, SMDPLearners
+
+
+def kernel_modules(cfg: EvaluateConfig) -> list:
+    """The Warp modules a resolved protocol ``cfg`` launches: option discovery's for its k (when a
+    method uses options) and the SMDP kernels for its option sets (K = k; 1 for Q-learning alone),
+    for ``device.preload``."""
+    options = any(METHODS[m].option_set for m in cfg.methods)
+    K = cfg.k if options else 1
+    return (pipeline.kernel_modules(cfg.k) if options else []) + smdp.kernel_modules(K, cfg.smdp)
 
 
 class Evaluator:

@@ -17,6 +17,11 @@ import warp as wp
 
 from warp_sro import device as _device
 from warp_sro import eigen, gridworld
+from warp_sro.kernels import grid as _kg
+from warp_sro.kernels import kmeans as _kkm
+from warp_sro.kernels import options as _kopt
+from warp_sro.kernels import schedule as _ksched
+from warp_sro.kernels import sr as _ksr
 from warp_sro.kmeans import KMeansConfig, Subgoals, check_k, find_subgoals
 from warp_sro.options import OptionConfig, Options, exact_options, learn_options, option_quality, subgoal_potential
 from warp_sro.sr import SRConfig, exact_sr, exact_sr_on, learn_sr, sr_error
@@ -147,3 +152,10 @@ def central_state(world: gridworld.GridWorld) -> int:
     return int(np.argmin(((world.cells - mid) ** 2).sum(axis=1)))
 
 
+
+
+def kernel_modules(k: int) -> list:
+    """The Warp modules ``discover`` launches for option sets of ``k`` options (the walk, the SR,
+    k-means++ and its assignment specialised for k centres, option learning and value iteration),
+    for ``device.preload``."""
+    return [wp.get_module(m.__name__) for m in (_kg, _ksr, _kkm, _kopt, _ksched)] + [_kkm.assign_kernel(k).module]

@@ -142,6 +142,13 @@ STATE_FIELDS = ("q", "state", "option", "opt_start", "opt_return", "opt_discount
                 "last_option", "rng", "visits", "decisions", "option_picks")
 
 
+def kernel_modules(K: int, config: SMDPConfig) -> list:
+    """The Warp modules of the SMDP kernels for option sets of ``K`` options under ``config``'s tie
+    rules (training and evaluation), for ``device.preload``."""
+    ks = _k.smdp_kernels(K, config.tie_rule_train, config.tie_rule_eval)
+    return [ks.train.module, ks.evaluate.module]
+
+
 class SMDPLearners:
     """L independent SMDP learners on one grid, trained and evaluated in single launches.
 

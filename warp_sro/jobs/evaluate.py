@@ -44,7 +44,7 @@ from warp_sro.evaluate import (
     shards,
     summarise,
 )
-from warp_sro.evaluator import Evaluator
+from warp_sro.evaluator import Evaluator, kernel_modules
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
@@ -347,6 +347,7 @@ def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarr
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the option discovery
+    _device.preload(kernel_modules(p.cfg), p.device)  # compiled side by side, before the first launch
     learners = len(p.cfg.methods) * p.cfg.seeds * p.cfg.pairs
     with Painter(Painter.workers_for(p.device, FIGURES, learners)) as painter:
         summary = Run(p, folder, opts, painter).execute()

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_sro import device as _device
 from warp_sro import files, interrupts, results, runfolder, sharding, stats, tracking
 from warp_sro.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.discovery import FoundOptions
 from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
-from warp_sro.evaluator import Together
+from warp_sro.evaluator import Together, kernel_modules
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
@@ -109,6 +110,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     out = folder.out
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the first grid's option discovery
+    # every grid's kernels compiled side by side (or loaded from the cache) before the first launch
+    _device.preload([m for g in p.grids.values() for m in kernel_modules(g.cfg)], p.device)
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     learners = sum(len(g.cfg.methods) * g.cfg.seeds * g.cfg.pairs for g in p.grids.values())
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
