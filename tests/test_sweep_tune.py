@@ -3,8 +3,13 @@ evaluation, ASHA stops the worst trials of a small sweep early and they are mark
 results.csv and in their folders (plot and compare leave them out, saying why); a random search
 runs some of the spec's trials; [scheduler] and [search] are checked like the rest of the spec."""
 
+import contextlib
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -215,3 +220,94 @@ def test_a_reproduce_run_calls_on_eval_after_every_grids_evaluation(tmp_path):
                for m in seen for g in [next(iter(m)).split(".")[0]])
     record = json.loads((tmp_path / "r" / "config.json").read_text())
     assert "on_eval" not in record["run"]
+
+
+ASHA_TOML = ('job = "evaluate"\n[config]\nenv = "grid-1"\npairs = 6\nseeds = 1\nsteps = 20000\nevals = 8\n'
+             'methods = ["q"]\ncheckpoint_every = 2\n[config.sr]\nupdates = 20000\n[config.options]\nsteps = 10000\n'
+             '[grid]\n"smdp.lr" = [0.5, 1e-6, 2e-6]\n'
+             '[scheduler]\ntype = "asha"\nmetric = "q.auc"\nmode = "max"\ngrace_period = 1\nreduction_factor = 2\n')
+ASHA_CMD = [sys.executable, "-m", "warp_sro.cli", "sweep", "spec.toml", "--out", "sw", "--cpus", "1",
+            "--max-concurrent", "1", "--no-rrd", "--quiet"]
+
+
+def _asha_driver(folder: Path) -> subprocess.Popen:
+    return subprocess.Popen(ASHA_CMD, cwd=folder, stdout=subprocess.DEVNULL, stderr=(folder / "driver.err").open("a"),
+                            start_new_session=True)
+
+
+def _asha_end(driver: subprocess.Popen, timeout: float = 240) -> int:
+    try:
+        return driver.wait(timeout=timeout)
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(driver.pid, signal.SIGKILL)  # what a killed driver's Ray left behind
+
+
+def _asha_killed(folder: Path, sig) -> str:
+    """The ASHA sweep stopped by ``sig`` once its second trial runs (the first complete: ASHA has its
+    results at every rung), then rerun to the end; returns what went wrong, or ""."""
+    folder.mkdir()
+    (folder / "spec.toml").write_text(ASHA_TOML)
+    second = folder / "sw" / "trials" / "smdp.lr=1e-06" / "status.json"
+    driver = _asha_driver(folder)
+    while driver.poll() is None and not (second.exists() and '"running"' in second.read_text()):
+        time.sleep(0.02)
+    if driver.poll() is not None:
+        return f"{sig.name}: the sweep ended (exit {driver.returncode}) before its second trial ran"
+    os.kill(driver.pid, sig)
+    code = _asha_end(driver)
+    if code not in (130, -signal.SIGKILL):
+        return f"{sig.name}: exit {code}: {(folder / 'driver.err').read_text()[-2000:]}"
+    code = _asha_end(_asha_driver(folder))
+    return "" if code == 0 else f"{sig.name}: the rerun exited {code}: {(folder / 'driver.err').read_text()[-2000:]}"
+
+
+def _asha_table(out: Path) -> list[tuple]:
+    return [(r["trial"], r["status"], r["error"], r["q.auc"], r["q.last"]) for r in _rows(out)]
+
+
+@pytest.mark.slow
+def test_an_asha_sweep_stopped_and_rerun_ends_as_an_uninterrupted_one(tmp_path):
+    """SIGTERM and SIGKILL to the driver of an ASHA sweep (one trial at a time) while its second trial
+    runs, then the same command again: the rerun's ASHA meets the earlier trials' results at every
+    rung (each trial's reports.jsonl), so the trials it stopped in the uninterrupted sweep are
+    stopped again (not run to the end) and results.csv is the uninterrupted sweep's."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    base = tmp_path / "uninterrupted"
+    base.mkdir()
+    (base / "spec.toml").write_text(ASHA_TOML)
+    with ThreadPoolExecutor(3) as pool:
+        first = pool.submit(lambda: _asha_end(_asha_driver(base)))
+        chains = {s: pool.submit(_asha_killed, tmp_path / s.name, s) for s in (signal.SIGTERM, signal.SIGKILL)}
+        assert first.result() == 0, (base / "driver.err").read_text()[-3000:]
+        problems = [c.result() for c in chains.values()]
+    assert not any(problems), "\n".join(problems)
+    want = _asha_table(base / "sw")
+    assert [s for _, s, *_ in want] == ["complete", "stopped", "stopped"], want
+    for s in chains:
+        assert _asha_table(tmp_path / s.name / "sw") == want, s.name
+
+
+def test_replay_gives_asha_the_earlier_results_and_stops_where_it_had(tmp_path):
+    """sweep_tune.replay: a complete trial's reports fill ASHA's rungs; an interrupted trial whose
+    reports fall under a rung's cutoff is stopped there (the reason names the rung); a last line cut
+    short by a kill is left out; without ASHA nothing is replayed."""
+    from warp_sro import runfolder
+    from warp_sro.jobs import sweep_tune
+
+    sched = ("asha", "q.auc", "max", {"grace_period": 1, "reduction_factor": 2, "max_t": 8})
+    trials = []
+    for name, state, aucs in (("good", "complete", [5, 6, 7, 8, 8, 8, 8, 8]), ("bad", "interrupted", [1, 1, 1])):
+        folder = tmp_path / name
+        folder.mkdir()
+        runfolder.RunFolder(folder, "evaluate").start({"job": "evaluate"})
+        runfolder.RunFolder(folder, "evaluate").set_status(state)
+        lines = [json.dumps({"q.auc": a, "evals": i + 1, "planned": 8}) for i, a in enumerate(aucs)]
+        (folder / sweep_tune.REPORTS).write_text("\n".join(lines) + '\n{"q.auc": 1, "ev')
+        trials.append((name, folder))
+    assert len(sweep_tune.read_reports(tmp_path / "bad" / sweep_tune.REPORTS)) == 3
+    stopped = {}
+    s = sweep_tune.build_scheduler(sched, stopped)
+    assert sweep_tune.replay(s, sched, trials) == {"bad": "stopped early by ASHA after 1 evaluations; q.auc 1 then"}
+    assert sweep_tune.replay(sweep_tune.build_scheduler(None, {}), None, trials) == {}

@@ -131,8 +131,11 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool, tracki
     status = runfolder.read_status(folder) or {}
     resume = mod.resumable and status.get("state") in ("interrupted", "running") and (folder / "config.json").exists()
     planned = getattr(cfg, "evals", 0) * len(getattr(cfg, "grids", "_"))  # evaluations it reports in all
+    if not resume:  # a new run: the reports of an earlier one in this folder are not its own
+        with contextlib.suppress(FileNotFoundError):
+            (folder / sweep_tune.REPORTS).unlink()
     reporter = sweep_tune.Reporter(tune.report, *sched, planned=planned,
-                                   driver_stopping=(Path(root) / STOP_FILE).exists)
+                                   driver_stopping=(Path(root) / STOP_FILE).exists, log=folder / sweep_tune.REPORTS)
     opts = jobs.RunOptions(out=str(folder), resume=resume, force=not resume, rrd=rrd, quiet=True,
                            tensorboard=tracking[0], wandb=tracking[1], on_eval=reporter)
     sweep_tune.thread_timeout()
@@ -248,11 +251,16 @@ def sweep(opts: SweepOptions) -> list[dict]:
             files.write_json(out / "sweep.json", {**record, "trials": [dataclasses.asdict(t) for t in trials]})
             with contextlib.suppress(FileNotFoundError):
                 (out / STOP_FILE).unlink()  # the stop request of an earlier driver
+            sched, stopped = scheduler(spec, job, prepared), {}
+            tuner_sched = sweep_tune.build_scheduler(sched, stopped) if todo else None
+            # an earlier run's results given to this run's ASHA; the trials it stops there are stopped
+            for name, reason in sweep_tune.replay(tuner_sched, sched, [(t.name, out / t.folder) for t in trials]).items():
+                sweep_tune.mark_stopped(out / next(t.folder for t in trials if t.name == name), reason, driver=True)
             todo = _todo(trials, out)
             errors = {}
             try:
                 if todo and not stop.requested:
-                    errors = _tune(job, todo, prepared, out, res, opts, scheduler(spec, job, prepared))
+                    errors = _tune(job, todo, prepared, out, res, opts, tuner_sched, stopped)
             finally:  # results.csv and sweep.json say what exists, however the trials ended
                 rows = _results(job, trials, out, errors)
                 files.write_text(out / "results.csv", _csv(rows))
@@ -345,10 +353,10 @@ def _ray(opts: SweepOptions, res: dict):
         ray.shutdown()
 
 
-def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions, sched=None) -> dict:
-    """Run the trials on Ray Tune (Ray is up) under the scheduler ``sched`` (``sweep_spec.scheduler``;
-    None: first come, first served); returns {trial: error} for trials that raised. A stop request
-    (``interrupts.STOP``) stops every trial and returns."""
+def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions, scheduler, stopped: dict) -> dict:
+    """Run the trials on Ray Tune (Ray is up) under ``scheduler`` (``sweep_tune.build_scheduler``,
+    which records in ``stopped`` the trials it stops); returns {trial: error} for trials that raised.
+    A stop request (``interrupts.STOP``) stops every trial and returns."""
     from ray import tune
 
     # Tune's newer console output prints its tables at any verbosity; the sweep prints its own lines
@@ -377,17 +385,18 @@ def _tune(job, todo, prepared, out: Path, res: dict, opts: SweepOptions, sched=N
 
     table = {t.name: {"folder": t.folder, "config": to_dict(prepared[t.name].cfg),
                       "command": f"{runfolder.command_line()}  # trial {t.name}"} for t in todo}
-    stopped = {}  # trial -> why its scheduler stopped it
+    kind = {"AsyncHyperBandScheduler": "asha", "MedianStoppingRule": "median"}.get(type(scheduler).__name__)
+    metric = getattr(scheduler, "_metric", None) if kind else None
     trainable = tune.with_resources(
         tune.with_parameters(run_trial, job=job, trials=table, root=str(out), rrd=opts.rrd,
-                             tracking=(opts.tensorboard, opts.wandb), sched=(sched or (None, None))[:2]), res)
+                             tracking=(opts.tensorboard, opts.wandb), sched=(kind, metric)), res)
     tuner = tune.Tuner(
         trainable,
         param_space={"trial": tune.grid_search([t.name for t in todo])},
         # a trial its scheduler stops ends in a process of its own (a cached actor kept the trials
         # after it pending)
-        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=sched is None,
-                                    scheduler=sweep_tune.build_scheduler(sched, stopped),
+        tune_config=tune.TuneConfig(max_concurrent_trials=opts.max_concurrent, reuse_actors=kind is None,
+                                    scheduler=scheduler,
                                     trial_dirname_creator=lambda tr: tr.config["trial"][:120]),
         run_config=tune.RunConfig(name="tune", storage_path=str(out / "ray"), verbose=0, log_to_file=True,
                                   stop=OnStopRequest(), failure_config=tune.FailureConfig(max_failures=0)))

@@ -10,11 +10,18 @@ checkpoint, and the trial folder's status.json is then ``stopped`` with the reas
 by ASHA ..."). A trial process that Tune ends before that is marked by the driver
 (``mark_stopped``), once its folder's lock is free. A stopped trial is final: running the sweep
 again keeps it (``warp-sro evaluate --resume --out TRIAL`` continues it by hand).
+
+Each report is also a line of the trial folder's reports.jsonl (written before Tune sees it), so
+that a sweep run again after a stop or a kill gives its new ASHA every result the old one had
+(``replay``): the rungs hold the same values, the trials it stopped stay stopped, and a trial
+stopped at a rung it had reached just before the kill is stopped there again.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import types
 from pathlib import Path
 from typing import Callable
 
@@ -22,6 +29,7 @@ from warp_sro import interrupts, runfolder
 
 NAMES = {"asha": "ASHA", "median": "the median stopping rule", "fifo": "FIFO"}
 STOPPED = "stopped"  # status.json's state of a trial its scheduler stopped early
+REPORTS = "reports.jsonl"  # in a trial folder: what the trial reported to its scheduler, a line each
 
 
 class Reporter:
@@ -30,8 +38,9 @@ class Reporter:
     ``stopped``: the reason, once the scheduler stopped the trial."""
 
     def __init__(self, report: Callable[[dict], None], scheduler: str | None, metric: str | None, planned: int = 0,
-                 driver_stopping: Callable[[], bool] = lambda: False):
+                 driver_stopping: Callable[[], bool] = lambda: False, log: Path | None = None):
         self.report, self.scheduler, self.metric, self.planned = report, scheduler, metric, int(planned)
+        self.log = log  # reports.jsonl of the trial folder (None: not kept)
         self.driver_stopping = driver_stopping  # True once the sweep's driver asked its trials to stop
         self.latest: dict = {}
         self.stopped: str | None = None
@@ -46,8 +55,12 @@ class Reporter:
             return
         before = dict(self.latest)
         self.latest.update(metrics)
+        result = {**self.latest, "evals": self.evals, "planned": self.planned}
+        if self.log is not None:  # before Tune sees it: a rerun's scheduler gets every result this one got
+            with open(self.log, "a") as f:
+                f.write(json.dumps(result) + "\n")
         try:
-            self.report({**self.latest, "evals": self.evals, "planned": self.planned})
+            self.report(result)
         except SystemExit:  # Tune ended the trial: its scheduler stopped it, or the driver is going
             self.latest, self.ended = before, True
             if self.scheduler in (None, "fifo") or self.driver_stopping() or interrupts.STOP.requested:
@@ -91,7 +104,9 @@ def thread_timeout(seconds: int = 60) -> None:
 
 def build_scheduler(sched, stopped: dict):
     """The Tune scheduler of a checked ``[scheduler]`` (``sweep_spec.scheduler``; None: Tune's
-    default, FIFO), recording in ``stopped`` {trial name: reason} each trial it stops."""
+    default, FIFO), recording in ``stopped`` {trial name: reason} each trial it stops. ASHA keys
+    its trials by their names (Tune's trial ids are new in every run of the sweep), so that
+    ``replay`` can give it the results of an earlier run."""
     from ray.tune.schedulers import AsyncHyperBandScheduler, FIFOScheduler, MedianStoppingRule, TrialScheduler
 
     if sched is None or sched[0] == "fifo":
@@ -99,6 +114,9 @@ def build_scheduler(sched, stopped: dict):
     kind, metric, mode, keys = sched
     cls = {"asha": AsyncHyperBandScheduler, "median": MedianStoppingRule}[kind]
     s = cls(time_attr="evals", metric=metric, mode=mode, **keys)
+    if kind == "asha":
+        for name in ("on_trial_add", "on_trial_result", "on_trial_complete", "on_trial_remove"):
+            setattr(s, name, _by_name(getattr(s, name)))
     inner = s.on_trial_result
 
     def on_trial_result(tune_controller, trial, result):
@@ -111,3 +129,57 @@ def build_scheduler(sched, stopped: dict):
 
     s.on_trial_result = on_trial_result
     return s
+
+
+def _by_name(method):
+    """ASHA's ``method`` with the trial as a stand-in whose id is the trial's name."""
+    def call(tune_controller, trial, *args):
+        return method(tune_controller, types.SimpleNamespace(trial_id=trial.config["trial"], config=trial.config),
+                      *args)
+    return call
+
+
+def replay(scheduler, sched, trials: list[tuple[str, Path]]) -> dict:
+    """Give a new ASHA ``scheduler`` (of ``sched``) what the trials (name, folder), in the spec's
+    order, reported in earlier runs of the sweep (their reports.jsonl), each report as Tune gave it
+    to the old one, and a complete trial's last result again as Tune gives it at the end. Returns
+    {trial: reason} for the trials not ended (interrupted) that it stops on the way, as the old
+    scheduler would have at a rung they had reached; {} without ASHA (the others start afresh)."""
+    from ray.tune.schedulers import TrialScheduler
+
+    if sched is None or sched[0] != "asha":
+        return {}
+    kind, metric = sched[:2]
+    newly = {}
+    for name, folder in trials:
+        reports = read_reports(folder / REPORTS)
+        if not reports:
+            continue
+        trial = types.SimpleNamespace(config={"trial": name})
+        state = (runfolder.read_status(folder) or {}).get("state")
+        scheduler.on_trial_add(None, trial)
+        for r in reports:
+            decision = scheduler.on_trial_result(None, trial, r)
+            if decision == TrialScheduler.STOP and state not in ("complete", STOPPED):
+                newly[name] = stop_reason(kind, metric, r, int(r.get("evals", 0)))
+                break
+        if state == "complete":
+            scheduler.on_trial_complete(None, trial, reports[-1])
+    return newly
+
+
+def read_reports(path: Path) -> list[dict]:
+    """A trial's reports.jsonl (a line a report); a last line cut short by a kill is left out."""
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        return []
+    out = []
+    for line in lines:
+        try:
+            r = json.loads(line)
+        except ValueError:
+            break
+        if isinstance(r, dict):
+            out.append(r)
+    return out
