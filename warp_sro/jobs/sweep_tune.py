@@ -147,7 +147,7 @@ def replay(scheduler, sched, trials: list[tuple[str, Path]]) -> dict:
     scheduler would have at a rung they had reached; {} without ASHA (the others start afresh)."""
     from ray.tune.schedulers import TrialScheduler
 
-    if sched is None or sched[0] != "asha":
+    if scheduler is None or sched is None or sched[0] != "asha":  # (None: nothing left to run)
         return {}
     kind, metric = sched[:2]
     newly = {}
