@@ -1,7 +1,7 @@
 """Constants shared by the kernels and the host code: defined here once.
 
-The host reads them as plain ints (``int(NUM_ACTIONS)``); ``warp_sro.gridworld.NUM_ACTIONS`` and
-``warp_sro.smdp.SCHEMES`` are built from these."""
+The host reads them as plain ints (``int(NUM_ACTIONS)``); ``warp_sro.tabular.gridworld.NUM_ACTIONS`` and
+``warp_sro.tabular.smdp.SCHEMES`` are built from these."""
 
 import warp as wp
 

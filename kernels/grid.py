@@ -80,7 +80,7 @@ def random_walk_record(
 
 
 # A module of its own: the jobs need the distances while they validate their config, before the
-# other kernels are compiled side by side (warp_sro.device.preload), so this compile stays short.
+# other kernels are compiled side by side (warp_sro.base.device.preload), so this compile stays short.
 @wp.kernel(module="unique")
 def _distances(
     # in:

@@ -31,7 +31,7 @@ class Tasks:
 
 @wp.struct
 class OptionSets:
-    packed: wp.array3d(dtype=wp.int32)  # (nset, nstate, option_words(K)[2]): warp_sro.smdp.pack_options
+    packed: wp.array3d(dtype=wp.int32)  # (nset, nstate, option_words(K)[2]): warp_sro.tabular.smdp.pack_options
     size_ratio: wp.array2d(dtype=float)  # (nset, K) cluster size / mean cluster size (AE)
 
 
@@ -95,7 +95,7 @@ def smdp_kernels(K: int, tie_rule_train: str = "lowest", tie_rule_eval: str = "l
 
     The greedy tie rules of training and evaluation (``TIE_RULES``) are compile-time choices too
     (``wp.static``); the defaults are (lowest, lowest). The option-choice rule (``OPTION_CHOICES``) is data: the host's mask of
-    where each option may be chosen (``warp_sro.smdp.choosable``), packed with the sets.
+    where each option may be chosen (``warp_sro.tabular.smdp.choosable``), packed with the sets.
 
     Tie rules, among the available choices c with Q(s, c) = max_c' Q(s, c'):
       lowest       the lowest choice index (the no-op, action 0, when all Q are 0);

@@ -43,7 +43,7 @@ def local_ray(ray_for_module):
     The process's SIGINT/SIGTERM handlers are kept (``sharding.ray_init``). A test that needs a Ray
     of its own shuts this one down first (``ray.shutdown()``); the next test starts it again."""
     ray = pytest.importorskip("ray")
-    from warp_sro import sharding
+    from warp_sro.runs import sharding
 
     sharding.ray_init(None, 2)
     yield ray

@@ -42,7 +42,9 @@ def wrap(owner, name, before=False):
     setattr(owner, name, wrapped)
 
 
-from warp_sro import cli, evaluator, figures, files, options, smdp, sr  # noqa: E402
+from warp_sro import cli, figures  # noqa: E402
+from warp_sro.runs import files  # noqa: E402
+from warp_sro.tabular import evaluator, options, smdp, sr  # noqa: E402
 
 if POINT == "sr":
     wrap(sr.SRLearner, "_body")

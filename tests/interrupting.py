@@ -3,7 +3,8 @@
 import os
 import signal
 
-from warp_sro import cli, evaluate
+from warp_sro import cli
+from warp_sro.tabular import evaluate
 
 
 def sigint_in_training(monkeypatch, argv: list[str], block: int = 4) -> int:

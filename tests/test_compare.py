@@ -10,9 +10,10 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from warp_sro import cli, results
+from warp_sro import cli
 from warp_sro.jobs import compare as cmp
 from warp_sro.jobs import compare_stats as cs
+from warp_sro.runs import results
 
 TINY = ["--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4", "--sr-updates", "20000",
         "--option-steps", "10000", "--quiet", "--no-rrd"]
@@ -202,7 +203,7 @@ def test_a_truncated_curves_csv_is_refused_naming_the_file_and_line(runs, tmp_pa
 
 @pytest.mark.slow
 def test_intervals_iqm_improvement_and_profiles(runs, tmp_path, capsys):
-    from warp_sro import bootstrap, stats
+    from warp_sro.analysis import bootstrap, stats
 
     paths = [runs["a"], runs["b"], runs["c"]]
     # t: the mean and its Student-t interval (3 d.o.f. for 4 pooled seeds), by hand

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warp_sro import cli, config, jobs
+from warp_sro import cli, jobs
+from warp_sro.base import config
 
 ROOT = Path(__file__).resolve().parent.parent
 SG = ["--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet", "--no-rrd"]
@@ -93,11 +94,13 @@ def test_version_flag(capsys):
 
 
 def test_readme_command_lines_still_parse():
-    """Every `warp-sro JOB ...` line of the README and the docs pages parses to a config that validates."""
+    """Every `warp-sro JOB ...` line of the README and the docs pages parses to a config that validates
+    (the module list that tools/layout.py writes from the docstrings aside: it names commands, it
+    gives none to run)."""
     lines = set()
     for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
-        found = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)(?: [^`]*)?)`",
-                                page.read_text()))
+        text = re.sub(r"<!-- layout: modules start.*?<!-- layout: modules end[^>]*-->", "", page.read_text(), flags=re.S)
+        found = set(re.findall(r"`(warp-sro (?:subgoals|evaluate|reproduce|incremental|fetch)(?: [^`]*)?)`", text))
         assert page.name != "README.md" or len(found) >= 5
         lines |= found
     import warp as wp
@@ -146,7 +149,7 @@ def test_python_api_example_in_the_docs_runs():
 def test_float_settings_are_checked_in_float32(field, value):
     """The kernels compute in float32: a value that is inf there, or that rounds onto an open end
     of its range (0 for a value that must be > 0, 1 for a gamma < 1), is refused like inf."""
-    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.tabular.evaluate import EvaluateConfig
 
     cfg = config.with_overrides(EvaluateConfig(), {field: value})
     with pytest.raises(config.ConfigError, match=rf"^{re.escape(field)} = {re.escape(repr(value))}: must be a finite "
@@ -157,7 +160,7 @@ def test_float_settings_are_checked_in_float32(field, value):
 @pytest.mark.parametrize("field, value", [("e", 3.4e38), ("e", 1e-45), ("smdp.gamma", 0.9999999),
                                           ("smdp.goal_reward", 1e30)])
 def test_float_settings_that_float32_holds_pass(field, value):
-    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.tabular.evaluate import EvaluateConfig
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow warning from the check itself

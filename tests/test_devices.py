@@ -1,13 +1,13 @@
 """The device goes everywhere: a run on one device allocates nothing on another (needs a CUDA
 GPU, two for the cuda:1 case; skipped without one); and the latency-floor kernels of
-warp_sro.device against NumPy on each device."""
+warp_sro.base.device against NumPy on each device."""
 
 import numpy as np
 import pytest
 import warp as wp
 
 from warp_sro import cli
-from warp_sro import device as ws_device
+from warp_sro.base import device as ws_device
 
 NGPU = wp.get_cuda_device_count()
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet",

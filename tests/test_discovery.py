@@ -6,12 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import discovery, files, gridworld
-from warp_sro.config import from_dict, to_jsonable
-from warp_sro.evaluate import EvaluateConfig
-from warp_sro.kmeans import KMeansConfig
-from warp_sro.options import OptionConfig
-from warp_sro.sr import SRConfig
+from warp_sro.base.config import from_dict, to_jsonable
+from warp_sro.runs import discovery, files
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.evaluate import EvaluateConfig
+from warp_sro.tabular.kmeans import KMeansConfig
+from warp_sro.tabular.options import OptionConfig
+from warp_sro.tabular.sr import SRConfig
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from warp_sro import eigen, gridworld
+from warp_sro.tabular import eigen, gridworld
 
 
 def test_eigenvectors_match_eigh_on_the_laplacian():

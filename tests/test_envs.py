@@ -14,9 +14,9 @@ from reference.gridenv import GridEnvReference
 
 import warp_sro.envs
 import warp_sro.fetch
-from warp_sro import gridworld
 from warp_sro.envs import ENV_ID, GridWorldEnv, GridWorldVectorEnv
 from warp_sro.envs.grid import COLORS
+from warp_sro.tabular import gridworld
 
 TINY = "#######\n#.....#\n#.#.#.#\n#.....#\n#######\n"  # 13 states
 

@@ -4,7 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import cli, evaluate, results
+from warp_sro import cli
+from warp_sro.runs import results
+from warp_sro.tabular import evaluate
 
 SMALL = ["--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", "--evals", "8",
          "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
@@ -38,7 +40,7 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     # The recording holds each method's curve, one point per evaluation, and the visitation maps.
     from rerun.chunk import RrdReader
 
-    from warp_sro import recording as rec
+    from warp_sro.runs import recording as rec
 
     rows = {}
     for c in RrdReader(str(out / "run.rrd")).stream():

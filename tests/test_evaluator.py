@@ -1,19 +1,19 @@
-"""The training/evaluation loop (warp_sro.evaluator): the evaluation horizon, shards and resumes that give
+"""The training/evaluation loop (warp_sro.tabular.evaluator): the evaluation horizon, shards and resumes that give
 one process's bytes, evaluations queued ahead, evaluators joining while others train, and every method
 learning on small grids."""
 
 import numpy as np
 import pytest
 
-from warp_sro import gridworld, smdp
+from warp_sro.tabular import gridworld, smdp
 
 
 @pytest.mark.parametrize("env", ["grid-1", "grid-2"])
 def test_every_method_improves_with_training(env):
-    from warp_sro.evaluate import EvaluateConfig
     from warp_sro.jobs.evaluate import Evaluation
-    from warp_sro.options import OptionConfig
-    from warp_sro.sr import SRConfig
+    from warp_sro.tabular.evaluate import EvaluateConfig
+    from warp_sro.tabular.options import OptionConfig
+    from warp_sro.tabular.sr import SRConfig
 
     cfg = EvaluateConfig(env=env, pairs=40, seeds=2, steps=12_000, evals=6, checkpoint_every=0,
                          sr=SRConfig(updates=300_000), options=OptionConfig(steps=200_000))
@@ -29,8 +29,8 @@ def test_every_method_improves_with_training(env):
 
 
 def test_evaluator_uses_eval_horizon(monkeypatch):
-    from warp_sro.evaluate import EvaluateConfig
-    from warp_sro.evaluator import Evaluator
+    from warp_sro.tabular.evaluate import EvaluateConfig
+    from warp_sro.tabular.evaluator import Evaluator
 
     w = gridworld.load("grid-1")
     seen = []
@@ -53,8 +53,8 @@ def test_evaluator_uses_eval_horizon(monkeypatch):
 def test_random_rules_give_the_same_bytes_in_shards_and_after_a_resume():
     # Evaluation's stream derives from each learner's own training stream, which shards keep
     # (rand_init(seed, index in the whole batch)) and checkpoints hold.
-    from warp_sro.evaluate import EvaluateConfig, OptionSet
-    from warp_sro.evaluator import Evaluator
+    from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
+    from warp_sro.tabular.evaluator import Evaluator
 
     w = gridworld.load("grid-2")
     rng = np.random.default_rng(4)
@@ -82,7 +82,7 @@ def test_random_rules_give_the_same_bytes_in_shards_and_after_a_resume():
 
 
 def _small_protocol(env="grid-2", steps=400, evals=6):
-    from warp_sro.evaluate import EvaluateConfig, OptionSet
+    from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
 
     w = gridworld.load(env)
     rng = np.random.default_rng(7)
@@ -100,7 +100,7 @@ def test_evaluations_queued_ahead_give_the_same_bytes_and_snapshots_in_stream_or
     # A window of queued evaluations changes when the host reads, never what is computed: the
     # returns, and each kept snapshot is the state right after its evaluation, however far the
     # training was queued beyond it (compared with a run stopped exactly there).
-    from warp_sro.evaluator import Evaluator
+    from warp_sro.tabular.evaluator import Evaluator
 
     w, cfg, sets = _small_protocol()
     one = Evaluator(w, cfg, sets, device, window=1)
@@ -133,7 +133,7 @@ def test_evaluations_queued_ahead_give_the_same_bytes_and_snapshots_in_stream_or
 
 
 def test_evaluators_joining_while_others_train_give_their_own_results(device):
-    from warp_sro.evaluator import Evaluator, Together
+    from warp_sro.tabular.evaluator import Evaluator, Together
 
     alone = {}
     for env, steps in (("grid-2", 400), ("grid-1", 300)):
@@ -156,7 +156,7 @@ def test_a_stop_with_evaluations_queued_reads_them_and_resumes_to_the_same_bytes
     # stop() while evaluations are queued ahead: nothing more is launched, what is queued is read
     # (evals_done catches up with what was launched), and the state resumes to the bytes of an
     # uninterrupted run.
-    from warp_sro.evaluator import Evaluator
+    from warp_sro.tabular.evaluator import Evaluator
 
     w, cfg, sets = _small_protocol()
     whole = Evaluator(w, cfg, sets, device, window=1)
@@ -175,8 +175,8 @@ def test_a_stop_with_evaluations_queued_reads_them_and_resumes_to_the_same_bytes
 def _snapshot_points(every=0, seconds=0.0, tick=0.0, evals=6):
     """The evaluations after which ``keep_snapshots`` takes a snapshot, on a clock where each
     evaluation launched takes ``tick`` seconds (the snapshots consumed as a checkpoint would)."""
-    from warp_sro.evaluate import EvaluateConfig
-    from warp_sro.evaluator import Evaluator
+    from warp_sro.tabular.evaluate import EvaluateConfig
+    from warp_sro.tabular.evaluator import Evaluator
 
     w = gridworld.load("grid-1")
     cfg = EvaluateConfig(env="grid-1", methods=("q",), pairs=4, seeds=1, steps=60, evals=evals).resolved(w)

@@ -274,7 +274,7 @@ def test_fetch_bad_settings_are_refused_before_anything_is_written(tmp_path, cap
 
 
 def test_fetch_config_validate_names_the_field():
-    from warp_sro.config import ConfigError
+    from warp_sro.base.config import ConfigError
     from warp_sro.jobs.fetch import Config, prepare
 
     with pytest.raises(ConfigError, match=r"ppo_steps = 0: must be an integer >= 1") as err:
@@ -324,7 +324,7 @@ def test_fetch_command_writes_its_outputs_and_weights_load_back(tmp_path):
     assert summary["ppo_env_steps"] == 50  # one iteration of 10 worlds x 5 steps
     # the study reads a real summary (its test fixture is hand-made): per seed the headline of k,
     # the PPO reward of the last iteration per option
-    from warp_sro import study_fetch
+    from warp_sro.analysis import study_fetch
     seed = study_fetch.fetch_seed(summary, 2)
     assert seed["k"] == 2 and seed["own_cluster_psi"] == summary["options_mostly_in_own_cluster_psi"]
     last = summary["ppo_reward_first_last"][1]
@@ -366,8 +366,8 @@ def test_fetch_interrupt_stops_at_a_safe_point(tmp_path, monkeypatch, capsys):
     """SIGINT during the random-policy transitions stops the run after them: status.json says
     interrupted, nothing of the later phases is written, and the message says to rerun with --force."""
     pytest.importorskip("mujoco_warp")
-    from warp_sro import interrupts
     from warp_sro.cli import main
+    from warp_sro.runs import interrupts
 
     collect = sfm.collect_random
 
@@ -432,8 +432,8 @@ def test_load_run_refuses_a_weights_file_that_would_run_code(tmp_path, name):
     unread by load_run with a message that says why and how to rewrite it; the command never runs."""
     import pickle
 
-    from warp_sro.files import DamagedFile
     from warp_sro.jobs.fetch import load_run
+    from warp_sro.runs.files import DamagedFile
 
     live = tmp_path / "live"
     pickle.loads(pickle.dumps(_RunsCode(live), protocol=2))  # the payload is real: unpickled, it runs
@@ -455,8 +455,8 @@ def test_load_run_refuses_a_weights_file_that_would_run_code(tmp_path, name):
 def test_weights_files_hold_only_tensors_and_plain_values(tmp_path):
     """sf.pt and options.pt load with torch.load(weights_only=True): state dicts, config fields and
     the option reward's centres and scales as tensors; a file of another kind is a DamagedFile."""
-    from warp_sro.files import DamagedFile
     from warp_sro.jobs.fetch import load_run
+    from warp_sro.runs.files import DamagedFile
 
     _tiny_weights(tmp_path)
     o = torch.load(tmp_path / "options.pt", weights_only=True)

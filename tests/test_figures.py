@@ -8,9 +8,10 @@ import types
 import numpy as np
 import pytest
 
-from warp_sro import figures, gridworld
+from warp_sro import figures
 from warp_sro.figures import common
-from warp_sro.finite_envs import Layout
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.finite_envs import Layout
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -1,4 +1,4 @@
-"""Successor Options on finite gymnasium envs (warp_sro.finite): the random walk records only real
+"""Successor Options on finite gymnasium envs (warp_sro.tabular.finite): the random walk records only real
 transitions, the SR of its empirical model is (I - gamma P)^-1 and TD approaches it, the options
 terminate from every reached state (in the env itself), unreached states are reported, spaces that
 are not Discrete are refused, MiniGrid is a finite env, and ``warp-sro subgoals --gym`` writes its
@@ -10,8 +10,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from warp_sro import cli, figures, finite, gridworld, optionfile
-from warp_sro.options import exact_option_q, model_option_q
+from warp_sro import cli, figures
+from warp_sro.runs import optionfile
+from warp_sro.tabular import finite, gridworld
+from warp_sro.tabular.options import exact_option_q, model_option_q
 
 FL4 = "FrozenLake-v1"
 
@@ -225,7 +227,7 @@ def test_a_value_the_env_refuses_and_a_model_too_large_are_named(tmp_path, capsy
                      "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("warp-sro subgoals: error: ") and "gym_kwargs" in err and "9x9" in err
-    from warp_sro import memory
+    from warp_sro.base import memory
 
     monkeypatch.setattr(memory, "host_available", lambda: 64 * 10 ** 2)  # room for a 10-state model only
     assert cli.main(["subgoals", "--gym", FL4, "--quiet", "--out", str(tmp_path / "y")]) == 2

@@ -4,7 +4,7 @@ import warp as wp
 from conftest import poison
 from reference import tabular as ref
 
-from warp_sro import gridworld
+from warp_sro.tabular import gridworld
 
 
 @pytest.mark.parametrize("name,shape,nfree", [("grid-1", (15, 12), 121), ("grid-2", (12, 12), 85),

@@ -8,13 +8,15 @@ from conftest import poison
 from reference import incremental as ref
 from reference import tabular as tref
 
-from warp_sro import cli, gridworld, interrupts, sr
-from warp_sro import incremental as inc
-from warp_sro.config import ConfigError
-from warp_sro.gridworld import init_rng
+from warp_sro import cli
+from warp_sro.base.config import ConfigError
 from warp_sro.jobs import incremental as job
 from warp_sro.kernels import incremental as kinc
-from warp_sro.options import OptionConfig, Options
+from warp_sro.runs import interrupts
+from warp_sro.tabular import gridworld, sr
+from warp_sro.tabular import incremental as inc
+from warp_sro.tabular.gridworld import init_rng
+from warp_sro.tabular.options import OptionConfig, Options
 
 
 def _random_options(rng, nworld, nopt, nstate, p_stop=0.3):
@@ -216,7 +218,7 @@ def test_cli_writes_the_run_folder(tmp_path):
     assert final["curves/states_reached/final/plain"] == eb["plain"]["states_reached"]["mean"]
     from rerun.chunk import RrdReader
 
-    from warp_sro import recording as rec
+    from warp_sro.runs import recording as rec
 
     reader = RrdReader(str(out / "run.rrd"))
     rows = {}

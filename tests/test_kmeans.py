@@ -5,8 +5,8 @@ from conftest import poison
 from reference import subgoals as sref
 from reference import tabular as ref
 
-from warp_sro import gridworld, kmeans, sr
 from warp_sro.kernels import kmeans as kk
+from warp_sro.tabular import gridworld, kmeans, sr
 
 
 def _arr(a, d, dtype=float):

@@ -1,5 +1,5 @@
-"""The layers, read from the source with ``ast``: kernels -> base -> algorithms -> infrastructure ->
-jobs -> cli, imports one way only, no cycle, no import of the package inside a function, and no
+"""The layers, read from the source with ``ast``: the folders of warp_sro/ in ORDER (kernels -> base ->
+analysis -> tabular -> envs -> fetch -> runs -> figures -> jobs -> cli), imports one way only, no cycle, no import of the package inside a function, and no
 ``_private`` name used outside its module (kernels excepted: a kernel is private to the one public
 function in warp_sro/ that launches it)."""
 
@@ -8,25 +8,18 @@ from pathlib import Path
 
 import pytest
 
+from warp_sro import LAYERS
+
 ROOT = Path(__file__).resolve().parent.parent
 
-# The layers, lowest first; a module may import its own layer and those below.
-LAYERS = {
-    "kernels": ["warp_sro.kernels"],
-    "base": ["warp_sro.config", "warp_sro.stats", "warp_sro.t_table", "warp_sro.bootstrap", "warp_sro.stop", "warp_sro.device", "warp_sro.loops",
-             "warp_sro.memory"],
-    "algorithms": ["warp_sro.gridworld", "warp_sro.sr", "warp_sro.kmeans", "warp_sro.options", "warp_sro.eigen",
-                   "warp_sro.smdp", "warp_sro.evaluate", "warp_sro.evaluator", "warp_sro.incremental",
-                   "warp_sro.pipeline", "warp_sro.paper", "warp_sro.reproduce", "warp_sro.fetch", "warp_sro.envs",
-                   "warp_sro.incremental_baseline", "warp_sro.finite", "warp_sro.finite_envs"],
-    "infrastructure": ["warp_sro.studies", "warp_sro.files", "warp_sro.runfolder", "warp_sro.interrupts",
-                       "warp_sro.palette", "warp_sro.recording", "warp_sro.figures", "warp_sro.results",
-                       "warp_sro.discovery", "warp_sro.checkpoint", "warp_sro.sharding", "warp_sro.study", "warp_sro.study_fetch",
-                       "warp_sro.numbers", "warp_sro.optionfile", "warp_sro.tracking"],
-    "jobs": ["warp_sro.jobs"],
-    "cli": ["warp_sro.cli", "warp_sro.__main__"],
-}
-RANK = {name: i for i, name in enumerate(LAYERS)}
+# The layers (warp_sro.LAYERS) are the folders of warp_sro/, lowest first; a module may import its
+# own folder's modules and those of the folders before it. The package's own modules (cli,
+# __main__) are the top.
+ORDER = list(LAYERS)
+TOP = ["warp_sro.cli", "warp_sro.__main__"]
+FOLDERS = sorted(p.name for p in (ROOT / "warp_sro").iterdir() if (p / "__init__.py").exists())
+PREFIXES = {name: (TOP if name == "cli" else [f"warp_sro.{name}"]) for name in ORDER}
+RANK = {name: i for i, name in enumerate(ORDER)}
 
 
 def module_name(path: Path) -> str:
@@ -51,7 +44,7 @@ SOURCES = sources()
 
 def layer_of(mod: str) -> str | None:
     best = None
-    for layer, prefixes in LAYERS.items():
+    for layer, prefixes in PREFIXES.items():
         for p in prefixes:
             if (mod == p or mod.startswith(p + ".")) and (best is None or len(p) > len(best[1])):
                 best = (layer, p)
@@ -98,8 +91,12 @@ def internal(name: str) -> bool:
 
 
 def test_every_module_has_a_layer():
+    """Every folder of warp_sro/ is a layer (ORDER says where it stands), and no module lies outside
+    the folders but the package's own (cli, __main__)."""
+    assert sorted(set(FOLDERS) - {"kernels"}) == sorted(set(ORDER) - {"kernels", "cli"}), \
+        f"the folders of warp_sro/ ({FOLDERS}) and the layers ({ORDER}) differ: put a new folder in ORDER"
     missing = [m for m in SOURCES if m != "warp_sro" and layer_of(m) is None]
-    assert not missing, f"modules outside every layer (add them to LAYERS): {missing}"
+    assert not missing, f"modules outside every layer's folder (move them into one): {missing}"
 
 
 @pytest.mark.parametrize("mod", sorted(SOURCES))
@@ -181,7 +178,7 @@ def test_no_private_name_from_another_module(mod):
 def test_the_rule_can_fail(tmp_path):
     """The checks above find what they look for: an upward import, an import in a function and a
     cycle, in a small made-up package."""
-    fake = {"warp_sro.gridworld.fake": "from warp_sro.jobs import x\n",
+    fake = {"warp_sro.tabular.gridworld.fake": "from warp_sro.jobs import x\n",
             "warp_sro.jobs.fake": "def f():\n    import warp_sro.cli\n"}
     for mod, text in fake.items():
         path = tmp_path / (mod.replace(".", "/") + ".py")
@@ -190,7 +187,7 @@ def test_the_rule_can_fail(tmp_path):
         SOURCES[mod] = path
     try:
         with pytest.raises(AssertionError, match="goes up a layer"):
-            test_imports_go_down_only("warp_sro.gridworld.fake")
+            test_imports_go_down_only("warp_sro.tabular.gridworld.fake")
         with pytest.raises(AssertionError, match="inside functions"):
             test_no_import_of_the_package_inside_a_function("warp_sro.jobs.fake")
     finally:

@@ -8,7 +8,6 @@ import pytest
 from gymnasium.vector import AutoresetMode
 from reference.gridenv import GridEnvReference
 
-from warp_sro import gridworld
 from warp_sro.envs import (
     ENV_ID,
     GridWorldEnv,
@@ -18,7 +17,8 @@ from warp_sro.envs import (
     option_arrays,
     successor_options,
 )
-from warp_sro.options import option_lengths
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.options import option_lengths
 
 CORRIDOR = "#######\n#.....#\n#######\n"  # states 0..4, left to right
 RIGHT, LEFT = 2, 1

@@ -1,4 +1,4 @@
-"""Options files (warp_sro.optionfile): a round trip gives the same arrays and bytes; options of
+"""Options files (warp_sro.runs.optionfile): a round trip gives the same arrays and bytes; options of
 another map or env, damaged files, unknown versions and inconsistent arrays are refused by name."""
 
 import json
@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import files, finite, gridworld, optionfile
-from warp_sro.discovery import map_digest
+from warp_sro.runs import files, optionfile
+from warp_sro.runs.discovery import map_digest
+from warp_sro.tabular import finite, gridworld
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import warp as wp
 from conftest import poison
 from reference import tabular as ref
 
-from warp_sro import gridworld, kmeans, options, pipeline, sr
 from warp_sro.kernels import options as ko
-from warp_sro.paper import protocol
+from warp_sro.tabular import gridworld, kmeans, options, pipeline, sr
+from warp_sro.tabular.paper import protocol
 
 
 def test_q_learning_kernel_matches_reference(device, rng):

@@ -4,11 +4,11 @@ reports while it learns, and its stop at a safe point."""
 import numpy as np
 import pytest
 
-from warp_sro import gridworld, options, pipeline, sr
-from warp_sro.kmeans import KMeansConfig
-from warp_sro.options import OptionConfig
-from warp_sro.sr import SRConfig
-from warp_sro.stop import Interrupted, StopToken
+from warp_sro.base.stop import Interrupted, StopToken
+from warp_sro.tabular import gridworld, options, pipeline, sr
+from warp_sro.tabular.kmeans import KMeansConfig
+from warp_sro.tabular.options import OptionConfig
+from warp_sro.tabular.sr import SRConfig
 
 SMALL = dict(sr_config=SRConfig(updates=200000), kmeans_config=KMeansConfig(), option_config=OptionConfig(steps=100000))
 

@@ -38,7 +38,7 @@ def _eval_steps(folder: Path) -> dict:
     """method -> the set of training steps at which the recording (all its segments) has a return."""
     from rerun.chunk import RrdReader
 
-    from warp_sro import recording as rec
+    from warp_sro.runs import recording as rec
 
     steps = {}
     for seg in sorted(folder.glob("run*.rrd")):
@@ -84,7 +84,7 @@ def test_checkpoints_by_time_resume_to_the_same_bytes(reference, tmp_path, sig):
 
 def test_a_short_run_writes_no_checkpoint(tmp_path, monkeypatch):
     """With the default checkpoint_seconds (60 s), a run of a few seconds writes no checkpoint."""
-    from warp_sro import checkpoint
+    from warp_sro.runs import checkpoint
 
     saves = []
     original = checkpoint.Checkpointer.save
@@ -164,9 +164,9 @@ def test_a_discovery_made_with_other_settings_is_not_reused(tmp_path, monkeypatc
 
 
 def test_a_changed_map_is_refused_on_resume_from_any_folder(tmp_path, monkeypatch, capsys):
-    from warp_sro import gridworld
+    from warp_sro.tabular import gridworld
 
-    text = (Path(gridworld.__file__).parent / "maps" / "grid-1.txt").read_text()
+    text = (Path(gridworld.__file__).parents[1] / "maps" / "grid-1.txt").read_text()
     mine = tmp_path / "maps" / "my.txt"
     mine.parent.mkdir()
     mine.write_text(text)

@@ -1,6 +1,7 @@
 import json
 
-from warp_sro import cli, reproduce
+from warp_sro import cli
+from warp_sro.analysis import verdicts as reproduce
 
 
 def _summary(aucs: dict, firsts: dict):

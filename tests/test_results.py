@@ -1,4 +1,4 @@
-"""warp_sro.results on folders written by hand: which folder is a run, a sweep, a trial of a sweep
+"""warp_sro.runs.results on folders written by hand: which folder is a run, a sweep, a trial of a sweep
 (its folder holds config.json), a finished grid; the refusals (each names the path and what to do);
 curves.csv read back, or refused where it is cut short; the headline numbers of a summary."""
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from warp_sro import numbers, results
-from warp_sro.results import ResultsError
+from warp_sro.runs import numbers, results
+from warp_sro.runs.results import ResultsError
 
 CURVES = ("method,seed,eval,step,return\r\n"
           "q,0,0,100,1.000000\r\nq,0,1,200,2.000000\r\nq,1,0,100,3.000000\r\nq,1,1,200,4.000000\r\n"
@@ -209,7 +209,7 @@ def test_headline_numbers_of_each_job():
 
 
 def test_read_returns_reads_what_the_evaluate_job_writes(tmp_path):
-    from warp_sro import files
+    from warp_sro.runs import files
 
     assert results.read_returns(tmp_path) is None  # a run without one (an earlier version's)
     r = np.arange(2 * 3 * 2 * 4, dtype=np.float32).reshape(2, 3, 2, 4)

@@ -11,7 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from warp_sro import cli, files, runfolder
+from warp_sro import cli
+from warp_sro.runs import files, runfolder
 
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet"]
 EV = ["evaluate", "--env", "grid-1", "--pairs", "8", "--seeds", "2", "--steps", "800", "--evals", "4",
@@ -29,7 +30,7 @@ def test_a_folder_in_use_is_refused_naming_the_holder(tmp_path, capsys):
 def test_a_dead_runs_lock_does_not_block(tmp_path):
     out = tmp_path / "x"
     # A process takes the lock and is killed: the kernel releases an flock with its holder.
-    code = f"from warp_sro import runfolder; f = runfolder.RunFolder({str(out)!r}, 'subgoals'); f.open(); import os; os.kill(os.getpid(), 9)"
+    code = f"from warp_sro.runs import runfolder; f = runfolder.RunFolder({str(out)!r}, 'subgoals'); f.open(); import os; os.kill(os.getpid(), 9)"
     subprocess.run([sys.executable, "-c", code], timeout=60)
     assert (out / runfolder.LOCK).exists()
     assert cli.main([*SG, "--out", str(out)]) == 0
@@ -124,7 +125,7 @@ def test_a_refused_run_leaves_the_folder_as_it_found_it(tmp_path, capsys):
 
 
 def _no_space(monkeypatch, spare=()):
-    """os.replace (the last step of every write of warp_sro.files) fails as on a full disk, but for
+    """os.replace (the last step of every write of warp_sro.runs.files) fails as on a full disk, but for
     the file names in ``spare``."""
     real = os.replace
 
@@ -223,7 +224,7 @@ def test_resume_refuses_other_settings_naming_each_field(tmp_path, capsys):
 
 
 def _interrupted_after_two_evaluations(out, monkeypatch):
-    from warp_sro import evaluator
+    from warp_sro.tabular import evaluator
 
     real = evaluator.Evaluator.run
     monkeypatch.setattr(evaluator.Evaluator, "run", lambda self, on_eval=None, stop=None:
@@ -294,7 +295,7 @@ def test_a_checkpoints_metrics_are_synced_on_the_writer_before_it(tmp_path, monk
     import threading
     import time
 
-    from warp_sro import recording
+    from warp_sro.runs import recording
 
     events = []
     real_fsync = os.fsync
@@ -358,8 +359,8 @@ def test_two_processes_writing_one_file_each_rename_a_whole_file(tmp_path):
 
 
 def test_a_stopped_trial_keeps_the_drivers_reason_whichever_writes_first(tmp_path):
+    from warp_sro.base.stop import Interrupted
     from warp_sro.jobs import sweep_tune
-    from warp_sro.stop import Interrupted
 
     for order in (("trial", "driver"), ("driver", "trial")):
         folder = tmp_path / "-".join(order)

@@ -3,7 +3,7 @@ import pytest
 from reference.smdp import QLearning
 from reference.tabular import init_rng
 
-from warp_sro import gridworld, smdp
+from warp_sro.tabular import gridworld, smdp
 
 
 def _spec(start, goal, nopt=0, scheme="uniform", ratio=1.0, optset=0):
@@ -135,7 +135,7 @@ def test_option_sets_pack_into_words_as_documented(rng, K):
 from conftest import poison  # noqa: E402
 from reference.smdp import SMDP  # noqa: E402
 
-from warp_sro.config import ConfigError  # noqa: E402
+from warp_sro.base.config import ConfigError  # noqa: E402
 
 
 def _random_learners(rng, w, L, nset, K):
@@ -369,7 +369,7 @@ def test_new_choices_are_validated():
     for field in ("tie_rule_train", "tie_rule_eval", "option_choice"):
         with pytest.raises(ConfigError, match=f"smdp.{field}"):
             smdp.SMDPConfig(**{field: "first"}).validate()
-    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.tabular.evaluate import EvaluateConfig
 
     with pytest.raises(ConfigError, match="smdp.option_choice"):
         EvaluateConfig(smdp=smdp.SMDPConfig(option_choice="always")).validate_protocol()
@@ -382,8 +382,8 @@ def test_the_choice_types_are_the_kernels_choices():
     """SMDPConfig's Literal types (what the command line lists) name exactly the kernels' rules."""
     import typing
 
-    from warp_sro import smdp as smdp_mod
     from warp_sro.kernels import smdp as smdp_kernels
+    from warp_sro.tabular import smdp as smdp_mod
 
     assert typing.get_args(smdp_mod.TieRule) == smdp_kernels.TIE_RULES
     assert typing.get_args(smdp_mod.OptionChoice) == smdp_kernels.OPTION_CHOICES

@@ -3,9 +3,10 @@ import pytest
 import warp as wp
 from reference import tabular as ref
 
-from warp_sro import gridworld, memory, sr
+from warp_sro.base import memory
 from warp_sro.kernels import schedule as ks
 from warp_sro.kernels import sr as ksr
+from warp_sro.tabular import gridworld, sr
 
 
 def _td_walk(device, world, state, rngs, psi, t0, nstep, wpt, gamma=0.9, a0=0.3, a1=0.05, ntotal=40):
@@ -133,7 +134,7 @@ def test_replay_layout_matches_reference(device):
 def test_memory_check_asks_the_gpu_only_about_a_large_sr(monkeypatch):
     """The free-memory query of a GPU waits for the device: a small SR skips it, a large one is
     still refused with the GPU's free memory in the message (a stand-in GPU with 1 GiB free)."""
-    from warp_sro.config import ConfigError
+    from warp_sro.base.config import ConfigError
 
     class StandInGPU:
         is_cuda = True
@@ -156,9 +157,9 @@ def test_the_whole_evaluation_is_checked_against_free_memory(monkeypatch):
     """Not the SR alone: the SMDP learners' arrays (methods x seeds x pairs learners x nstate x
     (5 + K) float32 Q values, and the rest) are estimated before anything is allocated, and a run
     that does not fit is refused with the estimate, the memory free and the setting to lower."""
-    from warp_sro import memory
-    from warp_sro.config import ConfigError
-    from warp_sro.evaluate import EvaluateConfig
+    from warp_sro.base import memory
+    from warp_sro.base.config import ConfigError
+    from warp_sro.tabular.evaluate import EvaluateConfig
 
     monkeypatch.setattr(memory, "host_available", lambda: 100 * 2**20)
     world = gridworld.load("grid-1")
@@ -192,9 +193,9 @@ def test_the_evaluation_estimate_asks_the_gpu_only_about_a_large_run(monkeypatch
     """On a GPU the device's arrays are checked against its free memory, the host's (the
     checkpoints' copy, the returns) against the host's, and the GPU is queried only above
     DEVICE_QUERY_ABOVE (a stand-in GPU with 1 GiB free)."""
-    from warp_sro import memory
-    from warp_sro.config import ConfigError
-    from warp_sro.evaluate import METHODS, EvaluateConfig
+    from warp_sro.base import memory
+    from warp_sro.base.config import ConfigError
+    from warp_sro.tabular.evaluate import METHODS, EvaluateConfig
 
     class StandInGPU:
         is_cuda = True

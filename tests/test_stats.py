@@ -1,11 +1,11 @@
-"""warp_sro.stats on hand-computed cases: means, standard errors and deviations (None with one
+"""warp_sro.analysis.stats on hand-computed cases: means, standard errors and deviations (None with one
 seed, never 0 or NaN), paired differences, the clear-difference rule, decimals and the written form."""
 
 import math
 
 import pytest
 
-from warp_sro import stats
+from warp_sro.analysis import stats
 
 
 def test_mean_se_and_mean_sd_by_hand():
@@ -79,7 +79,7 @@ def test_fmt():
 
 import numpy as np  # noqa: E402
 
-from warp_sro import bootstrap  # noqa: E402
+from warp_sro.analysis import bootstrap  # noqa: E402
 
 
 def test_t_interval_by_hand():
@@ -97,7 +97,7 @@ def test_t_table_is_scipys_quantiles():
     scipy.stats.t.ppf for every d.o.f. it covers; other levels and larger d.o.f. ask SciPy."""
     from scipy.stats import t
 
-    from warp_sro import t_table
+    from warp_sro.analysis import t_table
 
     assert len(t_table.T975) == 1000
     for df, value in enumerate(t_table.T975, start=1):
@@ -111,7 +111,7 @@ def test_an_interval_does_not_import_scipy_stats():
     import subprocess
     import sys
 
-    code = ("import sys; from warp_sro import stats; stats.t_interval([1.0, 2.0, 4.0]); "
+    code = ("import sys; from warp_sro.analysis import stats; stats.t_interval([1.0, 2.0, 4.0]); "
             "stats.interval_of(1.0, 0.5, 5); print('scipy.stats' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"

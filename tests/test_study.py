@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warp_sro import cli, stats, study, study_fetch
+from warp_sro import cli
+from warp_sro.analysis import stats, study, study_fetch
 
 METHODS = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")
 
@@ -435,8 +436,8 @@ def test_before_lists_the_verdicts_that_changed_against_an_earlier_study(tmp_pat
 
 
 def test_pair_wins_from_the_per_learner_returns():
-    from warp_sro import results
     from warp_sro.jobs import study_report
+    from warp_sro.runs import results
 
     # 2 evaluations x 2 methods x 1 seed x 4 pairs: sr-ae beats q on pairs 0 and 1, ties on 2, loses on 3
     r = np.zeros((2, 2, 1, 4), dtype=np.float32)

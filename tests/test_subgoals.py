@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from warp_sro import cli, gridworld, optionfile
+from warp_sro import cli
+from warp_sro.runs import optionfile
+from warp_sro.tabular import gridworld
 
 SMALL = ["--env", "grid-1", "--k", "2", "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
 
@@ -55,7 +57,7 @@ def test_same_seed_same_results_on_cpu(tmp_path):
 def test_recording_holds_the_run(tmp_path):
     from rerun.chunk import RrdReader
 
-    from warp_sro import recording as rec
+    from warp_sro.runs import recording as rec
 
     out = _run(tmp_path, "a")
     reader = RrdReader(str(out / "run.rrd"))

@@ -65,7 +65,7 @@ def test_the_same_sweep_on_a_two_node_cluster(tmp_path):
         # with no address, a run starts a Ray of its own; it does not join the cluster left running
         # here (ray.init(num_cpus=...) would, and refuse the CPU count)
         ray.shutdown()
-        from warp_sro import sharding
+        from warp_sro.runs import sharding
 
         assert sharding.ray_init(None, 2) and ray.get_runtime_context().gcs_address != cluster.address
     finally:
@@ -124,7 +124,7 @@ def test_every_repeated_set_flag_is_kept():
 
 
 def test_where_ray_runs(monkeypatch):
-    from warp_sro import sharding
+    from warp_sro.runs import sharding
 
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     assert sharding.ray_address(None) == "local" and sharding.ray_address("auto") == "auto"
@@ -299,7 +299,7 @@ def test_a_missing_relative_map_is_refused_up_front_naming_where_it_was_looked_f
 
 @pytest.fixture(scope="module")
 def relative_map_sweep(tmp_path_factory, ray_for_module):
-    from warp_sro import sharding
+    from warp_sro.runs import sharding
 
     sharding.ray_init(None, 2)  # the local_ray fixture's Ray (a module fixture cannot take a function's)
     """A finished sweep whose spec names a map file beside it (``env = ["grid-1", "rel.txt"]``),

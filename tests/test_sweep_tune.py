@@ -166,7 +166,7 @@ def test_a_space_is_drawn_by_tune_domains_from_its_seed_and_crossed_with_the_gri
 def test_eval_metrics_are_the_headline_numbers_so_far():
     import numpy as np
 
-    from warp_sro.evaluate import summarise
+    from warp_sro.tabular.evaluate import summarise
 
     curves = np.random.default_rng(0).normal(size=(2, 3, 5))
     m = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 5)
@@ -178,8 +178,8 @@ def test_eval_metrics_are_the_headline_numbers_so_far():
 
 
 def test_the_reporter_merges_a_reproduce_trials_grids_and_takes_a_stop_as_a_stop_request():
-    from warp_sro import interrupts
     from warp_sro.jobs import sweep_tune
+    from warp_sro.runs import interrupts
 
     sent = []
 
@@ -293,8 +293,8 @@ def test_replay_gives_asha_the_earlier_results_and_stops_where_it_had(tmp_path):
     """sweep_tune.replay: a complete trial's reports fill ASHA's rungs; an interrupted trial whose
     reports fall under a rung's cutoff is stopped there (the reason names the rung); a last line cut
     short by a kill is left out; without ASHA nothing is replayed."""
-    from warp_sro import runfolder
     from warp_sro.jobs import sweep_tune
+    from warp_sro.runs import runfolder
 
     sched = ("asha", "q.auc", "max", {"grace_period": 1, "reduction_factor": 2, "max_t": 8})
     trials = []

@@ -117,3 +117,20 @@ def test_gpu_scripts_parse(script):
     """They need a package index (gpu_bundle.sh downloads wheels) or the GPU machine (gpu_run.sh):
     here bash reads them without running them."""
     subprocess.run(["bash", "-n", str(TOOLS / script)], check=True)
+
+
+def test_layout_of_readme_and_architecture_is_the_trees(tmp_path):
+    """tools/layout.py --check passes on the tree, and fails naming the file once the README's
+    layout part is edited (a copy of the tree's two pages)."""
+    tool("layout.py", "--check")
+    import shutil
+
+    for f in ("README.md", "docs/architecture.md", "tools/layout.py", "warp_sro", "kernels"):
+        src, dst = ROOT / f, tmp_path / f
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, dst)
+    readme = tmp_path / "README.md"
+    readme.write_text(readme.read_text().replace("warp_sro/tabular/", "warp_sro/algorithms/"))
+    r = subprocess.run([sys.executable, str(tmp_path / "tools" / "layout.py"), "--check"], capture_output=True,
+                       text=True)
+    assert r.returncode == 1 and "README.md" in r.stdout, r.stdout + r.stderr

@@ -1,4 +1,4 @@
-"""Trackers (warp_sro.tracking): TensorBoard event files in a run's tb/ hold the scalars of its
+"""Trackers (warp_sro.runs.tracking): TensorBoard event files in a run's tb/ hold the scalars of its
 metrics.csv at the same steps, read back by tensorboard's own event reader; --no-tensorboard and
 an environment without tensorboard write none; a resumed run writes no step twice; W&B in offline
 mode gets the same scalars."""
@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from interrupting import sigint_in_training
 
-from warp_sro import cli, tracking
+from warp_sro import cli
+from warp_sro.runs import tracking
 
 SG = ["subgoals", "--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet",
       "--no-rrd"]

@@ -26,9 +26,9 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warp_sro import device as _device  # noqa: E402
-from warp_sro import eigen, gridworld, kmeans, options, sr  # noqa: E402
-from warp_sro.paper import protocol  # noqa: E402
+from warp_sro.base import device as _device  # noqa: E402
+from warp_sro.tabular import eigen, gridworld, kmeans, options, sr  # noqa: E402
+from warp_sro.tabular.paper import protocol  # noqa: E402
 
 BYTES_PER_TD_ELEMENT = 12  # read psi[s', j], read psi[s, j], write psi[s, j] (float32)
 
@@ -227,8 +227,8 @@ def bench_latency(dev, quick: bool) -> list[dict]:
     learners: learners / learner-steps per second). The multiples of the floor say how far a step
     is from the memory latency it cannot beat; lanes per learner can only shorten what lies above
     the row chase."""
-    from warp_sro.evaluate import EvaluateConfig
     from warp_sro.jobs.evaluate import Evaluation
+    from warp_sro.tabular.evaluate import EvaluateConfig
 
     cuda = dev.is_cuda
     rng = np.random.default_rng(0)
@@ -269,9 +269,9 @@ def bench_protocol(dev, scale: str, out: Path):
     the visitation maps; in memory: no files, figures or checkpoints) on the four grids, one after
     another: 'full' = 6 methods x 5 seeds x 500 pairs at the paper's steps; 'reduced' = 6 methods
     x 2 seeds x 100 pairs at a tenth of the steps; 'warmup' = a tiny run."""
-    from warp_sro.evaluate import EvaluateConfig
     from warp_sro.jobs.evaluate import Evaluation
-    from warp_sro.paper import PAPER
+    from warp_sro.tabular.evaluate import EvaluateConfig
+    from warp_sro.tabular.paper import PAPER
 
     rows = []
     for g, proto in PAPER.items():

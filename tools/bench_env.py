@@ -27,7 +27,7 @@ import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warp_sro import device as _device  # noqa: E402
+from warp_sro.base import device as _device  # noqa: E402
 from warp_sro.envs import ENV_ID, GridWorldVectorEnv, VectorOptionsWrapper, successor_options  # noqa: E402
 
 NACTIONS = 64  # distinct random action arrays, cycled (drawing them is not part of the env's time)

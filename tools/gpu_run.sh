@@ -80,7 +80,7 @@ if [ "${CHECK:-0}" = 1 ]; then
     "$OUT/timeline.txt" | head -20 | tee -a "$OUT/check.txt"
   tail -2 "$OUT/timeline.txt" | tee -a "$OUT/check.txt"
   say "sweep tie_cap at 500 pairs"
-  sed -e 's/^name = .*/name = "tie_cap_check"/' warp_sro/studies/tie_cap.toml > /tmp/tie_cap_check.toml
+  sed -e 's/^name = .*/name = "tie_cap_check"/' warp_sro/jobs/studies/tie_cap.toml > /tmp/tie_cap_check.toml
   t=$(date +%s.%N)
   WARP_CACHE_PATH=/tmp/warpcache_rp timeout 400 python3 -m warp_sro.cli sweep /tmp/tie_cap_check.toml \
     --out /tmp/study/tie_cap_check --device cuda --set pairs=500 --no-rrd --quiet > "$OUT/sweep.log" 2>&1
@@ -141,7 +141,7 @@ if [ "${STUDY:-0}" = 1 ]; then
   for spec in tie_cap axes; do
     for pairs in 500 100; do
       name="${spec}_${gpu}$([ "$pairs" = 100 ] && echo _p100)"
-      sed -e "s/^name = .*/name = \"$name\"/" "warp_sro/studies/$spec.toml" > "/tmp/$name.toml"
+      sed -e "s/^name = .*/name = \"$name\"/" "warp_sro/jobs/studies/$spec.toml" > "/tmp/$name.toml"
       say "sweep $name"
       timeout "${LIMIT:-300}" python3 -m warp_sro.cli sweep "/tmp/$name.toml" --out "/tmp/study/$name" --device cuda \
         --set pairs=$pairs --no-rrd --quiet > "$OUT/$name.log" 2>&1
@@ -152,7 +152,7 @@ if [ "${STUDY:-0}" = 1 ]; then
 fi
 if [ -n "${SEEDS:-}" ]; then
   name="fetch_${gpu}_s$(echo "$SEEDS" | tr ',' '_')"
-  sed -e "s/^seed = .*/seed = [$SEEDS]/" -e "s/^name = .*/name = \"$name\"/" warp_sro/studies/fetch_seeds.toml > "/tmp/$name.toml"
+  sed -e "s/^seed = .*/seed = [$SEEDS]/" -e "s/^name = .*/name = \"$name\"/" warp_sro/jobs/studies/fetch_seeds.toml > "/tmp/$name.toml"
   say "sweep $name"
   timeout "${LIMIT:-540}" python3 -m warp_sro.cli sweep "/tmp/$name.toml" --out "/tmp/sweeps/$name" --device cuda \
     --no-rrd --quiet > "$OUT/$name.log" 2>&1

@@ -1,6 +1,6 @@
 """rliable's own results on fixed scores, kept as tests/fixtures/rliable.json for tests/test_stats.py.
 
-``warp_sro.bootstrap`` computes what rliable (Agarwal et al., NeurIPS 2021) computes: the IQM and
+``warp_sro.analysis.bootstrap`` computes what rliable (Agarwal et al., NeurIPS 2021) computes: the IQM and
 the mean with stratified bootstrap intervals, the probability of improvement and performance
 profiles. rliable is not a dependency (its ``library`` module needs arch, which does not import
 against pandas 3), so the suite compares against this file, made by rliable itself in an

@@ -31,8 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from warp_sro import gridworld  # noqa: E402
 from warp_sro.envs import ENV_ID, OptionsWrapper, successor_options  # noqa: E402
+from warp_sro.tabular import gridworld  # noqa: E402
 
 HORIZON = 500
 

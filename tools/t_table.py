@@ -1,4 +1,4 @@
-"""Writes warp_sro/t_table.py: the two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1..1000,
+"""Writes warp_sro/analysis/t_table.py: the two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1..1000,
 from ``scipy.stats.t.ppf``, so that a run's intervals need no import of ``scipy.stats`` (about
 1.3 s of every process) and keep the bits SciPy gives. tests/test_stats.py checks every entry
 against SciPy.
@@ -30,7 +30,7 @@ def main():
             'gives them (written by tools/t_table.py; tests/test_stats.py checks them against SciPy)."""\n\n'
             f"LEVEL = {LEVEL}\n"
             f"T975 = (\n{rows}\n)\n")
-    path = Path(__file__).resolve().parents[1] / "warp_sro" / "t_table.py"
+    path = Path(__file__).resolve().parents[1] / "warp_sro" / "analysis" / "t_table.py"
     if "--check" in sys.argv[1:]:
         same = path.read_text() == text
         print(f"{path}: {'as this tool writes it' if same else 'differs from what this tool writes'}")

@@ -1,9 +1,10 @@
 """warp_sro: Successor Options (Ramesh, Tomar & Ravindran, IJCAI 2019) as batched Warp kernels.
 
-Stages, one module each: ``gridworld`` (maps, batched step), ``sr`` (successor representation),
-``kmeans`` (k-means++ sub-goals), ``options`` (option policies), ``eigen`` (eigen-options),
-``smdp`` (the evaluation learner), ``evaluate`` (the paper's protocol), ``incremental``
-(Algorithm 1), ``fetch`` (Deep Successor Options). Jobs (run folders) are ``warp_sro.jobs``.
+The folders are the layers, each importing only those before it: ``kernels`` (Warp kernels),
+``base`` (settings, devices), ``analysis`` (statistics, verdicts), ``tabular`` (the algorithms, a
+module a stage: ``gridworld``, ``sr``, ``kmeans``, ``options``, ``eigen``, ``smdp``, ``evaluate``,
+``incremental``), ``envs`` (gymnasium envs), ``fetch`` (Deep Successor Options), ``runs`` (run
+folders, checkpoints, recordings, results), ``figures``, ``jobs`` (the commands) and ``cli``.
 
 The main steps are importable from here (loaded on first use, so ``import warp_sro`` is light):
 
@@ -16,20 +17,25 @@ The main steps are importable from here (loaded on first use, so ``import warp_s
 
 __version__ = "0.2.0"
 
+# The layers: the folders of warp_sro/ (kernels/ is installed as warp_sro.kernels), lowest first; a
+# module imports from its own folder and those before it (tests/test_layers.py; tools/layout.py
+# writes the README's and docs/architecture.md's layout from them).
+LAYERS = ("kernels", "base", "analysis", "tabular", "envs", "fetch", "runs", "figures", "jobs", "cli")
+
 # public name -> (module, attribute)
 _API = {
-    "load_map": ("gridworld", "load"), "GridWorld": ("gridworld", "GridWorld"),
-    "SRConfig": ("sr", "SRConfig"), "learn_sr": ("sr", "learn_sr"), "exact_sr": ("sr", "exact_sr"),
-    "KMeansConfig": ("kmeans", "KMeansConfig"), "find_subgoals": ("kmeans", "find_subgoals"),
-    "OptionConfig": ("options", "OptionConfig"), "Options": ("options", "Options"),
-    "learn_options": ("options", "learn_options"), "subgoal_potential": ("options", "subgoal_potential"),
-    "eigen_potentials": ("eigen", "eigen_potentials"),
-    "discover": ("pipeline", "discover"), "Discovery": ("pipeline", "Discovery"),
-    "SMDPConfig": ("smdp", "SMDPConfig"),
-    "EvaluateConfig": ("evaluate", "EvaluateConfig"), "OptionSet": ("evaluate", "OptionSet"),
-    "Method": ("evaluate", "Method"), "METHODS": ("evaluate", "METHODS"),
-    "run_evaluation": ("evaluator", "run_evaluation"),
-    "IncrementalConfig": ("incremental", "IncrementalConfig"),
+    "load_map": ("tabular.gridworld", "load"), "GridWorld": ("tabular.gridworld", "GridWorld"),
+    "SRConfig": ("tabular.sr", "SRConfig"), "learn_sr": ("tabular.sr", "learn_sr"), "exact_sr": ("tabular.sr", "exact_sr"),
+    "KMeansConfig": ("tabular.kmeans", "KMeansConfig"), "find_subgoals": ("tabular.kmeans", "find_subgoals"),
+    "OptionConfig": ("tabular.options", "OptionConfig"), "Options": ("tabular.options", "Options"),
+    "learn_options": ("tabular.options", "learn_options"), "subgoal_potential": ("tabular.options", "subgoal_potential"),
+    "eigen_potentials": ("tabular.eigen", "eigen_potentials"),
+    "discover": ("tabular.pipeline", "discover"), "Discovery": ("tabular.pipeline", "Discovery"),
+    "SMDPConfig": ("tabular.smdp", "SMDPConfig"),
+    "EvaluateConfig": ("tabular.evaluate", "EvaluateConfig"), "OptionSet": ("tabular.evaluate", "OptionSet"),
+    "Method": ("tabular.evaluate", "Method"), "METHODS": ("tabular.evaluate", "METHODS"),
+    "run_evaluation": ("tabular.evaluator", "run_evaluation"),
+    "IncrementalConfig": ("tabular.incremental", "IncrementalConfig"),
 }
 __all__ = sorted(_API) + ["__version__"]
 

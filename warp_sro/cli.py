@@ -23,8 +23,8 @@ from typing import Annotated
 import tyro
 
 from warp_sro import __version__, jobs
-from warp_sro.config import from_dict, load_file
-from warp_sro.stop import Interrupted
+from warp_sro.base.config import from_dict, load_file
+from warp_sro.base.stop import Interrupted
 
 EXTRA = {
     "sweep": ("warp_sro.jobs.sweep", "many runs of one job over axes of its config, on Ray"),

@@ -110,7 +110,7 @@ def explore(u, weight, choices, nchoice):
 class SMDP:
     """SMDP Q-learning over actions + options with intra-option updates, one learner at a time,
     replaying the kernel's RNG draws: per decision randf (epsilon test), then randf (explore) or
-    the tie rule's draw. Fields mirror warp_sro.smdp.SMDPLearners.arrays."""
+    the tie rule's draw. Fields mirror warp_sro.tabular.smdp.SMDPLearners.arrays."""
 
     def __init__(self, next_state, start, goal, optset, nopt, scheme, ratio, policy, beta, size_ratio, rng_state,
                  cfg, total_steps):

@@ -4,8 +4,8 @@
 ``GridWorldVectorEnv``: N worlds stepped in one Warp launch on the CPU or a GPU,
 ``gymnasium.make_vec("warp_sro/GridWorld-v0", num_envs=N, device="cpu" | "cuda", ...)``.
 
-The task is the one the project's SMDP evaluation learns (``warp_sro.smdp``, ``kernels/smdp.py``):
-the 5 actions of ``warp_sro.gridworld.ACTIONS`` (0 no-op, 1 left, 2 right, 3 up, 4 down) with its
+The task is the one the project's SMDP evaluation learns (``warp_sro.tabular.smdp``, ``kernels/smdp.py``):
+the 5 actions of ``warp_sro.tabular.gridworld.ACTIONS`` (0 no-op, 1 left, 2 right, 3 up, 4 down) with its
 deterministic ``next_state`` table (a move into a wall stays put); reward ``goal_reward`` (+10,
 ``SMDPConfig.goal_reward``) on the step that reaches the goal, which terminates the episode, and
 ``step_reward`` (0) on every other step; episodes truncated after ``max_episode_steps`` (1000, the
@@ -26,12 +26,12 @@ import warp as wp
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from warp_sro import device as _device
-from warp_sro import memory
-from warp_sro.config import INT32_MAX
-from warp_sro.gridworld import NUM_ACTIONS, GridWorld, check_stream_seed, init_rng, load
+from warp_sro.base import device as _device
+from warp_sro.base import memory
+from warp_sro.base.config import INT32_MAX
 from warp_sro.kernels import env as _k
-from warp_sro.smdp import SMDPConfig
+from warp_sro.tabular.gridworld import NUM_ACTIONS, GridWorld, check_stream_seed, init_rng, load
+from warp_sro.tabular.smdp import SMDPConfig
 
 OBS_MODES = {"index": int(_k.OBS_INDEX), "rowcol": int(_k.OBS_ROWCOL), "onehot": int(_k.OBS_ONEHOT)}
 GOAL_REWARD = SMDPConfig.goal_reward  # +10 on reaching the goal

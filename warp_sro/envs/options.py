@@ -24,12 +24,12 @@ import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from warp_sro.envs.grid import GridWorldVectorEnv, as_world
-from warp_sro.gridworld import NUM_ACTIONS
-from warp_sro.kmeans import find_subgoals
-from warp_sro.options import OptionConfig, Options, exact_options, subgoal_potential
-from warp_sro.pipeline import discover
-from warp_sro.smdp import SMDPConfig
-from warp_sro.sr import SRConfig, exact_sr
+from warp_sro.tabular.gridworld import NUM_ACTIONS
+from warp_sro.tabular.kmeans import find_subgoals
+from warp_sro.tabular.options import OptionConfig, Options, exact_options, subgoal_potential
+from warp_sro.tabular.pipeline import discover
+from warp_sro.tabular.smdp import SMDPConfig
+from warp_sro.tabular.sr import SRConfig, exact_sr
 
 GAMMA = SMDPConfig.gamma  # 0.99, the SMDP learner's discount
 
@@ -46,12 +46,12 @@ def option_arrays(policy, beta=None, nstate: int | None = None, n_actions: int =
 
     ``policy``: a (K, nstate) array of actions with ``beta`` (K, nstate) of 0/1 (1 where the option
     terminates); or (nworld, K, nstate) arrays and ``world``; or, with beta None, an object with
-    ``.policy`` and ``.beta`` (``warp_sro.options.Options``, ``warp_sro.evaluate.OptionSet``).
+    ``.policy`` and ``.beta`` (``warp_sro.tabular.options.Options``, ``warp_sro.tabular.evaluate.OptionSet``).
     ``nstate``: the env's states, which the options must cover."""
     if beta is None:
         if not (hasattr(policy, "policy") and hasattr(policy, "beta")):
             raise TypeError("give policy and beta arrays (K, nstate), or an object with .policy and .beta "
-                            "(warp_sro.options.Options, warp_sro.evaluate.OptionSet)")
+                            "(warp_sro.tabular.options.Options, warp_sro.tabular.evaluate.OptionSet)")
         policy, beta = policy.policy, policy.beta
     policy, beta = np.asarray(policy), np.asarray(beta)
     if policy.shape != beta.shape:
@@ -187,7 +187,7 @@ def successor_options(map="grid-1", k: int = 4, seed: int = 0, sr: str = "learnt
     """The k Successor Options of a map (one world): ``Options`` with policy and beta (1, k, nstate)
     for the wrappers, and the sub-goals' SR rows as ``potential``.
 
-    sr="learnt": the paper's pipeline (``warp_sro.pipeline.discover``: SR by TD, k-means++ sub-goals,
+    sr="learnt": the paper's pipeline (``warp_sro.tabular.pipeline.discover``: SR by TD, k-means++ sub-goals,
     options by Q-learning, at the project's defaults; a few seconds on a CPU). sr="exact": the exact
     SR (I - gamma P)^-1, the same k-means++, and value-iteration options (``options.exact_options``)."""
     world = as_world(map)

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from warp_sro import device as devices
+from warp_sro.base import device as devices
 from warp_sro.fetch.model import (
     OBS_DIM,
     FetchConfig,
@@ -46,9 +46,9 @@ from warp_sro.fetch.model import (
     task_spec,
 )
 from warp_sro.fetch.render import WorldRenderer
-from warp_sro.gridworld import check_stream_seed, init_rng
 from warp_sro.kernels import fetch as kernels
 from warp_sro.kernels import grid as grid_kernels
+from warp_sro.tabular.gridworld import check_stream_seed, init_rng
 
 __all__ = ["FetchReachVec", "FetchConfig"]
 

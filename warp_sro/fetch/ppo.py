@@ -15,8 +15,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from warp_sro.config import check_float, check_int
-from warp_sro.loops import Progress
+from warp_sro.base.config import check_float, check_int
+from warp_sro.base.loops import Progress
 
 
 @dataclasses.dataclass

@@ -41,8 +41,8 @@ import typing
 import torch
 from torch import nn
 
-from warp_sro.config import check_choice, check_float, check_int
-from warp_sro.loops import Progress
+from warp_sro.base.config import check_choice, check_float, check_int
+from warp_sro.base.loops import Progress
 
 INPUTS = {"position": 3, "all": None}  # how many leading observation entries phi reads (None: all)
 

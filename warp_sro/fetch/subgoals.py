@@ -8,7 +8,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from warp_sro.kmeans import KMeansConfig, kmeans
+from warp_sro.tabular.kmeans import KMeansConfig, kmeans
 
 
 @dataclasses.dataclass

@@ -3,7 +3,7 @@ them; every drawing function is re-exported here under its own name (``figures.c
 ``figures.l1_norms``, ...), module-level so that a painter process receives it by reference.
 
 - ``common``: the Agg backend, shared axes, legend and title helpers, ``save`` (atomic, through
-  ``warp_sro.files.save_figure``, and the figure closed);
+  ``warp_sro.runs.files.save_figure``, and the figure closed);
 - ``grid``: sr_of_state, subgoal_panels, curve, curve_panels, visitation (subgoals, evaluate,
   reproduce);
 - ``incremental``: l1_norms, final_subgoals;

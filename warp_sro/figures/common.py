@@ -1,6 +1,6 @@
 """What every figure module shares: the Agg backend (selected before pyplot is imported), map axes,
 the one legend under the panels, a wrapped title, the mean and standard error band of per-seed
-curves (from warp_sro.stats), and ``save``, which writes a figure atomically and closes it."""
+curves (from warp_sro.analysis.stats), and ``save``, which writes a figure atomically and closes it."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from warp_sro import bootstrap, files, stats  # noqa: E402
-from warp_sro.palette import PALETTE  # noqa: E402
-from warp_sro.stats import mean_band  # noqa: E402
+from warp_sro.analysis import bootstrap, stats
+from warp_sro.analysis.stats import mean_band  # noqa: E402
+from warp_sro.base.palette import PALETTE  # noqa: E402
+from warp_sro.runs import files  # noqa: E402
 
 __all__ = ["plt", "save", "map_axes", "legend_below", "figure_title", "mean_band", "band", "line_colour"]
 

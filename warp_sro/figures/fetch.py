@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from warp_sro.base.palette import colour
 from warp_sro.figures.common import plt, save
-from warp_sro.palette import colour
 
 
 def workspace_axes(fig, pos):

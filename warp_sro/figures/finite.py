@@ -9,8 +9,8 @@ from matplotlib.collections import PatchCollection
 from matplotlib.patches import Patch, Polygon
 from matplotlib.ticker import MaxNLocator
 
+from warp_sro.base.palette import colour
 from warp_sro.figures.common import figure_title, legend_below, plt, save
-from warp_sro.palette import colour
 
 # The colours of what is not a cluster: walls, deadly tiles (holes, cliff, lava), states reached only
 # where an episode ended (terminal), states never reached.

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from warp_sro.base.palette import label_rgb
 from warp_sro.figures.common import band, line_colour, map_axes, plt, save
-from warp_sro.palette import label_rgb
 
 
 def sr_of_state(world, sr_row: np.ndarray, state: int, path, title: str | None = None):

@@ -8,7 +8,7 @@ from matplotlib.colors import to_rgb
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from warp_sro import stats
+from warp_sro.analysis import stats
 from warp_sro.figures.common import each_panel, figure_title, legend_below, line_colour, plt, save
 
 VERDICT_COLOURS = {"holds": "#1f9e4a", "fails": "#d62728", "tie": "#8c8c8c", "n/a": "#cfcfcf"}

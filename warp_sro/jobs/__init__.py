@@ -24,8 +24,8 @@ from typing import Annotated, Any, Callable
 
 import tyro
 
-from warp_sro import interrupts, recording, runfolder, tracking
-from warp_sro.config import ConfigError, check_int, differences, from_dict
+from warp_sro.base.config import ConfigError, check_int, differences, from_dict
+from warp_sro.runs import interrupts, recording, runfolder, tracking
 
 # command -> (module, help)
 JOBS = {

@@ -1,9 +1,9 @@
 """``warp-sro compare RUN_OR_SWEEP ... [--by FIELD ...] [--out DIR] [--all]``: a table and a figure
 comparing runs (a reproduce run: each finished grid) and sweeps (their complete trials), read
-through ``warp_sro.results`` and grouped by config fields (dotted, as the flags: ``--by e --by
+through ``warp_sro.runs.results`` and grouped by config fields (dotted, as the flags: ``--by e --by
 sr.gamma``; default: those that differ between the runs of one grid, but ``seed``). To --out:
 
-- ``compare.md``: per grid, a row per (group, item): the mean ± one standard error (``warp_sro.stats``;
+- ``compare.md``: per grid, a row per (group, item): the mean ± one standard error (``warp_sro.analysis.stats``;
   one value: "(1 seed)") of the job's headline numbers (``numbers.evaluate_numbers``, ...; ``--all``:
   every numeric leaf of summary.json) over the per-seed values of the group's runs, pooled; the runs;
 - ``compare.csv``: the same rows, a column per number (``auc_mean``, ``auc_se``; no s.e.: empty);
@@ -28,9 +28,11 @@ from typing import Annotated, Literal
 
 import tyro
 
-from warp_sro import figures, files, jobs, numbers, results, stats
-from warp_sro.config import flatten
+from warp_sro import figures, jobs
+from warp_sro.analysis import stats
+from warp_sro.base.config import flatten
 from warp_sro.jobs import compare_stats as cs
+from warp_sro.runs import files, numbers, results
 
 OUT = "runs/compare"
 # Not grouped by default: seed tells replicates apart; the checkpoint settings change no result; a
@@ -39,7 +41,7 @@ NOT_GROUPED = ("seed", "checkpoint_every", "checkpoint_seconds", "grids")
 _MISSING = object()
 # Jobs whose results compare alike: a reproduce run's grids are evaluate runs.
 KIND = {"reproduce": "evaluate"}
-# What compare refuses (a path warp_sro.results cannot read, or a request): the message names it.
+# What compare refuses (a path warp_sro.runs.results cannot read, or a request): the message names it.
 CompareError = results.ResultsError
 
 

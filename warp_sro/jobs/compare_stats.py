@@ -1,5 +1,5 @@
 """The statistics of ``warp-sro compare`` beyond the mean ± one standard error, and its tables'
-text: every number from ``warp_sro.stats`` and ``warp_sro.bootstrap``.
+text: every number from ``warp_sro.analysis.stats`` and ``warp_sro.analysis.bootstrap``.
 
 - ``--stat mean|iqm --ci se|t|bootstrap``: each row's mean (± 1 s.e.: ``se``, the default for the
   mean), or its mean with the 95 % Student-t interval at n - 1 d.o.f. (``t``), or its mean or IQM
@@ -21,7 +21,8 @@ import math
 
 import numpy as np
 
-from warp_sro import bootstrap, results, stats
+from warp_sro.analysis import bootstrap, stats
+from warp_sro.runs import results
 
 STATS = ("mean", "iqm")
 CIS = ("se", "t", "bootstrap")

@@ -28,13 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import device as _device
-from warp_sro import files, gridworld, interrupts, results, runfolder, sharding, stats, tracking
-from warp_sro import recording as rec
-from warp_sro.checkpoint import Checkpointer
-from warp_sro.config import to_jsonable
-from warp_sro.discovery import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
-from warp_sro.evaluate import (
+from warp_sro.analysis import stats
+from warp_sro.base import device as _device
+from warp_sro.base.config import to_jsonable
+from warp_sro.base.loops import Progress
+from warp_sro.figures.painter import Painter
+from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
+from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
+from warp_sro.jobs.sweep_spec import eval_metrics
+from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
+from warp_sro.runs import recording as rec
+from warp_sro.runs.checkpoint import Checkpointer
+from warp_sro.runs.discovery import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.evaluate import (
     METHODS,
     EvaluateConfig,
     boundaries,
@@ -44,12 +51,7 @@ from warp_sro.evaluate import (
     shards,
     summarise,
 )
-from warp_sro.evaluator import Evaluator, kernel_modules
-from warp_sro.figures.painter import Painter
-from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
-from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
-from warp_sro.jobs.sweep_spec import eval_metrics
-from warp_sro.loops import Progress
+from warp_sro.tabular.evaluator import Evaluator, kernel_modules
 
 OUT = "runs/evaluate"
 # Earlier flag names -> today's.
@@ -215,7 +217,7 @@ class Run:
 
     def execute_sharded(self) -> dict:
         """The learners split into ``workers`` contiguous shards of equal cost, each trained and
-        evaluated by a Ray task (``warp_sro.sharding``); option discovery runs once, here."""
+        evaluated by a Ray task (``warp_sro.runs.sharding``); option discovery runs once, here."""
         c, n = self.p.cfg, self.opts.workers
         t = time.perf_counter()
         found = self.discovery()
@@ -376,7 +378,7 @@ class Evaluation:
     out None: in memory, no file is written (``curves`` and ``summary`` are attributes);
     otherwise ``out`` is a run folder, created (parents too), locked and filled as by
     ``warp-sro evaluate --out``. ``sets`` and ``methods`` add option sets and methods of your own
-    (see ``warp_sro.evaluator.run_evaluation``)."""
+    (see ``warp_sro.tabular.evaluator.run_evaluation``)."""
 
     def __init__(self, cfg: EvaluateConfig, out=None, device=None, record: bool = True, progress: bool | None = None):
         self.cfg = dataclasses.replace(cfg, device=str(device)) if device is not None else cfg

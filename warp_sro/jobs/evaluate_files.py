@@ -1,7 +1,7 @@
 """The result files of an evaluate run (a reproduce run's grid) that are written from its arrays:
 curves.csv and returns.npz.
 
-returns.npz (read by ``warp_sro.results.read_returns``): every learner's greedy return at every
+returns.npz (read by ``warp_sro.runs.results.read_returns``): every learner's greedy return at every
 evaluation, ``returns`` float32 (evals, methods, seeds, pairs), with ``methods`` (the method names),
 ``steps`` (int64 (evals,): the training step after which each evaluation ran), ``seeds`` (int64: the
 seed indices, as curves.csv's seed column) and ``starts``, ``goals`` (int32 (seeds, pairs): the
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import files
-from warp_sro.evaluate import EvaluateConfig, boundaries, sample_pairs
+from warp_sro.runs import files
+from warp_sro.tabular.evaluate import EvaluateConfig, boundaries, sample_pairs
 
 RETURNS = "returns.npz"
 

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import device as devices
-from warp_sro import figures, files, interrupts, palette, runfolder
-from warp_sro import recording as rec
-from warp_sro.config import SEED_MAX, ConfigError, check_int
+from warp_sro import figures
+from warp_sro.base import device as devices
+from warp_sro.base import palette
+from warp_sro.base.config import SEED_MAX, ConfigError, check_int
 from warp_sro.fetch import ppo
 from warp_sro.fetch import sf as sfm
 from warp_sro.fetch import subgoals as sg
@@ -36,6 +36,8 @@ from warp_sro.fetch.env import FetchReachVec
 from warp_sro.fetch.ppo import PPOConfig
 from warp_sro.fetch.sf import SFConfig
 from warp_sro.jobs import Job, RunOptions, progress_flag, run_log
+from warp_sro.runs import files, interrupts, runfolder
+from warp_sro.runs import recording as rec
 
 OUT = "runs/fetch"
 # Short flag names for fields of the stage configs -> their full names (both are accepted).

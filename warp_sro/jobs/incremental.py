@@ -18,25 +18,35 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, palette, results, runfolder, stats
-from warp_sro import recording as rec
-from warp_sro.config import ConfigError, check_int, check_seed
-from warp_sro.discovery import map_digest
-from warp_sro.incremental import IncrementalConfig, Iteration, default_option_config, parse_start, subgoal_spread
-from warp_sro.incremental_baseline import Comparison, compare, method_summary
+from warp_sro import figures
+from warp_sro.analysis import stats
+from warp_sro.analysis.stats import mean_sd
+from warp_sro.base import device as _device
+from warp_sro.base import palette
+from warp_sro.base.config import ConfigError, check_int, check_seed
 from warp_sro.jobs import Job, RunOptions, resolve_env, run_log
-from warp_sro.kmeans import KMeansConfig
-from warp_sro.options import OptionConfig
-from warp_sro.recording import (
+from warp_sro.runs import files, interrupts, results, runfolder
+from warp_sro.runs import recording as rec
+from warp_sro.runs.discovery import map_digest
+from warp_sro.runs.recording import (
     CANDIDATES,
     ENV_STEPS,
     OPTION_FRACTION,
     OPTIONS_REACH,
     SUBGOAL_SPREAD,
 )
-from warp_sro.sr import check_memory
-from warp_sro.stats import mean_sd
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.incremental import (
+    IncrementalConfig,
+    Iteration,
+    default_option_config,
+    parse_start,
+    subgoal_spread,
+)
+from warp_sro.tabular.incremental_baseline import Comparison, compare, method_summary
+from warp_sro.tabular.kmeans import KMeansConfig
+from warp_sro.tabular.options import OptionConfig
+from warp_sro.tabular.sr import check_memory
 
 OUT = "runs/incremental"
 

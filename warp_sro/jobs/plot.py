@@ -22,9 +22,10 @@ from typing import Annotated
 
 import tyro
 
-from warp_sro import jobs, results
+from warp_sro import jobs
+from warp_sro.runs import results
 
-# What plot refuses (a path warp_sro.results cannot read, a file missing or damaged): the message names it.
+# What plot refuses (a path warp_sro.runs.results cannot read, a file missing or damaged): the message names it.
 PlotError = results.ResultsError
 
 

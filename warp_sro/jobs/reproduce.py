@@ -15,18 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import device as _device
-from warp_sro import files, interrupts, results, runfolder, sharding, stats, tracking
-from warp_sro.config import ConfigError, check_float, differences, to_jsonable
-from warp_sro.discovery import FoundOptions
-from warp_sro.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
-from warp_sro.evaluator import Together, kernel_modules
+from warp_sro.analysis import stats
+from warp_sro.analysis.verdicts import CLAIM, verdicts
+from warp_sro.base import device as _device
+from warp_sro.base.config import ConfigError, check_float, differences, to_jsonable
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
-from warp_sro.paper import PAPER, protocol
-from warp_sro.reproduce import CLAIM, verdicts
-from warp_sro.sr import exact_sr, sr_error
+from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
+from warp_sro.runs.discovery import FoundOptions
+from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
+from warp_sro.tabular.evaluator import Together, kernel_modules
+from warp_sro.tabular.paper import PAPER, protocol
+from warp_sro.tabular.sr import exact_sr, sr_error
 
 OUT = "runs/reproduce"
 

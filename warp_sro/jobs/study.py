@@ -1,5 +1,5 @@
 """``warp-sro study SWEEP [SWEEP ...] [--out DIR]``: verdicts on the paper's claims over the variants
-(trials) of the sweeps of a study (``warp-sro sweep`` folders; the specs ship in ``warp_sro/studies``).
+(trials) of the sweeps of a study (``warp-sro sweep`` folders; the specs ship in ``warp_sro/jobs/studies``).
 
 Reads each sweep's ``sweep.json`` and its complete trials' summaries (nothing is rerun) and writes
 to --out (default ``runs/study``):
@@ -18,7 +18,7 @@ evaluation, (c) NU/AE beat uniform sampling, (d) SR-options beat Eigen-options u
 sampling. Incremental sweeps: incremental minus plain SR-options at an equal budget (states
 reached, sub-goal spread). Fetch sweeps: per seed, options ending mostly in their own cluster, the
 reward-peak diagnostic and the clusters' geometry; good against bad seeds where they split. The
-rule (``warp_sro.study``): paired differences over seeds, "holds" when their 95 % Student-t interval
+rule (``warp_sro.analysis.study``): paired differences over seeds, "holds" when their 95 % Student-t interval
 (n - 1 d.o.f.) lies above 0, "fails" when below, "tie" otherwise; report.md lists the verdicts that
 differ under the earlier rule (beyond ± 2 s.e.).
 """
@@ -31,15 +31,17 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import figures, jobs, results, study, study_fetch
-from warp_sro.files import write_json, write_text
+from warp_sro import figures, jobs
+from warp_sro.analysis import study, study_fetch
 from warp_sro.jobs.study_report import RULE, report
+from warp_sro.runs import results
+from warp_sro.runs.files import write_json, write_text
 
 OUT = "runs/study"
 JOBS = ("reproduce", "incremental", "fetch")
 
 
-# What warp-sro study refuses (a path warp_sro.results cannot read, a sweep of another job): the message names it.
+# What warp-sro study refuses (a path warp_sro.runs.results cannot read, a sweep of another job): the message names it.
 StudyError = results.ResultsError
 
 
@@ -76,7 +78,7 @@ def main(name: str, argv: list[str]) -> int:
 
 def read_sweep(path) -> dict:
     """A sweep folder's record, its trials (name, overrides, folder, status) and the complete
-    trials' results ("loaded"), with notes on what was left out (read through warp_sro.results)."""
+    trials' results ("loaded"), with notes on what was left out (read through warp_sro.runs.results)."""
     sw = results.read_sweep(path)
     p = sw.folder
     if sw.job not in JOBS:
@@ -142,7 +144,7 @@ def read_joined(arg: str) -> dict:
 
 
 def analyse(sw: dict) -> dict:
-    """The verdicts of one read sweep (warp_sro.study's functions of its summaries)."""
+    """The verdicts of one read sweep (warp_sro.analysis.study's functions of its summaries)."""
     if not sw["loaded"]:
         return {"kind": sw["job"], "empty": True}
     if sw["job"] == "reproduce":

@@ -3,7 +3,7 @@ paired differences behind it, the figures, and how long the sweeps took."""
 
 from __future__ import annotations
 
-from warp_sro import stats, study
+from warp_sro.analysis import stats, study
 
 RULE = ("Paired differences over seeds (the same seeds and pairs for every method): mean of the n per-seed "
         "differences, s.e. = sd(ddof=1) / sqrt(n), and its 95 % Student-t interval mean ± t(0.975, n − 1) · s.e. "

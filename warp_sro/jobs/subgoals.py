@@ -1,6 +1,6 @@
 """``warp-sro subgoals``: SR -> k-means++ sub-goals -> options (and Eigen-options beside), into a
 run folder: subgoals.json, sr.npy, options.npz, sr_options.npz and eigen_options.npz (the option
-sets as files that leave the project: ``warp_sro.optionfile``), sr_state.png (Figure 2), subgoals.png
+sets as files that leave the project: ``warp_sro.runs.optionfile``), sr_state.png (Figure 2), subgoals.png
 (Figure 4a), metrics.csv and run.rrd."""
 
 from __future__ import annotations
@@ -11,18 +11,21 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import device as _device
-from warp_sro import figures, files, gridworld, interrupts, optionfile, palette, results, runfolder
-from warp_sro import recording as rec
-from warp_sro.config import ConfigError, check_seed
-from warp_sro.discovery import map_digest, quality_lines
-from warp_sro.finite import FiniteConfig
+from warp_sro import figures
+from warp_sro.base import device as _device
+from warp_sro.base import palette
+from warp_sro.base.config import ConfigError, check_seed
 from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, run_log, say, subgoals_gym, warn
-from warp_sro.kmeans import KMeansConfig, check_k
-from warp_sro.options import OptionConfig, termination_report
-from warp_sro.paper import protocol
-from warp_sro.pipeline import Discovery, central_state, discover, eigen_subgoals
-from warp_sro.sr import SRConfig, check_memory
+from warp_sro.runs import files, interrupts, optionfile, results, runfolder
+from warp_sro.runs import recording as rec
+from warp_sro.runs.discovery import map_digest, quality_lines
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.finite import FiniteConfig
+from warp_sro.tabular.kmeans import KMeansConfig, check_k
+from warp_sro.tabular.options import OptionConfig, termination_report
+from warp_sro.tabular.paper import protocol
+from warp_sro.tabular.pipeline import Discovery, central_state, discover, eigen_subgoals
+from warp_sro.tabular.sr import SRConfig, check_memory
 
 OUT = "runs/subgoals"
 ALIASES = {
@@ -196,7 +199,7 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
 
 
 def export_map_options(path: Path, world, name: str, options, subgoals, w: int = 0) -> Path:
-    """An option set of a map as an options file (``warp_sro.optionfile``) that leaves the project."""
+    """An option set of a map as an options file (``warp_sro.runs.optionfile``) that leaves the project."""
     return optionfile.save_options(
         path, options.policy[w], options.beta[w], subgoals, name=name, env=world.name, digest=map_digest(world),
         nactions=gridworld.NUM_ACTIONS, arrays={"potential": options.potential[w], "cells": world.cells},

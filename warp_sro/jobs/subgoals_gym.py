@@ -1,6 +1,6 @@
 """``warp-sro subgoals --gym ENV_ID``: Successor Options on a finite gymnasium env
-(``warp_sro.finite``) into the run folder a map's run writes: subgoals.json, sr.npy, options.npz,
-sr_options.npz (the options as a file that leaves the project: ``warp_sro.optionfile``),
+(``warp_sro.tabular.finite``) into the run folder a map's run writes: subgoals.json, sr.npy, options.npz,
+sr_options.npz (the options as a file that leaves the project: ``warp_sro.runs.optionfile``),
 subgoals.png (on the env's grid where it has one, else over the state indices), metrics.csv and
 run.rrd. Called by ``warp_sro.jobs.subgoals`` when its config names ``gym``."""
 
@@ -14,13 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import device as _device
-from warp_sro import figures, files, finite, interrupts, memory, optionfile, results, runfolder
-from warp_sro import recording as rec
-from warp_sro.config import ConfigError, check_seed
+from warp_sro import figures
+from warp_sro.base import device as _device
+from warp_sro.base import memory
+from warp_sro.base.config import ConfigError, check_seed
 from warp_sro.jobs import RunOptions, progress_flag, run_log, say, warn
-from warp_sro.kmeans import check_k
-from warp_sro.sr import check_memory
+from warp_sro.runs import files, interrupts, optionfile, results, runfolder
+from warp_sro.runs import recording as rec
+from warp_sro.tabular import finite
+from warp_sro.tabular.kmeans import check_k
+from warp_sro.tabular.sr import check_memory
 
 DEFAULT_K = 4  # sub-goals on a gymnasium env when --k is not given (the paper's k belongs to its grids)
 

@@ -64,9 +64,9 @@ from pathlib import Path
 
 import tyro
 
-from warp_sro import files, interrupts, jobs, results, runfolder, sharding, studies
-from warp_sro.config import check_int, from_dict, load_file, to_dict
-from warp_sro.jobs import sweep_tune
+from warp_sro import jobs
+from warp_sro.base.config import check_int, from_dict, load_file, to_dict
+from warp_sro.jobs import studies, sweep_tune
 from warp_sro.jobs.sweep_spec import (
     Trial,
     check_fits,
@@ -77,6 +77,7 @@ from warp_sro.jobs.sweep_spec import (
     scheduler,
     with_settings,
 )
+from warp_sro.runs import files, interrupts, results, runfolder, sharding
 
 
 @dataclasses.dataclass
@@ -101,7 +102,7 @@ class SweepOptions:
 
 
 def _trial_summary(job: str, folder: Path) -> dict | None:
-    """A trial's results, read by ``warp_sro.results`` (a subgoals run's subgoals.json, a reproduce
+    """A trial's results, read by ``warp_sro.runs.results`` (a subgoals run's subgoals.json, a reproduce
     run's finished grids); None when it has none."""
     try:
         found, _ = results.outcomes(results.read_run(folder))

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro import gridworld, jobs
-from warp_sro.config import ConfigError, check_int, from_dict, with_overrides
-from warp_sro.evaluate import summarise
+from warp_sro import jobs
+from warp_sro.base.config import ConfigError, check_int, from_dict, with_overrides
+from warp_sro.tabular import gridworld
+from warp_sro.tabular.evaluate import summarise
 
 SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "space", "resources", "scheduler", "search"}
 

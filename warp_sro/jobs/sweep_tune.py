@@ -25,7 +25,7 @@ import types
 from pathlib import Path
 from typing import Callable
 
-from warp_sro import interrupts, runfolder
+from warp_sro.runs import interrupts, runfolder
 
 NAMES = {"asha": "ASHA", "median": "the median stopping rule", "fifo": "FIFO"}
 STOPPED = "stopped"  # status.json's state of a trial its scheduler stopped early
