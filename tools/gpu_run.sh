@@ -19,7 +19,7 @@
 #             with an empty and a filled kernel cache, tools/bench.py --protocol full --protocol-only
 #             --latency (the kernels in memory, and the latency floor beside the SMDP step) beside it,
 #             tools/timeline.py of the cached reproduce, and the tie_cap sweep at 500 pairs against
-#             its largest trial
+#             its largest trial (CHECK_TESTS=0: the same without the tests)
 #   FETCH=1   (full) tools/fetch_determinism.py on cuda (both opt.deterministic settings; $OUT/fetch.txt),
 #             stopped after LIMIT s (default 540): mujoco_warp's first compilation takes minutes
 #   FETCH_TESTS=1 (full) the Fetch CUDA tests ($OUT/fetch_tests.txt), in the call after FETCH=1
@@ -63,10 +63,12 @@ if [ "${TESTS:-0}" = 1 ]; then
 fi
 if [ "${CHECK:-0}" = 1 ]; then
   export PYTHONUNBUFFERED=1
-  say "CUDA tests (Fetch's apart)"
-  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
-    --ignore=tests/test_fetch_learning.py --ignore=tests/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
-  say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
+  if [ "${CHECK_TESTS:-1}" = 1 ]; then
+    say "CUDA tests (Fetch's apart)"
+    timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
+      --ignore=tests/test_fetch_learning.py --ignore=tests/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
+    say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
+  fi
   reproduce_twice "$OUT/check.txt"
   say "bench.py --protocol full (kernels in memory)"
   mkdir -p "$OUT/check"

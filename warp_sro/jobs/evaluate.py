@@ -288,8 +288,9 @@ class Run:
         visits, vis, e_vis = self.visited
         summary = {**summary_of(c, world, outcome, found, vis, rate, self.seconds, self.p.device), **extra}
         files.write_json(self.out / "summary.json", summary)
-        if outcome.returns is not None:  # on the background writer (the run is complete once it is written)
-            files.in_background(write_returns, self.out / RETURNS, c, world, outcome.returns)
+        if outcome.returns is not None:  # beside the job (the run is complete once it is written); a
+            # reproduce run's grids' files at once
+            files.beside(write_returns, self.out / RETURNS, c, world, outcome.returns)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         written = as_written(outcome.curves)
         self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}

@@ -116,12 +116,10 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     learners = sum(len(g.cfg.methods) * g.cfg.seeds * g.cfg.pairs for g in p.grids.values())
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
-        results, total, curves = _train(p, folder, opts, painter)
+        results, total = _train(p, folder, opts, painter)
         v = verdicts(results)
         files.write_text(out / "report.md", report(results, v, total))
         files.write_json(out / "verdicts.json", v)
-        # Figure 4c from the curves in memory; a grid kept from an earlier run, from its curves.csv.
-        draw_figure4c(painter, out, {g: curves[g] if g in curves else results_of(out / g) for g in results})
     say(opts, f"wrote {out / 'report.md'}")
     return {"grids": results, "verdicts": v, "seconds": total}
 
@@ -130,9 +128,8 @@ def results_of(gdir: Path) -> dict:
     return results.read_curves(gdir / "curves.csv")
 
 
-def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter) -> tuple[dict, float, dict]:
-    """Every grid's discovery, training and evaluation: (the grids' summaries, seconds, the curves
-    of the grids trained now)."""
+def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: Painter) -> tuple[dict, float]:
+    """Every grid's discovery, training and evaluation, and Figure 4c: (the grids' summaries, seconds)."""
     import contextlib
 
     out = folder.out
@@ -157,11 +154,14 @@ def _train(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions, painter: 
                 interrupts.STOP.check(f"after {g}")
         elif runs:
             results.update(_train_together(runs, out))
+        # Figure 4c from the curves in memory (a grid kept from an earlier run: its curves.csv), drawn
+        # while the grids' folders wait for their last files (returns.npz)
+        curves = {g: r.curves for g, r in runs.items() if r.curves is not None}
+        draw_figure4c(painter, out, {g: curves[g] if g in curves else results_of(out / g) for g in p.grids})
     for g in p.grids:
         if g in runs:
             ev_job.print_summary(results[g], p.grids[g].cfg, out / g, opts)
-    curves = {g: r.curves for g, r in runs.items() if r.curves is not None}
-    return {g: results[g] for g in p.grids}, time.perf_counter() - t0, curves
+    return {g: results[g] for g in p.grids}, time.perf_counter() - t0
 
 
 def _train_together(runs: dict, out: Path) -> dict:

@@ -111,6 +111,7 @@ def load_npz(path: str | Path, what: str, fix: str) -> dict:
 
 
 _writer = None
+_side_writers = None
 _queued: list = []  # the background writes not yet waited for by wait_background
 
 
@@ -126,8 +127,23 @@ def in_background(fn, *args, **kwargs):
     return future
 
 
+def beside(fn, *args, **kwargs):
+    """Run a write that depends on no other (a file of its own, written once) on a pool of writer
+    threads beside the in-order one, so that several such writes (the grids' returns.npz: zlib,
+    which releases the GIL) run at once; ``wait_background`` waits for them too. Returns its Future."""
+    global _side_writers
+    if _side_writers is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _side_writers = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)),
+                                           thread_name_prefix="warp_sro_writer_beside")
+    future = _side_writers.submit(fn, *args, **kwargs)
+    _queued.append(future)
+    return future
+
+
 def wait_background(errors: bool = True):
-    """Wait until every write queued so far on the background writer has run; re-raises the first
+    """Wait until every write queued so far on the background writers has run; re-raises the first
     that failed (e.g. a full disk), or with ``errors`` False only waits (a run that is failing
     anyway keeps its own error)."""
     done, _queued[:] = list(_queued), []
