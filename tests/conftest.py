@@ -1,8 +1,13 @@
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import warp as wp
+
+# tests/ mirrors warp_sro/'s folders; the shared helpers (reference/, interrupting.py, crash_driver.py)
+# sit in tests/ itself, importable from every folder
+sys.path.insert(0, str(Path(__file__).parent))
 
 wp.config.log_level = wp.LOG_WARNING
 wp.init()

@@ -99,6 +99,13 @@ def test_every_module_has_a_layer():
     assert not missing, f"modules outside every layer's folder (move them into one): {missing}"
 
 
+def test_the_tests_mirror_the_folders():
+    """tests/ has a folder per layer folder of warp_sro/ that has tests, and no other."""
+    mine = sorted(p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and list(p.glob("test_*.py")))
+    assert set(mine) <= set(ORDER), f"tests/ folders that are no layer of warp_sro/: {sorted(set(mine) - set(ORDER))}"
+    assert len(mine) >= len(ORDER) - 2, f"tests/ mirrors too few layers: {mine}"
+
+
 @pytest.mark.parametrize("mod", sorted(SOURCES))
 def test_imports_go_down_only(mod):
     if mod == "warp_sro":

@@ -53,8 +53,8 @@ reproduce_twice() {
 }
 if [ "${TESTS:-0}" = 1 ]; then
   say "CUDA tests"
-  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
-    --ignore=tests/test_fetch_learning.py > "$OUT/tests.txt" 2>&1
+  timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/fetch/test_fetch_env.py \
+    --ignore=tests/fetch/test_fetch_learning.py > "$OUT/tests.txt" 2>&1
   say "tests rc=$?"; tail -5 "$OUT/tests.txt"
   reproduce_twice "$OUT/reproduce.txt"
   say "option learning per map"
@@ -65,8 +65,8 @@ if [ "${CHECK:-0}" = 1 ]; then
   export PYTHONUNBUFFERED=1
   if [ "${CHECK_TESTS:-1}" = 1 ]; then
     say "CUDA tests (Fetch's apart)"
-    timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/test_fetch_env.py \
-      --ignore=tests/test_fetch_learning.py --ignore=tests/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
+    timeout 300 python3 -m pytest -q -p no:cacheprovider tests -k "cuda or devices" --ignore=tests/fetch/test_fetch_env.py \
+      --ignore=tests/fetch/test_fetch_learning.py --ignore=tests/fetch/test_fetch_gym.py > "$OUT/tests.txt" 2>&1
     say "tests rc=$?"; tail -3 "$OUT/tests.txt" | tee -a "$OUT/check.txt"
   fi
   reproduce_twice "$OUT/check.txt"
@@ -110,8 +110,8 @@ fi
 if [ "${FETCH_TESTS:-0}" = 1 ]; then  # the next call, while the machine (and /tmp/warpcache) is kept
   export PYTHONUNBUFFERED=1
   say "Fetch CUDA tests"
-  timeout "${LIMIT:-540}" python3 -m pytest -q -p no:cacheprovider tests/test_fetch_env.py tests/test_fetch_gym.py \
-    tests/test_fetch_learning.py -k cuda > "$OUT/fetch_tests.txt" 2>&1
+  timeout "${LIMIT:-540}" python3 -m pytest -q -p no:cacheprovider tests/fetch/test_fetch_env.py tests/fetch/test_fetch_gym.py \
+    tests/fetch/test_fetch_learning.py -k cuda > "$OUT/fetch_tests.txt" 2>&1
   say "fetch tests rc=$?"; tail -5 "$OUT/fetch_tests.txt"
 fi
 if [ "${BENCH:-0}" = 1 ]; then

@@ -1,4 +1,4 @@
-"""rliable's own results on fixed scores, kept as tests/fixtures/rliable.json for tests/test_stats.py.
+"""rliable's own results on fixed scores, kept as tests/fixtures/rliable.json for tests/analysis/test_stats.py.
 
 ``warp_sro.analysis.bootstrap`` computes what rliable (Agarwal et al., NeurIPS 2021) computes: the IQM and
 the mean with stratified bootstrap intervals, the probability of improvement and performance

@@ -1,6 +1,6 @@
 """Writes warp_sro/analysis/t_table.py: the two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1..1000,
 from ``scipy.stats.t.ppf``, so that a run's intervals need no import of ``scipy.stats`` (about
-1.3 s of every process) and keep the bits SciPy gives. tests/test_stats.py checks every entry
+1.3 s of every process) and keep the bits SciPy gives. tests/analysis/test_stats.py checks every entry
 against SciPy.
 
     python tools/t_table.py            # write it
@@ -27,7 +27,7 @@ def main():
     values = table()
     rows = "\n".join("    " + " ".join(f"{v!r}," for v in values[i:i + 4]) for i in range(0, len(values), 4))
     text = (f'"""Student-t quantiles t_(0.975, df) for df = 1..{MAX_DF} (two-sided 95 %), as ``scipy.stats.t.ppf``\n'
-            'gives them (written by tools/t_table.py; tests/test_stats.py checks them against SciPy)."""\n\n'
+            'gives them (written by tools/t_table.py; tests/analysis/test_stats.py checks them against SciPy)."""\n\n'
             f"LEVEL = {LEVEL}\n"
             f"T975 = (\n{rows}\n)\n")
     path = Path(__file__).resolve().parents[1] / "warp_sro" / "analysis" / "t_table.py"

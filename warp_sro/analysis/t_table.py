@@ -1,5 +1,5 @@
 """Student-t quantiles t_(0.975, df) for df = 1..1000 (two-sided 95 %), as ``scipy.stats.t.ppf``
-gives them (written by tools/t_table.py; tests/test_stats.py checks them against SciPy)."""
+gives them (written by tools/t_table.py; tests/analysis/test_stats.py checks them against SciPy)."""
 
 LEVEL = 0.95
 T975 = (

@@ -389,7 +389,7 @@ class FetchReachVec(_Base):
         the next ``mujoco_warp.step`` recomputes everything else from qpos/qvel/qacc_warmstart (which
         forward does not write), so the kinematic stages of forward give the same trajectory and
         observation as the whole of it (collision, constraints and solver skipped: tested against
-        MuJoCo C in tests/test_fetch_env.py)."""
+        MuJoCo C in tests/fetch/test_fetch_env.py)."""
         m, d, mjw = self.m, self.d, self._mjw
         wp.launch(kernels._fetch_hold_fingers, dim=self.nworld, inputs=[self.fetch_spec], outputs=[d.qpos],
                   device=self.device)

@@ -25,7 +25,7 @@ from warp_sro.tabular.gridworld import NUM_ACTIONS, GridWorld, init_rng
 SCHEMES = {"uniform": int(_kc.SCHEME_UNIFORM), "nu": int(_kc.SCHEME_NU), "ae": int(_kc.SCHEME_AE)}
 
 # The choices of the kernels' TIE_RULES and OPTION_CHOICES as types, so that the command line lists
-# them (tests/test_smdp.py checks that the two agree).
+# them (tests/tabular/test_smdp.py checks that the two agree).
 TieRule = typing.Literal["lowest", "random", "lowest-move"]
 OptionChoice = typing.Literal["initiation", "no-immediate"]
 

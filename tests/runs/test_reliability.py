@@ -13,7 +13,7 @@ from interrupting import sigint_in_training
 
 from warp_sro import cli
 
-HERE = Path(__file__).parent
+HERE = Path(__file__).parents[1]  # tests/: crash_driver.py
 SMALL = ["--env", "grid-1", "--pairs", "20", "--seeds", "2", "--steps", "4000", "--evals", "8",
          "--checkpoint-every", "2", "--sr-updates", "200000", "--option-steps", "100000", "--quiet"]
 REPRO = ["--grids", "grid-1,grid-2", "--steps-scale", "0.08", "--pairs", "10", "--seeds", "2", "--evals", "4",

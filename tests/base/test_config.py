@@ -13,7 +13,7 @@ import pytest
 from warp_sro import cli, jobs
 from warp_sro.base import config
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SG = ["--env", "grid-1", "--k", "2", "--sr-updates", "20000", "--option-steps", "10000", "--quiet", "--no-rrd"]
 
 

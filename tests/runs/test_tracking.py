@@ -156,7 +156,7 @@ def test_wandb_offline_gets_the_scalars(tmp_path, monkeypatch):
 def test_a_killed_evaluate_resumes_with_every_step_once_in_its_events(tmp_path):
     """SIGKILL right after the 5th evaluation (events after the last checkpoint may be lost with the
     process): the resumed run's events hold every step of metrics.csv, each once."""
-    here = Path(__file__).parent
+    here = Path(__file__).parents[1]  # tests/: crash_driver.py
     env = dict(os.environ, PYTHONPATH=str(here.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = tmp_path / "run"
     first = subprocess.run([sys.executable, str(here / "crash_driver.py"), "eval", "5", "KILL", "--", *EV, "--out",

@@ -2,7 +2,7 @@
 curves.csv and of the results in summary.json (less the wall times) that the fixture holds.
 
 The fixture (tests/fixtures/outputs.json) holds the results of the current defaults; a change that
-means to change results rebuilds it (``python tests/test_outputs.py``) and says why in its commit
+means to change results rebuilds it (``python tests/jobs/test_outputs.py``) and says why in its commit
 message."""
 
 import hashlib
@@ -14,7 +14,7 @@ import pytest
 
 from warp_sro import cli
 
-FIXTURE = Path(__file__).parent / "fixtures" / "outputs.json"
+FIXTURE = Path(__file__).parents[1] / "fixtures" / "outputs.json"
 # Numbers that depend on the machine, not on the results.
 TIMING = ("seconds", "learner_steps_per_s")
 

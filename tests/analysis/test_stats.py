@@ -185,7 +185,7 @@ def test_bootstrap_against_rliables_own_results_on_the_same_scores():
     import json
     from pathlib import Path
 
-    ref = json.loads((Path(__file__).parent / "fixtures" / "rliable.json").read_text())
+    ref = json.loads((Path(__file__).parents[1] / "fixtures" / "rliable.json").read_text())
     x, y, taus = np.array(ref["x"]), np.array(ref["y"]), np.array(ref["taus"])
     for got, want in ((bootstrap.estimate(x, "iqm"), ref["iqm"]), (bootstrap.estimate(x, "mean"), ref["mean"]),
                       (bootstrap.improvement(x, y), ref["improvement"])):
