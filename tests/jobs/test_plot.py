@@ -138,3 +138,14 @@ def test_plot_redraws_the_figures_of_other_jobs(job, tmp_path):
     after = _pixels(out, names)
     for n in names:
         assert np.array_equal(before[n], after[n]), n
+
+
+def test_plot_of_a_fetch_run_says_why_it_cannot_redraw(run, tmp_path, capsys):
+    """The job's record says why (Job.cannot_redraw): a fetch run's figures need what it does not save."""
+    one = tmp_path / "fetch"
+    shutil.copytree(run, one)
+    record = json.loads((one / "config.json").read_text())
+    (one / "config.json").write_text(json.dumps({**record, "job": "fetch"}))
+    assert cli.main(["plot", str(one)]) == 2
+    err = capsys.readouterr().err
+    assert f"{one}: a fetch run's figures are drawn from the sampled end-effector positions" in err, err

@@ -83,6 +83,11 @@ class Job:
     # check_resume(prepared, folder): refuse (raise) before the folder is opened when what the
     # folder holds (a discovery, a checkpoint) does not belong to these settings
     check_resume: Callable[[Any, Path], None] | None = None
+    # headline(summary): the numbers of a run's summary that a sweep's results.csv holds (flat
+    # names: "sr-ae.auc"); a job without one adds no columns
+    headline: Callable[[dict], dict] | None = None
+    # why `warp-sro plot` cannot redraw its figures, where it has figures but no redraw
+    cannot_redraw: str | None = None
 
 
 @dataclasses.dataclass

@@ -48,6 +48,7 @@ from warp_sro.tabular.evaluate import (
     figure4b,
     learner_cost,
     option_share,
+    sample_pairs,
     shards,
     summarise,
 )
@@ -78,6 +79,7 @@ class Outcome:
     share: np.ndarray
     learners: int
     returns: np.ndarray | None = None  # every learner's greedy return: (evals, methods * seeds * pairs)
+    pairs: tuple | None = None  # the (starts, goals) the learners ran on, (seeds, pairs) each
 
 
 @dataclasses.dataclass
@@ -210,7 +212,8 @@ class Run:
         trained = ev.learners.steps_done - self.steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
         self.write_curves(ev.curves, ev.evals_done)
-        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec), ev.returns), self.found, self.log,
+        summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec), ev.returns, (ev.starts, ev.goals)),
+                              self.found, self.log,
                               rate)
         self.checkpoint.delete()
         return summary
@@ -253,7 +256,8 @@ class Run:
                 log.scalar(f"{rec.EVAL_RETURN}/{m}", float(merged[j, :, i].mean()))
         self.write_curves(merged, c.evals)
         summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total,
-                                      np.concatenate([r["returns"] for r in shard_results], axis=1)), found, log,
+                                      np.concatenate([r["returns"] for r in shard_results], axis=1),
+                                      sample_pairs(self.p.world, c.pairs, c.seeds, c.seed)), found, log,
                               total * c.steps / max(wall, 1e-9), workers=len(parts))
         for f in self.out.glob("checkpoint.shard-*.npz"):
             f.unlink()
@@ -290,7 +294,7 @@ class Run:
         files.write_json(self.out / "summary.json", summary)
         if outcome.returns is not None:  # beside the job (the run is complete once it is written); a
             # reproduce run's grids' files at once
-            files.beside(write_returns, self.out / RETURNS, c, world, outcome.returns)
+            files.beside(write_returns, self.out / RETURNS, c, outcome.returns, *outcome.pairs)
         draw_curves(self.painter, self.out, c, outcome.curves, boundaries(c))
         written = as_written(outcome.curves)
         self.curves = {m: (boundaries(c), written[j]) for j, m in enumerate(c.methods)}
@@ -440,6 +444,17 @@ def check_resume(p: Prepared, out: Path):
         FoundOptions.load(Path(out) / DISCOVERY, p.discovery_fingerprint)
 
 
+def headline(summary: dict) -> dict:
+    """A sweep's results.csv columns of an evaluate run: each method's AUC, first and last mean
+    return and their standard errors."""
+    out = {}
+    for m, r in summary["methods"].items():
+        for key in ("auc", "first", "last"):
+            out[f"{m}.{key}"] = r[key]["mean"]
+            out[f"{m}.{key}_se"] = r[key]["se"]
+    return out
+
+
 JOB = Job(name="evaluate", config=EvaluateConfig,
           prepare=prepare, execute=execute, out=OUT, redraw=redraw, outputs=("curves.csv", "summary.json"), resumable=True,
-          sharded=True, aliases=PROTOCOL_ALIASES, check_resume=check_resume)
+          sharded=True, aliases=PROTOCOL_ALIASES, check_resume=check_resume, headline=headline)

@@ -417,5 +417,13 @@ def print_summary(s: dict):
     print(f"PPO time split (s): {', '.join(f'{k} {v:.2f}' for k, v in s['ppo_time_split_s'].items())}")
 
 
+def headline(summary: dict) -> dict:
+    """A sweep's results.csv column of a fetch run: whether the options end mostly in their own
+    cluster (in successor-feature space)."""
+    return {"options_mostly_in_own_cluster": summary.get("options_mostly_in_own_cluster_psi")}
+
+
 JOB = Job(name="fetch", config=Config, prepare=prepare, execute=execute, out=OUT,
-          outputs=("summary.json", "sf.pt", "options.pt"), aliases=ALIASES)
+          outputs=("summary.json", "sf.pt", "options.pt"), aliases=ALIASES, headline=headline,
+          cannot_redraw="a fetch run's figures are drawn from the sampled end-effector positions and the option "
+                        "roll-outs, which the run does not save; rerun it to redraw them")

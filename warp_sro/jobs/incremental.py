@@ -331,5 +331,16 @@ def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
     return [p / "l1_norms.png", p / "final_subgoals.png"], []
 
 
+def headline(summary: dict) -> dict:
+    """A sweep's results.csv columns of an incremental run: states reached and sub-goal spread of
+    both methods at the equal step budget."""
+    out = {}
+    for name in ("incremental", "plain"):
+        r = summary["equal_budget"][name]
+        out[f"{name}.states_reached"] = r["states_reached"]["mean"]
+        out[f"{name}.subgoal_spread"] = r["subgoal_spread"]["mean"]
+    return out
+
+
 JOB = Job(name="incremental", config=Config, prepare=prepare, execute=execute, out=OUT,
-          redraw=redraw, outputs=("summary.json", "final.npz"), aliases=ALIASES)
+          redraw=redraw, outputs=("summary.json", "final.npz"), aliases=ALIASES, headline=headline)

@@ -68,13 +68,13 @@ def plot(path) -> tuple[list[Path], list[str]]:
             written, notes = written + f, notes + n
         return written, notes
     run = results.read_run(p)
-    if run.job == "fetch":
-        raise PlotError(f"{p}: a fetch run's figures are drawn from the sampled end-effector positions and the "
-                        "option roll-outs, which the run does not save; rerun it to redraw them")
-    redraw = jobs.get(run.job).redraw if run.job in jobs.JOBS else None
-    if redraw is None:
+    job = jobs.get(run.job) if run.job in jobs.JOBS else None
+    if job is not None and job.cannot_redraw:
+        raise PlotError(f"{p}: {job.cannot_redraw}")
+    if job is None or job.redraw is None:
         raise PlotError(f"{p}/config.json: job {run.job!r} has no figures plot can redraw "
                         "(evaluate, reproduce, subgoals, incremental)")
+    redraw = job.redraw
     try:
         return redraw(run)
     except KeyError as err:

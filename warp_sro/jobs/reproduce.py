@@ -315,6 +315,18 @@ def check_resume(p: Prepared, out: Path):
         ev_job.check_resume(gp, Path(out) / g)
 
 
+def headline(summary: dict) -> dict:
+    """A sweep's results.csv columns of a reproduce run: per grid and method the AUC (and its
+    standard error) and the first evaluation."""
+    out = {}
+    for g, s in summary["grids"].items():
+        for m, r in s["methods"].items():
+            out[f"{g}.{m}.auc"] = r["auc"]["mean"]
+            out[f"{g}.{m}.auc_se"] = r["auc"]["se"]
+            out[f"{g}.{m}.first"] = r["first"]["mean"]
+    return out
+
+
 JOB = Job(name="reproduce", config=Config, prepare=prepare, execute=execute, out=OUT,
           redraw=redraw, outputs=("report.md", "verdicts.json"), resumable=True, sharded=True, aliases=ev_job.PROTOCOL_ALIASES,
-          check_resume=check_resume)
+          check_resume=check_resume, headline=headline)

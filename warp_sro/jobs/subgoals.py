@@ -227,5 +227,11 @@ def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
     return [p / "sr_state.png", p / "subgoals.png"], []
 
 
+def headline(summary: dict) -> dict:
+    """A sweep's results.csv columns of a subgoals run: the SR's error and whether the options
+    terminate from every state."""
+    return {"sr_error": summary["sr_error"], "terminates": summary["options_terminate_from_every_state"]}
+
+
 JOB = Job(name="subgoals", config=Config, prepare=prepare, execute=execute, out=OUT,
-          redraw=redraw, outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES)
+          redraw=redraw, outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES, headline=headline)

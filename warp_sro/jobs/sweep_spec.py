@@ -404,26 +404,7 @@ def check_fits(res: dict, cluster: dict) -> None:
 
 
 def headline(job: str, summary: dict) -> dict:
-    """The numbers of a trial's summary that go into results.csv (flat names)."""
-    out = {}
-    if job in ("evaluate",):
-        for m, r in summary["methods"].items():
-            for key in ("auc", "first", "last"):
-                out[f"{m}.{key}"] = r[key]["mean"]
-                out[f"{m}.{key}_se"] = r[key]["se"]
-    elif job == "reproduce":
-        for g, s in summary["grids"].items():
-            for m, r in s["methods"].items():
-                out[f"{g}.{m}.auc"] = r["auc"]["mean"]
-                out[f"{g}.{m}.auc_se"] = r["auc"]["se"]
-                out[f"{g}.{m}.first"] = r["first"]["mean"]
-    elif job == "subgoals":
-        out = {"sr_error": summary["sr_error"], "terminates": summary["options_terminate_from_every_state"]}
-    elif job == "incremental":
-        for name, r in (("incremental", summary["equal_budget"]["incremental"]),
-                        ("plain", summary["equal_budget"]["plain"])):
-            out[f"{name}.states_reached"] = r["states_reached"]["mean"]
-            out[f"{name}.subgoal_spread"] = r["subgoal_spread"]["mean"]
-    elif job == "fetch":
-        out = {"options_mostly_in_own_cluster": summary.get("options_mostly_in_own_cluster_psi")}
-    return out
+    """The numbers of a trial's summary that go into results.csv (flat names): its job's
+    ``Job.headline``."""
+    fn = jobs.get(job).headline
+    return fn(summary) if fn is not None else {}
