@@ -30,7 +30,7 @@ _API = {
     "OptionConfig": ("tabular.options", "OptionConfig"), "Options": ("tabular.options", "Options"),
     "learn_options": ("tabular.options", "learn_options"), "subgoal_potential": ("tabular.options", "subgoal_potential"),
     "eigen_potentials": ("tabular.eigen", "eigen_potentials"),
-    "discover": ("tabular.pipeline", "discover"), "Discovery": ("tabular.pipeline", "Discovery"),
+    "discover": ("tabular.discovery", "discover"), "Discovery": ("tabular.discovery", "Discovery"),
     "SMDPConfig": ("tabular.smdp", "SMDPConfig"),
     "EvaluateConfig": ("tabular.evaluate", "EvaluateConfig"), "OptionSet": ("tabular.evaluate", "OptionSet"),
     "Method": ("tabular.evaluate", "Method"), "METHODS": ("tabular.evaluate", "METHODS"),

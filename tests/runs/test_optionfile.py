@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from warp_sro.runs import files, optionfile
-from warp_sro.runs.discovery import map_digest
+from warp_sro.runs.found_options import map_digest
 from warp_sro.tabular import finite, gridworld
 
 

@@ -5,7 +5,7 @@ from conftest import poison
 from reference import tabular as ref
 
 from warp_sro.kernels import options as ko
-from warp_sro.tabular import gridworld, kmeans, options, pipeline, sr
+from warp_sro.tabular import discovery, gridworld, kmeans, options, sr
 from warp_sro.tabular.paper import protocol
 
 
@@ -196,7 +196,7 @@ def test_the_default_options_converge_on_every_shipped_map(env):
     states within 2 moves of the exact ones and its mean length within 10% of exact."""
     w = gridworld.load(env)
     k = protocol(env).k
-    found = pipeline.discover(w, k, sr.SRConfig(updates=1_000_000), nworld=1, seed=0, device="cpu", progress=False)
+    found = discovery.discover(w, k, sr.SRConfig(updates=1_000_000), nworld=1, seed=0, device="cpu", progress=False)
     for name in ("sr", "eigen"):
         q = found.quality[name]
         assert q["all_converged"], (name, q["terminal_distance"], q["mean_steps"], q["mean_steps_exact"])

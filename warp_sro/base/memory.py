@@ -126,7 +126,7 @@ def evaluation(nstate: int, methods: int, option_methods: int, seeds: int, pairs
                restarts: int, cuda: bool) -> dict[str, list[Part]]:
     """The phases of an evaluation (``warp_sro.jobs.evaluate``) and their arrays, in bytes.
 
-    Discovery (``warp_sro.tabular.pipeline.discover``), for ``seeds`` worlds of ``nstate`` states:
+    Discovery (``warp_sro.tabular.discovery.discover``), for ``seeds`` worlds of ``nstate`` states:
     the SR (seeds, n, n) float32 on the device and its copy on the host; k-means's centres, sums
     and transposed centres (seeds x restarts, k, n) float32 and the cosines (seeds, k, n) float64;
     the option learner's Q (seeds, 2k, n, 5) float32 and potentials (seeds, 2k, n) float32 (SR- and

@@ -24,10 +24,10 @@ import numpy as np
 from gymnasium.vector.utils import batch_space
 
 from warp_sro.envs.grid import GridWorldVectorEnv, as_world
+from warp_sro.tabular.discovery import discover
 from warp_sro.tabular.gridworld import NUM_ACTIONS
 from warp_sro.tabular.kmeans import find_subgoals
 from warp_sro.tabular.options import OptionConfig, Options, exact_options, subgoal_potential
-from warp_sro.tabular.pipeline import discover
 from warp_sro.tabular.smdp import SMDPConfig
 from warp_sro.tabular.sr import SRConfig, exact_sr
 
@@ -187,7 +187,7 @@ def successor_options(map="grid-1", k: int = 4, seed: int = 0, sr: str = "learnt
     """The k Successor Options of a map (one world): ``Options`` with policy and beta (1, k, nstate)
     for the wrappers, and the sub-goals' SR rows as ``potential``.
 
-    sr="learnt": the paper's pipeline (``warp_sro.tabular.pipeline.discover``: SR by TD, k-means++ sub-goals,
+    sr="learnt": the paper's pipeline (``warp_sro.tabular.discovery.discover``: SR by TD, k-means++ sub-goals,
     options by Q-learning, at the project's defaults; a few seconds on a CPU). sr="exact": the exact
     SR (I - gamma P)^-1, the same k-means++, and value-iteration options (``options.exact_options``)."""
     world = as_world(map)

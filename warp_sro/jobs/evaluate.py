@@ -39,7 +39,7 @@ from warp_sro.jobs.sweep_spec import eval_metrics
 from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
 from warp_sro.runs import recording as rec
 from warp_sro.runs.checkpoint import Checkpointer
-from warp_sro.runs.discovery import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
+from warp_sro.runs.found_options import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import (
     METHODS,

@@ -27,7 +27,7 @@ from warp_sro.base.config import ConfigError, check_int, check_seed
 from warp_sro.jobs import Job, RunOptions, resolve_env, run_log
 from warp_sro.runs import files, interrupts, results, runfolder
 from warp_sro.runs import recording as rec
-from warp_sro.runs.discovery import map_digest
+from warp_sro.runs.found_options import map_digest
 from warp_sro.runs.recording import (
     CANDIDATES,
     ENV_STEPS,

@@ -23,7 +23,7 @@ from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
 from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
-from warp_sro.runs.discovery import FoundOptions
+from warp_sro.runs.found_options import FoundOptions
 from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
 from warp_sro.tabular.evaluator import Together, kernel_modules
 from warp_sro.tabular.paper import PAPER, protocol

@@ -18,13 +18,13 @@ from warp_sro.base.config import ConfigError, check_seed
 from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, run_log, say, subgoals_gym, warn
 from warp_sro.runs import files, interrupts, optionfile, results, runfolder
 from warp_sro.runs import recording as rec
-from warp_sro.runs.discovery import map_digest, quality_lines
+from warp_sro.runs.found_options import map_digest, quality_lines
 from warp_sro.tabular import gridworld
+from warp_sro.tabular.discovery import Discovery, central_state, discover, eigen_subgoals
 from warp_sro.tabular.finite import FiniteConfig
 from warp_sro.tabular.kmeans import KMeansConfig, check_k
 from warp_sro.tabular.options import OptionConfig, termination_report
 from warp_sro.tabular.paper import protocol
-from warp_sro.tabular.pipeline import Discovery, central_state, discover, eigen_subgoals
 from warp_sro.tabular.sr import SRConfig, check_memory
 
 OUT = "runs/subgoals"

@@ -29,7 +29,7 @@ import numpy as np
 
 from warp_sro.runs import files
 from warp_sro.tabular import finite
-from warp_sro.runs.discovery import map_digest
+from warp_sro.runs.found_options import map_digest
 from warp_sro.tabular.gridworld import NUM_ACTIONS, GridWorld
 
 FORMAT = "warp-sro-options"

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 import warp as wp
 
-from warp_sro.tabular import gridworld, pipeline, smdp
+from warp_sro.tabular import discovery, gridworld, smdp
 from warp_sro.tabular.evaluate import (
     METHODS,
     EvaluateConfig,
@@ -37,7 +37,7 @@ def kernel_modules(cfg: EvaluateConfig) -> list:
     for ``device.preload``."""
     options = any(METHODS[m].option_set for m in cfg.methods)
     K = cfg.k if options else 1
-    return (pipeline.kernel_modules(cfg.k) if options else []) + smdp.kernel_modules(K, cfg.smdp)
+    return (discovery.kernel_modules(cfg.k) if options else []) + smdp.kernel_modules(K, cfg.smdp)
 
 
 class Evaluator:

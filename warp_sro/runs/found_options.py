@@ -1,5 +1,5 @@
 """The hand-off from option discovery to the evaluation: ``FoundOptions``, one value that goes from
-``pipeline.discover`` to the evaluators, through a Ray task's return and a run folder's
+``discovery.discover`` to the evaluators, through a Ray task's return and a run folder's
 ``discovery.npz``, and is drawn from in memory.
 
 A saved ``FoundOptions`` carries the settings that made it (a fingerprint: the map's content and
@@ -18,7 +18,7 @@ import numpy as np
 from warp_sro.runs import files
 from warp_sro.base.config import to_jsonable
 from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
-from warp_sro.tabular.pipeline import Discovery, discover, eigen_subgoals
+from warp_sro.tabular.discovery import Discovery, discover, eigen_subgoals
 
 STAGES = ("sr", "kmeans", "options", "option_quality")  # the timed stages of discovery, in seconds
 

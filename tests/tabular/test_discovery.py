@@ -1,11 +1,11 @@
-"""pipeline.discover: the SR, k-means++ sub-goals and options for several seeds at once, what it
+"""discovery.discover: the SR, k-means++ sub-goals and options for several seeds at once, what it
 reports while it learns, and its stop at a safe point."""
 
 import numpy as np
 import pytest
 
 from warp_sro.base.stop import Interrupted, StopToken
-from warp_sro.tabular import gridworld, options, pipeline, sr
+from warp_sro.tabular import discovery, gridworld, options, sr
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig
 from warp_sro.tabular.sr import SRConfig
@@ -16,7 +16,7 @@ SMALL = dict(sr_config=SRConfig(updates=200000), kmeans_config=KMeansConfig(), o
 def test_discover_finds_subgoals_and_options_that_terminate_for_every_seed():
     world = gridworld.load("grid-1")
     seen = {"sr": [], "options": []}
-    found = pipeline.discover(world, 2, **SMALL, nworld=2, seed=3, device="cpu", eigen_options=True,
+    found = discovery.discover(world, 2, **SMALL, nworld=2, seed=3, device="cpu", eigen_options=True,
                               on_sr=lambda step, psi, err: seen["sr"].append((step, psi.shape, err)),
                               on_options=lambda step, v: seen["options"].append((step, len(v))),
                               progress=False)
@@ -42,9 +42,9 @@ def test_a_stop_token_ends_discovery_with_interrupted(stage):
     hooks = {"on_sr": None, "on_options": None}
     hooks[f"on_{stage}"] = lambda *a: token.request("SIGINT")
     with pytest.raises(Interrupted, match="stopped by SIGINT"):
-        pipeline.discover(world, 2, **SMALL, device="cpu", progress=False, stop=token, **hooks)
+        discovery.discover(world, 2, **SMALL, device="cpu", progress=False, stop=token, **hooks)
 
 
 def test_central_state_is_the_free_cell_nearest_the_middle():
     world = gridworld.load("open-5")  # 5 x 5 free cells inside a wall: rows and columns 1..5
-    assert world.shape == (7, 7) and tuple(world.cells[pipeline.central_state(world)]) == (3, 3)
+    assert world.shape == (7, 7) and tuple(world.cells[discovery.central_state(world)]) == (3, 3)

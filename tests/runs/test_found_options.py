@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from warp_sro.base.config import from_dict, to_jsonable
-from warp_sro.runs import discovery, files
+from warp_sro.runs import found_options, files
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import EvaluateConfig
 from warp_sro.tabular.kmeans import KMeansConfig
@@ -20,16 +20,16 @@ def found():
     world = gridworld.load("grid-1")
     cfg = EvaluateConfig(env="grid-1", seeds=2, k=2, sr=SRConfig(updates=100000), kmeans=KMeansConfig(),
                          options=OptionConfig(steps=50000))
-    f, psi = discovery.discover_options(world, cfg, "cpu")
+    f, psi = found_options.discover_options(world, cfg, "cpu")
     return world, cfg, f, psi
 
 
 def test_a_saved_discovery_loads_to_the_same_option_sets(tmp_path, found):
     world, cfg, f, psi = found
     assert psi.shape == (2, world.nstate, world.nstate)
-    key = discovery.fingerprint(cfg, discovery.map_digest(world))
+    key = found_options.fingerprint(cfg, found_options.map_digest(world))
     f.save(tmp_path / "d.npz", key)
-    g = discovery.FoundOptions.load(tmp_path / "d.npz", key)
+    g = found_options.FoundOptions.load(tmp_path / "d.npz", key)
     for name, s in f.sets().items():
         t = g.sets()[name]
         for a in ("policy", "beta", "size_ratio"):
@@ -43,28 +43,28 @@ def test_a_saved_discovery_loads_to_the_same_option_sets(tmp_path, found):
 @pytest.mark.parametrize("change", [{"k": 3}, {"seed": 1}, {"options": {"lr": 0.5}}, "map"])
 def test_a_discovery_is_refused_under_other_settings(tmp_path, found, change):
     world, cfg, f, _ = found
-    f.save(tmp_path / "d.npz", discovery.fingerprint(cfg, discovery.map_digest(world)))
+    f.save(tmp_path / "d.npz", found_options.fingerprint(cfg, found_options.map_digest(world)))
     if change == "map":
-        other, digest = cfg, discovery.map_digest(gridworld.load("grid-2"))
+        other, digest = cfg, found_options.map_digest(gridworld.load("grid-2"))
         name = "map"
     else:
         d = json.loads(json.dumps(to_jsonable(cfg)))
         for k, v in change.items():
             d[k] = {**d[k], **v} if isinstance(v, dict) else v
-        other, digest, name = from_dict(EvaluateConfig, d), discovery.map_digest(world), next(iter(change))
-    with pytest.raises(discovery.StaleDiscovery, match=f"other settings.*{name}"):
-        discovery.FoundOptions.load(tmp_path / "d.npz", discovery.fingerprint(other, digest))
+        other, digest, name = from_dict(EvaluateConfig, d), found_options.map_digest(world), next(iter(change))
+    with pytest.raises(found_options.StaleDiscovery, match=f"other settings.*{name}"):
+        found_options.FoundOptions.load(tmp_path / "d.npz", found_options.fingerprint(other, digest))
 
 
 def test_a_damaged_discovery_says_what_to_do(tmp_path, found):
     world, cfg, f, _ = found
-    key = discovery.fingerprint(cfg, discovery.map_digest(world))
+    key = found_options.fingerprint(cfg, found_options.map_digest(world))
     path = f.save(tmp_path / "d.npz", key)
     path.write_bytes(path.read_bytes()[:200])
     with pytest.raises(files.DamagedFile, match="delete .* and resume"):
-        discovery.FoundOptions.load(path, key)
+        found_options.FoundOptions.load(path, key)
 
 
 def test_the_map_digest_is_the_layout():
     a, b = gridworld.load("grid-1"), gridworld.load("grid-1")
-    assert discovery.map_digest(a) == discovery.map_digest(b) != discovery.map_digest(gridworld.load("grid-2"))
+    assert found_options.map_digest(a) == found_options.map_digest(b) != found_options.map_digest(gridworld.load("grid-2"))
