@@ -33,7 +33,7 @@ def test_timeline_times_every_probe_and_the_kernels(tmp_path):
              "20000", "--quiet", "--no-rrd", "--out", tmp_path / "run")
     tl = json.loads((tmp_path / "tl" / "timeline.json").read_text())
     names = {s["name"] for s in tl["spans"]}
-    assert {"evaluate.Run.discovery", "evaluator.Together.run", "pipeline.exact_options"} <= names
+    assert {"evaluate.Run.discovery", "evaluator.Together.run", "discovery.exact_options"} <= names
     assert tl["kernel_seconds"]["MainThread"] > 0 and "end of the command" in r.stdout
 
 

@@ -45,8 +45,8 @@ COMMON = ["reproduce", "--device", "cpu", "--no-rrd", "--quiet", "--force"]
 # on the main thread (less the kernels in them and less the rows nested in them).
 ROWS = [
     ("evaluate.Run.discovery", "option discovery (host work)"),
-    ("pipeline.exact_options", "  exact options (value iteration)"),
-    ("pipeline.option_quality", "  option quality against them"),
+    ("discovery.exact_options", "  exact options (value iteration)"),
+    ("discovery.option_quality", "  option quality against them"),
     ("evaluate.Evaluator.__init__", "evaluator set-up"),
     ("evaluate.Run.start_figures", "Figure 4b (visits, figure)"),
     ("evaluator.Together.run", "training loop (host work)"),

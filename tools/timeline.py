@@ -28,25 +28,26 @@ import threading
 import time
 from pathlib import Path
 
-# module:attribute (a function, or Class.method) wrapped where it is looked up at call time
+# module:attribute (a function, or Class.method) wrapped where it is looked up at call time; "new|old:"
+# names the module where an earlier layout had it (a baseline's tree), the span named after the first
 PROBES = [
     "warp_sro.jobs:launch",
     "warp_sro.jobs.reproduce:prepare", "warp_sro.jobs.evaluate:prepare",
     "warp_sro.jobs.evaluate:Run.begin", "warp_sro.jobs.evaluate:Run.discovery",
-    "warp_sro.jobs.evaluate:discover_options", "warp_sro.tabular.discovery:learn_sr", "warp_sro.tabular.discovery:exact_sr",
-    "warp_sro.tabular.discovery:find_subgoals", "warp_sro.tabular.discovery:learn_options", "warp_sro.tabular.discovery:exact_options",
-    "warp_sro.tabular.discovery:option_quality", "warp_sro.runs.found_options:FoundOptions.save",
+    "warp_sro.jobs.evaluate:discover_options", "warp_sro.tabular.discovery|warp_sro.pipeline:learn_sr", "warp_sro.tabular.discovery|warp_sro.pipeline:exact_sr",
+    "warp_sro.tabular.discovery|warp_sro.pipeline:find_subgoals", "warp_sro.tabular.discovery|warp_sro.pipeline:learn_options", "warp_sro.tabular.discovery|warp_sro.pipeline:exact_options",
+    "warp_sro.tabular.discovery|warp_sro.pipeline:option_quality", "warp_sro.runs.found_options|warp_sro.discovery:FoundOptions.save",
     "warp_sro.jobs.evaluate:Evaluator.__init__", "warp_sro.jobs.evaluate:Run.start_figures",
     "warp_sro.jobs.evaluate:visitation", "warp_sro.jobs.evaluate:Run._log",
-    "warp_sro.tabular.evaluator:Together.add", "warp_sro.tabular.evaluator:Together.run", "warp_sro.tabular.evaluator:Evaluator.run",
-    "warp_sro.runs.checkpoint:Checkpointer.save", "warp_sro.runs.checkpoint:Checkpointer.wait",
-    "warp_sro.tabular.evaluator:Evaluator.snapshot", "warp_sro.runs.files:save_npz", "warp_sro.runs.files:save_arrays",
+    "warp_sro.tabular.evaluator|warp_sro.evaluator:Together.add", "warp_sro.tabular.evaluator|warp_sro.evaluator:Together.run", "warp_sro.tabular.evaluator|warp_sro.evaluator:Evaluator.run",
+    "warp_sro.runs.checkpoint|warp_sro.checkpoint:Checkpointer.save", "warp_sro.runs.checkpoint|warp_sro.checkpoint:Checkpointer.wait",
+    "warp_sro.tabular.evaluator|warp_sro.evaluator:Evaluator.snapshot", "warp_sro.runs.files|warp_sro.files:save_npz", "warp_sro.runs.files|warp_sro.files:save_arrays",
     "warp_sro.jobs.evaluate:Run.end", "warp_sro.jobs.evaluate:Run.finish", "warp_sro.jobs.evaluate:summary_of",
-    "warp_sro.jobs.evaluate:write_returns", "warp_sro.runs.tracking:TensorBoard.close",
+    "warp_sro.jobs.evaluate:write_returns", "warp_sro.runs.tracking|warp_sro.tracking:TensorBoard.close",
     "warp_sro.jobs.evaluate:print_summary",
     "warp_sro.jobs.reproduce:verdicts", "warp_sro.jobs.reproduce:report", "warp_sro.jobs.reproduce:draw_figure4c",
     "warp_sro.figures.painter:Painter.__enter__", "warp_sro.figures.painter:Painter.__exit__",
-    "warp_sro.runs.runfolder:RunFolder.__exit__",
+    "warp_sro.runs.runfolder|warp_sro.runfolder:RunFolder.__exit__",
 ]
 
 SPANS: list[dict] = []
@@ -121,8 +122,19 @@ def span(name: str):
 
 
 def wrap(probe: str, lenient: bool = False):
-    mod_name, attr = probe.split(":")
-    owner = importlib.import_module(mod_name)
+    mods, attr = probe.split(":")
+    mod_name = mods.split("|")[0]  # the span's name, whichever module has it
+    owner = None
+    for name in mods.split("|"):
+        try:
+            owner = importlib.import_module(name)
+            break
+        except ModuleNotFoundError:
+            continue
+    if owner is None:
+        if lenient:
+            return
+        raise SystemExit(f"tools/timeline.py: the probe {probe} names no module (renamed or moved?); update PROBES")
     *path, leaf = attr.split(".")
     try:
         for p in path:
