@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from warp_sro import cli
+from warp_sro.jobs import evaluate as ev_job
 from warp_sro.jobs import sweep, sweep_spec
 
 BASE = {"env": "grid-1", "pairs": 6, "seeds": 1, "steps": 20000, "evals": 8, "methods": ["q"],
@@ -169,10 +170,10 @@ def test_eval_metrics_are_the_headline_numbers_so_far():
     from warp_sro.tabular.evaluate import summarise
 
     curves = np.random.default_rng(0).normal(size=(2, 3, 5))
-    m = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 5)
+    m = ev_job.eval_metrics(curves, ["q", "sr-ae"], 5)
     final = summarise(curves, ["q", "sr-ae"])
     assert m["evals"] == 5 and m["sr-ae.auc"] == final["sr-ae"]["auc"]["mean"]
-    early = sweep_spec.eval_metrics(curves, ["q", "sr-ae"], 2, "grid-1.")
+    early = ev_job.eval_metrics(curves, ["q", "sr-ae"], 2, "grid-1.")
     assert early["grid-1.evals"] == 2 and early["grid-1.q.last"] == pytest.approx(curves[0, :, 1].mean())
     assert early["grid-1.q.auc"] == pytest.approx(curves[0, :, :2].mean())
 

@@ -23,12 +23,11 @@ import numpy as np
 from warp_sro.analysis import stats
 from warp_sro.analysis.verdicts import paired_margin
 from warp_sro.analysis.verdicts import verdicts as reproduce_verdicts
+from warp_sro.base.names import LABELS
 
 HOLDS, FAILS, TIE, NA = "holds", "fails", "tie", "n/a"
 ORDER = (HOLDS, FAILS, TIE, NA)
 
-LABELS = {"q": "Q-learning", "sr": "SR-options", "sr-nu": "SR-NU", "sr-ae": "SR-AE", "eigen": "Eigen-options",
-          "eigen-nu": "Eigen-NU"}
 
 # The paper's claims about Figure 4. parts: (a, b, key) paired differences a - b; a b of None is
 # the best other method by the mean of key ("rival"); part_names: what a report's cell calls each part.

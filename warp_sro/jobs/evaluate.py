@@ -35,7 +35,6 @@ from warp_sro.base.loops import Progress
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
-from warp_sro.jobs.sweep_spec import eval_metrics
 from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
 from warp_sro.runs import recording as rec
 from warp_sro.runs.checkpoint import Checkpointer
@@ -360,6 +359,16 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
         summary = Run(p, folder, opts, painter).execute()
     print_summary(summary, p.cfg, folder.out, opts)
     return summary
+
+
+def eval_metrics(curves, methods, done: int, prefix: str = "") -> dict:
+    """The numbers a trial reports after evaluation ``done`` - 1: per method the AUC, first and
+    last mean return so far (``{prefix}{method}.auc``, as results.csv names the final ones) and
+    ``{prefix}evals``; curves (methods, seeds, evals)."""
+    out = {f"{prefix}evals": int(done)}
+    for m, r in summarise(np.asarray(curves)[:, :, :done], methods).items():
+        out.update({f"{prefix}{m}.{key}": float(r[key]["mean"]) for key in ("auc", "first", "last")})
+    return out
 
 
 def print_summary(summary: dict, c: EvaluateConfig, out, opts: RunOptions):

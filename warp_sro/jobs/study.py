@@ -33,6 +33,7 @@ import tyro
 
 from warp_sro import figures, jobs
 from warp_sro.analysis import study, study_fetch
+from warp_sro.base.names import LABELS
 from warp_sro.jobs.study_report import RULE, report
 from warp_sro.runs import results
 from warp_sro.runs.files import write_json, write_text
@@ -221,7 +222,7 @@ def draw(sw: dict, out: Path) -> list[str]:
                 panels[g] = [(v["label"], [{"name": "SR-AE − best other" if rival else p["label"],
                                             "mean": p.get("mean"), "se": p.get("se"), "ci": p.get("ci"),
                                             "verdict": p["verdict"],
-                                            "note": f"vs {study.LABELS.get(p['b'], p['b'])}" if rival and p.get("b")
+                                            "note": f"vs {LABELS.get(p['b'], p['b'])}" if rival and p.get("b")
                                             else None}
                                            for p in (v["grids"].get(g) or {}).get(c, {}).get("parts", [])])
                              for v in variants]

@@ -4,6 +4,7 @@ paired differences behind it, the figures, and how long the sweeps took."""
 from __future__ import annotations
 
 from warp_sro.analysis import stats, study
+from warp_sro.base.names import LABELS
 
 RULE = ("Paired differences over seeds (the same seeds and pairs for every method): mean of the n per-seed "
         "differences, s.e. = sd(ddof=1) / sqrt(n), and its 95 % Student-t interval mean ± t(0.975, n − 1) · s.e. "
@@ -29,7 +30,7 @@ def _part_md(p: dict, with_name: bool, name: str | None = None) -> str:
     if p["verdict"] == "n/a":
         text = f"n/a (no {', '.join(p.get('missing', []))})"
     else:
-        vs = f" vs {study.LABELS.get(p['b'], p['b'])}" if not with_name and p.get("b") else ""
+        vs = f" vs {LABELS.get(p['b'], p['b'])}" if not with_name and p.get("b") else ""
         ci = p.get("ci")
         d = stats.decimals(p["se"], p["mean"])
         ci = f" [{ci[0]:+.{d}f}, {ci[1]:+.{d}f}]" if ci else ""
@@ -78,8 +79,8 @@ def _reproduce_md(sw: dict) -> list[str]:
                    " (named)")
         else:
             names = spec.get("part_names") or [None] * len(parts)
-            how = "; ".join(f"{n}: {study.LABELS[a]} − {study.LABELS[b]}" if n else f"{study.LABELS[a]} − "
-                            f"{study.LABELS[b]}" for (a, b, _), n in zip(parts, names)) + \
+            how = "; ".join(f"{n}: {LABELS[a]} − {LABELS[b]}" if n else f"{LABELS[a]} − "
+                            f"{LABELS[b]}" for (a, b, _), n in zip(parts, names)) + \
                 (" (the claim holds on a grid when every part holds, fails when any fails)" if len(parts) > 1 else "")
         lines += [f"#### ({c}) {spec['title']}", "", how + ".", "",
                   "| variant | " + " | ".join(grids) + " |", "|---|" + "---|" * len(grids)]

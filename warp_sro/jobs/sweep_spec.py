@@ -16,7 +16,6 @@ import numpy as np
 from warp_sro import jobs
 from warp_sro.base.config import ConfigError, check_int, from_dict, with_overrides
 from warp_sro.tabular import gridworld
-from warp_sro.tabular.evaluate import summarise
 
 SPEC_KEYS = {"job", "name", "config", "grid", "zip", "variants", "space", "resources", "scheduler", "search"}
 
@@ -314,16 +313,6 @@ def searched(spec: dict, trials: list) -> list:
     check_int("search.samples", keys["samples"], 1, len(trials), hint=f" (the spec has {len(trials)} trials)")
     check_int("search.seed", keys.get("seed", 0), 0)
     return random.Random(keys.get("seed", 0)).sample(trials, keys["samples"])
-
-
-def eval_metrics(curves, methods, done: int, prefix: str = "") -> dict:
-    """The numbers a trial reports after evaluation ``done`` - 1: per method the AUC, first and
-    last mean return so far (``{prefix}{method}.auc``, as results.csv names the final ones) and
-    ``{prefix}evals``; curves (methods, seeds, evals)."""
-    out = {f"{prefix}evals": int(done)}
-    for m, r in summarise(np.asarray(curves)[:, :, :done], methods).items():
-        out.update({f"{prefix}{m}.{key}": float(r[key]["mean"]) for key in ("auc", "first", "last")})
-    return out
 
 
 def reported(job: str, prepared: dict) -> tuple[set, int]:

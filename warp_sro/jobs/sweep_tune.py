@@ -1,7 +1,7 @@
 """A sweep's trials under a Ray Tune scheduler: what a trial reports after each evaluation, the
 scheduler a spec's ``[scheduler]`` names, and trials it stopped early marked ``stopped``.
 
-An evaluate or reproduce trial reports its numbers so far after every evaluation (``eval_metrics``:
+An evaluate or reproduce trial reports its numbers so far after every evaluation (``jobs.evaluate.eval_metrics``:
 per method AUC, first and last mean return, and ``evals``) through ``RunOptions.on_eval``, which
 the job calls from its evaluator's ``on_eval``; the algorithms never see Ray. When the scheduler
 stops a trial, Tune ends the trial's next ``report`` with ``SystemExit``: the ``Reporter`` takes

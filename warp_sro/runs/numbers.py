@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from warp_sro.tabular.evaluate import LABELS
+from warp_sro.base.names import LABELS
 
 
 def per_seed(x) -> list[float]:

@@ -24,6 +24,7 @@ from warp_sro.base.config import (
     check_int,
     check_seed,
 )
+from warp_sro.base.names import LABELS
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig, Options
@@ -44,14 +45,13 @@ class Method:
 
 # The one table of methods (paper Section 4.4).
 METHODS = {
-    "q": Method(None, "uniform", "Q-learning"),
-    "sr": Method("sr", "uniform", "SR-options"),
-    "sr-nu": Method("sr", "nu", "SR-NU"),
-    "sr-ae": Method("sr", "ae", "SR-AE"),
-    "eigen": Method("eigen", "uniform", "Eigen-options"),
-    "eigen-nu": Method("eigen", "nu", "Eigen-NU"),
+    "q": Method(None, "uniform", LABELS["q"]),
+    "sr": Method("sr", "uniform", LABELS["sr"]),
+    "sr-nu": Method("sr", "nu", LABELS["sr-nu"]),
+    "sr-ae": Method("sr", "ae", LABELS["sr-ae"]),
+    "eigen": Method("eigen", "uniform", LABELS["eigen"]),
+    "eigen-nu": Method("eigen", "nu", LABELS["eigen-nu"]),
 }
-LABELS = {name: m.label for name, m in METHODS.items()}
 
 
 @dataclasses.dataclass
