@@ -10,7 +10,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from warp_sro import cli
+from warp_sro import cli, jobs
 from warp_sro.jobs import compare as cmp
 from warp_sro.jobs import compare_stats as cs
 from warp_sro.runs import results
@@ -293,3 +293,18 @@ def test_a_failed_compare_keeps_the_earlier_comparison(runs, tmp_path):
     assert cli.main(["compare", str(run), "--out", str(out)]) == 2
     assert {f: (out / f).read_bytes() for f in before} == before
     assert not [p for p in out.iterdir() if p.name.startswith(".compare-")]  # no scratch folder left
+
+
+def test_headline_numbers_of_each_job():
+    """Each job's Job.compare rule reads its own summary; reproduce reports as evaluate does."""
+    assert jobs.get("reproduce").compare is jobs.get("evaluate").compare
+    ev = {"methods": {"sr": {"auc": {"per_seed": [1, 2]}, "first": {"per_seed": [0, 1]}, "last": {"mean": 3.0}}}}
+    assert list(jobs.get("evaluate").compare.items(ev)) == [
+        ("sr", "SR-options", {"auc": [1.0, 2.0], "first": [0.0, 1.0], "last": [3.0]})]
+    fetch = {"options": [{}, {}, {}, {}], "confusion_diagonal_fraction": 0.9, "options_mostly_in_own_cluster_psi": 3}
+    (_, _, got), = jobs.get("fetch").compare.items(fetch)
+    assert got["options_own_cluster_psi"] == [0.75] and got["rollouts_own_cluster_psi"] == [0.9]
+    assert got["reward_peak_own_centre"] == []
+    inc = {"equal_budget": {"incremental": {"states_reached": {"per_seed": [10, 12]}}}}
+    assert [k for k, _, _ in jobs.get("incremental").compare.items(inc)] == ["incremental"]
+    assert math.isclose(next(jobs.get("subgoals").compare.items({"sr_error": 0.25}))[2]["sr_error"][0], 0.25)

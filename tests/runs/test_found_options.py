@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from warp_sro.base.config import from_dict, to_jsonable
-from warp_sro.runs import found_options, files
+from warp_sro.runs import files, found_options
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import EvaluateConfig
 from warp_sro.tabular.kmeans import KMeansConfig

@@ -3,11 +3,11 @@
 curves.csv read back, or refused where it is cut short; the headline numbers of a summary."""
 
 import json
-import math
 
 import numpy as np
 import pytest
 
+from warp_sro import jobs
 from warp_sro.runs import numbers, results
 from warp_sro.runs.results import ResultsError
 
@@ -124,7 +124,9 @@ def test_a_run_its_results_and_why_they_are_missing(tmp_path):
                                            rf"evaluate --resume --out {tmp_path / 'a'}, or leave it out\)"):
         results.read_results(run)
     sg = results.read_run(_run(tmp_path / "sg", "subgoals", summary={"sr_error": 0.1}))
-    assert results.read_results(sg) == {"sr_error": 0.1}  # a subgoals run's results: subgoals.json
+    assert results.read_results(sg, "subgoals.json") == {"sr_error": 0.1}
+    (got,), _ = results.outcomes(sg, *jobs.reads(sg.job))  # its job's record names the file: subgoals.json
+    assert got.summary == {"sr_error": 0.1}
     _write(tmp_path / "odd" / "config.json", {"config": {}})
     with pytest.raises(ResultsError, match="is not a warp-sro run's config.json"):
         results.read_run(tmp_path / "odd")
@@ -140,7 +142,7 @@ def test_the_outcomes_of_a_reproduce_run_are_its_finished_grids(tmp_path):
     _run(rep / "grid-3", config={"env": "grid-3"}, state="interrupted")  # no summary.json
     run = results.read_run(rep)
     assert results.grids(run) == (["grid-2", "grid-1"], ["grid-3"])
-    found, missing = results.outcomes(run)
+    found, missing = results.outcomes(run, *jobs.reads(run.job))  # reproduce's record: a run per grid inside
     assert [(o.grid, o.folder, o.config, o.summary) for o in found] == [
         ("grid-2", rep / "grid-2", {"env": "grid-2"}, {"env": "grid-2"}),
         ("grid-1", rep / "grid-1", {"env": "grid-1"}, {"env": "grid-1"})]
@@ -148,7 +150,7 @@ def test_the_outcomes_of_a_reproduce_run_are_its_finished_grids(tmp_path):
     empty = results.read_run(_run(tmp_path / "e", "reproduce", {"grids": ["grid-1"]}, "interrupted"))
     with pytest.raises(ResultsError, match=r"a reproduce run with no finished grid \(no .*e/grid-1/summary.json\) "
                                            r"\(the run is interrupted; continue it"):
-        results.outcomes(empty)
+        results.outcomes(empty, *jobs.reads(empty.job))
     _write(rep / "report.md", "# ...\n\nTotal wall time: 123.4 s.\n")
     assert results.wall_time(rep) == 123.4 and results.wall_time(tmp_path / "e") is None
 
@@ -193,19 +195,6 @@ def test_per_seed_values_and_every_leaf():
     assert numbers.per_seed([True, False]) == [1.0, 0.0] and numbers.per_seed("x") == [] and numbers.per_seed([]) == []
     s = {"a": 1, "b": {"c": 2.5, "d": {"per_seed": [1, 2]}, "e": float("nan")}, "f": "text", "g": True}
     assert list(numbers.leaves(s)) == [("a", [1.0]), ("b.c", [2.5]), ("b.d", [1.0, 2.0]), ("g", [1.0])]
-
-
-def test_headline_numbers_of_each_job():
-    ev = {"methods": {"sr": {"auc": {"per_seed": [1, 2]}, "first": {"per_seed": [0, 1]}, "last": {"mean": 3.0}}}}
-    assert list(numbers.evaluate_numbers(ev)) == [("sr", "SR-options", {"auc": [1.0, 2.0], "first": [0.0, 1.0],
-                                                                        "last": [3.0]})]
-    fetch = {"options": [{}, {}, {}, {}], "confusion_diagonal_fraction": 0.9, "options_mostly_in_own_cluster_psi": 3}
-    (_, _, got), = numbers.fetch_numbers(fetch)
-    assert got["options_own_cluster_psi"] == [0.75] and got["rollouts_own_cluster_psi"] == [0.9]
-    assert got["reward_peak_own_centre"] == []
-    inc = {"equal_budget": {"incremental": {"states_reached": {"per_seed": [10, 12]}}}}
-    assert [k for k, _, _ in numbers.incremental_numbers(inc)] == ["incremental"]
-    assert math.isclose(next(numbers.subgoals_numbers({"sr_error": 0.25}))[2]["sr_error"][0], 0.25)
 
 
 def test_read_returns_reads_what_the_evaluate_job_writes(tmp_path):

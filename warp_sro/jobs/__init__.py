@@ -25,7 +25,7 @@ from typing import Annotated, Any, Callable
 import tyro
 
 from warp_sro.base.config import ConfigError, check_int, differences, from_dict
-from warp_sro.runs import interrupts, recording, runfolder, tracking
+from warp_sro.runs import interrupts, numbers, recording, runfolder, tracking
 
 # command -> (module, help)
 JOBS = {
@@ -88,6 +88,10 @@ class Job:
     headline: Callable[[dict], dict] | None = None
     # why `warp-sro plot` cannot redraw its figures, where it has figures but no redraw
     cannot_redraw: str | None = None
+    results: str = "summary.json"  # the file of its results (read by compare, sweep and study)
+    grids_inside: bool = False  # its run folder holds an evaluate run per grid (reproduce)
+    # what `warp-sro compare` reports of its runs (None: every numeric leaf of the results)
+    compare: numbers.Rule | None = None
 
 
 @dataclasses.dataclass
@@ -148,6 +152,16 @@ def module(job: str):
 def get(job: str) -> Job:
     """The ``Job`` of a command."""
     return module(job).JOB
+
+
+def reads(job: str) -> tuple[str, bool]:
+    """How a run of ``job`` is read back (``warp_sro.runs.results.outcomes(run, *reads(run.job))``):
+    its results file (``Job.results``) and whether its folder holds a run per grid
+    (``Job.grids_inside``); a job this version does not know: summary.json in its own folder."""
+    if job not in JOBS:
+        return "summary.json", False
+    spec = get(job)
+    return spec.results, spec.grids_inside
 
 
 def _missing(cls, data: dict, prefix: str = "") -> list[str]:

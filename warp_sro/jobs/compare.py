@@ -4,10 +4,10 @@ through ``warp_sro.runs.results`` and grouped by config fields (dotted, as the f
 sr.gamma``; default: those that differ between the runs of one grid, but ``seed``). To --out:
 
 - ``compare.md``: per grid, a row per (group, item): the mean ± one standard error (``warp_sro.analysis.stats``;
-  one value: "(1 seed)") of the job's headline numbers (``numbers.evaluate_numbers``, ...; ``--all``:
+  one value: "(1 seed)") of the job's headline numbers (its ``Job.compare`` rule, e.g. evaluate's ``COMPARE``; ``--all``:
   every numeric leaf of summary.json) over the per-seed values of the group's runs, pooled; the runs;
 - ``compare.csv``: the same rows, a column per number (``auc_mean``, ``auc_se``; no s.e.: empty);
-- ``compare.png``: evaluate/reproduce: the return curves (mean over the pooled seeds, ±1 s.e.), a
+- ``compare.png``: runs with curves (evaluate, reproduce): the return curves (mean over the pooled seeds, ±1 s.e.), a
   panel per method, a line per group (one group: a panel per grid, a line per method); other jobs:
   the headline numbers with error bars, a panel per number;
 - ``compare_profile.png`` and compare.md's probability of improvement (``compare_stats``).
@@ -32,7 +32,8 @@ from warp_sro import figures, jobs
 from warp_sro.analysis import stats
 from warp_sro.base.config import flatten
 from warp_sro.jobs import compare_stats as cs
-from warp_sro.runs import files, numbers, results
+from warp_sro.runs import files, results
+from warp_sro.runs.numbers import EVERY, Rule  # a job's own rule is its Job.compare
 
 OUT = "runs/compare"
 # Not grouped by default: seed tells replicates apart; the checkpoint settings change no result; a
@@ -96,7 +97,7 @@ class Unit:
 def _run_units(p: Path, name: str, notes: list) -> list[Unit]:
     """The units of the run folder ``p`` (one; a reproduce run: one per finished grid)."""
     run = results.read_run(p)
-    found, missing = results.outcomes(run)
+    found, missing = results.outcomes(run, *jobs.reads(run.job))
     if missing:
         notes.append(f"{p}: grid(s) {', '.join(missing)} not finished, left out")
     units = []
@@ -205,43 +206,6 @@ def group_label(fields: list[str], values: tuple) -> str:
     return ", ".join(f"{f}={_show(v)}" for f, v in zip(fields, values)) or "all runs"
 
 
-# ---------------------------------------------------------------- the numbers of each job
-
-
-@dataclasses.dataclass(frozen=True)
-class Rule:
-    """What compare reports of a job: the items (rows within a group), their numbers, and how."""
-
-    items: object  # summary -> [(item key, label, {metric: per-seed values})]
-    metrics: dict  # metric -> column title
-    item_title: str = "method"  # "" : one row per group (no item column)
-    per_seed: bool = True  # the values are per seed (a count of seeds beside the runs)
-    note: str = ""
-
-
-RULES = {
-    "evaluate": Rule(numbers.evaluate_numbers, {"auc": "AUC", "first": "first", "last": "last"},
-                     note="AUC: the mean return over the evaluations; first, last: the return (greedy, mean over "
-                          "pairs) at the first and the last evaluation."),
-    "incremental": Rule(numbers.incremental_numbers, {
-        "states_reached": "states reached", "subgoal_spread": "sub-goal spread",
-        "farthest_reached_from_start": "farthest reached", "goal_reached": "goal reached"},
-        note="At the equal step budget (SR-options: the plain pipeline given the incremental run's steps); states "
-             "reached: |psi(s)|_1 above the threshold; sub-goal spread: mean pairwise distance; farthest reached: "
-             "moves from the start; goal reached: share of seeds."),
-    "subgoals": Rule(numbers.subgoals_numbers, {
-        "sr_error": "SR error", "inertia": "k-means inertia", "terminates": "options terminate everywhere"},
-        item_title="", per_seed=False, note="One value per run (a subgoals run has one seed): SR error: relative "
-                                            "error of the learnt SR; options terminate everywhere: share of runs."),
-    "fetch": Rule(numbers.fetch_numbers, {
-        "rollouts_own_cluster_psi": "roll-outs in own cluster (psi)",
-        "rollouts_nearest_own_centre_ee": "roll-outs nearest own centre (position)",
-        "options_own_cluster_psi": "options mostly in own cluster (psi)",
-        "reward_peak_own_centre": "reward peaks nearest own centre"},
-        item_title="", per_seed=False, note="One value per run: shares of the option roll-outs, and of the options."),
-}
-RULES["reproduce"] = RULES["evaluate"]
-EVERY = Rule(numbers.every_number, {"value": "value"}, item_title="number", note="Every numeric leaf of summary.json.")
 
 
 # ---------------------------------------------------------------- the table
@@ -341,7 +305,7 @@ def compare(paths, by=(), out=OUT, every: bool = False, stat: str = "mean", ci: 
     stat, ci = cs.resolve(stat, ci)
     units, notes = collect(paths)
     job = units[0].job if len({u.job for u in units}) == 1 else KIND.get(units[0].job, units[0].job)
-    rule = EVERY if every or job not in RULES else RULES[job]
+    rule = EVERY if every or job not in jobs.JOBS else jobs.get(job).compare or EVERY
     fields = group_fields(units, by)
     rows, groups = table(units, fields, rule)
     if not rows:
@@ -414,7 +378,7 @@ def draw(c: Comparison, path: Path) -> tuple[bool, str]:
     sections = list(dict.fromkeys(r.section for r in c.rows))
     groups = sorted(dict.fromkeys(r.group for r in c.rows), key=_sort_key)
     glabels = {g: group_label(c.fields, g) for g in groups}
-    if c.job in ("evaluate", "reproduce"):
+    if c.rule.curves:
         labels = {r.item: r.label for r in c.rows}
         grid = {}  # section -> {method label: {line label: (x, y)}}
         for r in c.rows:

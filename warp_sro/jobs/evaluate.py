@@ -32,10 +32,11 @@ from warp_sro.analysis import stats
 from warp_sro.base import device as _device
 from warp_sro.base.config import to_jsonable
 from warp_sro.base.loops import Progress
+from warp_sro.base.names import LABELS
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
-from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
+from warp_sro.runs import files, interrupts, numbers, results, runfolder, sharding, tracking
 from warp_sro.runs import recording as rec
 from warp_sro.runs.checkpoint import Checkpointer
 from warp_sro.runs.found_options import FoundOptions, discover_options, fingerprint, map_digest, quality_lines
@@ -43,6 +44,7 @@ from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import (
     METHODS,
     EvaluateConfig,
+    Learners,
     boundaries,
     figure4b,
     learner_cost,
@@ -225,7 +227,7 @@ class Run:
         found = self.discovery()
         self.seconds.setdefault("discovery", time.perf_counter() - t)
         self.start_figures(found)
-        total = len(c.methods) * c.seeds * c.pairs
+        total = len(Learners.of(c))
         parts = shards(total, n, learner_cost(c))
         stale = [f.name for f in self.out.glob("checkpoint.shard-*.npz") if not f.name.endswith(f"-of-{len(parts)}.npz")]
         if stale or self.checkpoint.exists():
@@ -254,7 +256,7 @@ class Run:
             for j, m in enumerate(c.methods):
                 log.scalar(f"{rec.EVAL_RETURN}/{m}", float(merged[j, :, i].mean()))
         self.write_curves(merged, c.evals)
-        summary = self.finish(Outcome(merged, option_share(dec, picks, len(c.methods)), total,
+        summary = self.finish(Outcome(merged, option_share(dec, picks, Learners.of(c)), total,
                                       np.concatenate([r["returns"] for r in shard_results], axis=1),
                                       sample_pairs(self.p.world, c.pairs, c.seeds, c.seed)), found, log,
                               total * c.steps / max(wall, 1e-9), workers=len(parts))
@@ -354,7 +356,7 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the option discovery
     _device.preload(kernel_modules(p.cfg), p.device)  # compiled side by side, before the first launch
-    learners = len(p.cfg.methods) * p.cfg.seeds * p.cfg.pairs
+    learners = len(Learners.of(p.cfg))
     with Painter(Painter.workers_for(p.device, FIGURES, learners)) as painter:
         summary = Run(p, folder, opts, painter).execute()
     print_summary(summary, p.cfg, folder.out, opts)
@@ -389,10 +391,10 @@ def print_summary(summary: dict, c: EvaluateConfig, out, opts: RunOptions):
 class Evaluation:
     """The evaluate job from Python (notebooks): ``Evaluation(cfg).run()`` returns the summary.
 
-    out None: in memory, no file is written (``curves`` and ``summary`` are attributes);
-    otherwise ``out`` is a run folder, created (parents too), locked and filled as by
-    ``warp-sro evaluate --out``. ``sets`` and ``methods`` add option sets and methods of your own
-    (see ``warp_sro.tabular.evaluator.run_evaluation``)."""
+    ``out`` is a run folder, created (parents too), locked and filled as by ``warp-sro evaluate
+    --out``; out None: the same job into a temporary folder, removed once ``curves`` and ``summary``
+    (attributes) are read back. Option sets and methods of your own go through
+    ``warp_sro.tabular.evaluator.run_evaluation``."""
 
     def __init__(self, cfg: EvaluateConfig, out=None, device=None, record: bool = True, progress: bool | None = None):
         self.cfg = dataclasses.replace(cfg, device=str(device)) if device is not None else cfg
@@ -401,20 +403,18 @@ class Evaluation:
         self.curves = self.summary = None
 
     def run(self, force: bool = False) -> dict:
-        if self.out is not None:
-            opts = RunOptions(out=str(self.out), force=force, rrd=self.record, quiet=self.progress is False)
-            self.summary = launch(JOB, self.cfg, opts)
-            self.curves = results.read_curves(self.out / "curves.csv")
-            return self.summary
-        p = prepare(self.cfg)
-        found, _ = discover_options(p.world, p.cfg, p.device, self.progress)
-        ev = Evaluator(p.world, p.cfg, found.sets(), p.device)
-        ev.run()
-        _, vis, _ = visitation(p, found)
-        rate = len(ev.spec) * ev.learners.steps_done / max(ev.train_seconds, 1e-9)
-        self.curves = ev.curves
-        self.summary = summary_of(p.cfg, p.world, Outcome(ev.curves, ev.option_share(), len(ev.spec)), found, vis,
-                                  rate, {"training": ev.train_seconds}, p.device)
+        if self.out is None:  # one path: the job itself, into a folder that is gone afterwards
+            with tempfile.TemporaryDirectory(prefix="warp-sro-evaluate-") as tmp:
+                return self._run(Path(tmp) / "run", force=False, tensorboard=False)
+        return self._run(self.out, force)
+
+    def _run(self, out: Path, force: bool, tensorboard: bool = True) -> dict:
+        opts = RunOptions(out=str(out), force=force, rrd=self.record, quiet=self.progress is False,
+                          tensorboard=tensorboard)
+        self.summary = launch(JOB, self.cfg, opts)
+        methods = list(self.summary["methods"])
+        data = results.read_curves(out / "curves.csv", methods=methods)
+        self.curves = np.stack([data[m][1] for m in methods])  # (methods, seeds, evals), as the evaluator's
         return self.summary
 
 
@@ -464,6 +464,20 @@ def headline(summary: dict) -> dict:
     return out
 
 
-JOB = Job(name="evaluate", config=EvaluateConfig,
+# ---------------------------------------------------------------- what warp-sro compare reports of a run
+
+
+def numbers_of(s: dict):
+    """Per method: AUC, first and last return."""
+    for m, r in (s.get("methods") or {}).items():
+        yield m, r.get("label", LABELS.get(m, m)), {k: numbers.per_seed(r.get(k)) for k in ("auc", "first", "last")}
+
+
+COMPARE = numbers.Rule(numbers_of, {"auc": "AUC", "first": "first", "last": "last"}, curves=True,
+                       note="AUC: the mean return over the evaluations; first, last: the return (greedy, mean over "
+                            "pairs) at the first and the last evaluation.")
+
+
+JOB = Job(name="evaluate", compare=COMPARE, config=EvaluateConfig,
           prepare=prepare, execute=execute, out=OUT, redraw=redraw, outputs=("curves.csv", "summary.json"), resumable=True,
           sharded=True, aliases=PROTOCOL_ALIASES, check_resume=check_resume, headline=headline)

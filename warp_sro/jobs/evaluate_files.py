@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro.runs import files
-from warp_sro.tabular.evaluate import EvaluateConfig, boundaries
+from warp_sro.tabular.evaluate import EvaluateConfig, Learners, boundaries
 
 RETURNS = "returns.npz"
 
@@ -28,7 +28,7 @@ RETURNS = "returns.npz"
 def write_returns(path: Path, c: EvaluateConfig, returns: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> Path:
     """returns.npz (see the module's docstring) from the learners' returns (evals, learners) and the
     (starts, goals) they ran on ((seeds, pairs) each: the evaluator's, not drawn again here)."""
-    per = np.asarray(returns, dtype=np.float32).reshape(c.evals, len(c.methods), c.seeds, c.pairs)
+    per = Learners.of(c).split(np.asarray(returns, dtype=np.float32))  # (evals, methods, seeds, pairs)
     return files.save_arrays(path, returns=per, methods=np.array(c.methods), steps=boundaries(c),
                              seeds=np.arange(c.seeds, dtype=np.int64), starts=starts, goals=goals)
 

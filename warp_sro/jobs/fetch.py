@@ -36,7 +36,7 @@ from warp_sro.fetch.env import FetchReachVec
 from warp_sro.fetch.ppo import PPOConfig
 from warp_sro.fetch.sf import SFConfig
 from warp_sro.jobs import Job, RunOptions, progress_flag, run_log
-from warp_sro.runs import files, interrupts, runfolder
+from warp_sro.runs import files, interrupts, numbers, runfolder
 from warp_sro.runs import recording as rec
 
 OUT = "runs/fetch"
@@ -423,7 +423,32 @@ def headline(summary: dict) -> dict:
     return {"options_mostly_in_own_cluster": summary.get("options_mostly_in_own_cluster_psi")}
 
 
-JOB = Job(name="fetch", config=Config, prepare=prepare, execute=execute, out=OUT,
+# ---------------------------------------------------------------- what warp-sro compare reports of a run
+
+
+def numbers_of(s: dict):
+    """The shares of roll-outs and of options ending in their own cluster (of the k options)."""
+    k = len(s.get("options") or []) or float("nan")
+
+    def share(key):
+        v = s.get(key)
+        return [float(v) / k] if isinstance(v, (int, float)) and k == k else []
+
+    yield "", "", {"rollouts_own_cluster_psi": numbers.per_seed(s.get("confusion_diagonal_fraction")),
+                   "rollouts_nearest_own_centre_ee": numbers.per_seed(s.get("confusion_ee_diagonal_fraction")),
+                   "options_own_cluster_psi": share("options_mostly_in_own_cluster_psi"),
+                   "reward_peak_own_centre": share("options_whose_reward_peaks_nearest_own_centre")}
+
+
+COMPARE = numbers.Rule(numbers_of, {
+    "rollouts_own_cluster_psi": "roll-outs in own cluster (psi)",
+    "rollouts_nearest_own_centre_ee": "roll-outs nearest own centre (position)",
+    "options_own_cluster_psi": "options mostly in own cluster (psi)",
+    "reward_peak_own_centre": "reward peaks nearest own centre"},
+    item_title="", per_seed=False, note="One value per run: shares of the option roll-outs, and of the options.")
+
+
+JOB = Job(name="fetch", compare=COMPARE, config=Config, prepare=prepare, execute=execute, out=OUT,
           outputs=("summary.json", "sf.pt", "options.pt"), aliases=ALIASES, headline=headline,
           cannot_redraw="a fetch run's figures are drawn from the sampled end-effector positions and the option "
                         "roll-outs, which the run does not save; rerun it to redraw them")

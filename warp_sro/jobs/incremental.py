@@ -25,7 +25,7 @@ from warp_sro.base import device as _device
 from warp_sro.base import palette
 from warp_sro.base.config import ConfigError, check_int, check_seed
 from warp_sro.jobs import Job, RunOptions, resolve_env, run_log
-from warp_sro.runs import files, interrupts, results, runfolder
+from warp_sro.runs import files, interrupts, numbers, results, runfolder
 from warp_sro.runs import recording as rec
 from warp_sro.runs.found_options import map_digest
 from warp_sro.runs.recording import (
@@ -342,5 +342,30 @@ def headline(summary: dict) -> dict:
     return out
 
 
-JOB = Job(name="incremental", config=Config, prepare=prepare, execute=execute, out=OUT,
+# ---------------------------------------------------------------- what warp-sro compare reports of a run
+
+
+def numbers_of(s: dict):
+    """Per pipeline (and their paired difference): states reached, sub-goal spread, farthest reached,
+    goal reached."""
+    eb, ee = s.get("equal_budget") or {}, s.get("equal_exploration_steps") or {}
+    for key, label, ms in (("incremental", "Incremental SR-options", eb.get("incremental")),
+                           ("plain", "SR-options (equal budget)", eb.get("plain")),
+                           ("plain_exploration_only", "SR-options (exploration steps only)", ee.get("plain")),
+                           ("incremental_minus_plain", "incremental - plain (paired)",
+                            eb.get("incremental_minus_plain"))):
+        if ms:
+            yield key, label, {k: numbers.per_seed(ms.get(k)) for k in
+                               ("states_reached", "subgoal_spread", "farthest_reached_from_start", "goal_reached")}
+
+
+COMPARE = numbers.Rule(numbers_of, {
+    "states_reached": "states reached", "subgoal_spread": "sub-goal spread",
+    "farthest_reached_from_start": "farthest reached", "goal_reached": "goal reached"},
+    note="At the equal step budget (SR-options: the plain pipeline given the incremental run's steps); states "
+         "reached: |psi(s)|_1 above the threshold; sub-goal spread: mean pairwise distance; farthest reached: "
+         "moves from the start; goal reached: share of seeds.")
+
+
+JOB = Job(name="incremental", compare=COMPARE, config=Config, prepare=prepare, execute=execute, out=OUT,
           redraw=redraw, outputs=("summary.json", "final.npz"), aliases=ALIASES, headline=headline)

@@ -24,7 +24,7 @@ from warp_sro.jobs import Job, RunOptions, say
 from warp_sro.jobs import evaluate as ev_job
 from warp_sro.runs import files, interrupts, results, runfolder, sharding, tracking
 from warp_sro.runs.found_options import FoundOptions
-from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, ProtocolConfig, learner_cost
+from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, Learners, ProtocolConfig, learner_cost
 from warp_sro.tabular.evaluator import Together, kernel_modules
 from warp_sro.tabular.paper import PAPER, protocol
 from warp_sro.tabular.sr import exact_sr, sr_error
@@ -114,7 +114,7 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     # every grid's kernels compiled side by side (or loaded from the cache) before the first launch
     _device.preload([m for g in p.grids.values() for m in kernel_modules(g.cfg)], p.device)
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
-    learners = sum(len(g.cfg.methods) * g.cfg.seeds * g.cfg.pairs for g in p.grids.values())
+    learners = sum(len(Learners.of(g.cfg)) for g in p.grids.values())
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
         results, total = _train(p, folder, opts, painter)
         v = verdicts(results)
@@ -327,6 +327,6 @@ def headline(summary: dict) -> dict:
     return out
 
 
-JOB = Job(name="reproduce", config=Config, prepare=prepare, execute=execute, out=OUT,
+JOB = Job(name="reproduce", compare=ev_job.COMPARE, grids_inside=True, config=Config, prepare=prepare, execute=execute, out=OUT,
           redraw=redraw, outputs=("report.md", "verdicts.json"), resumable=True, sharded=True, aliases=ev_job.PROTOCOL_ALIASES,
           check_resume=check_resume, headline=headline)

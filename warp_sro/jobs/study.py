@@ -95,12 +95,12 @@ def read_sweep(path) -> dict:
             continue
         try:
             run = results.read_run(t.folder)
-            found, missing = results.outcomes(run)
+            found, missing = results.outcomes(run, *jobs.reads(run.job))
         except StudyError as err:
             notes.append(f"trial {t.name} is complete but left out: {err}")
             continue
         entry = {**row, "config": run.config, "device": run.record.get("device")}
-        if sw.job == "reproduce":
+        if jobs.get(sw.job).grids_inside:
             entry.update(grids={o.grid: o.summary for o in found}, missing_grids=missing,
                          wall_s=results.wall_time(t.folder), returns={o.grid: results.read_returns(o.folder)
                                                                       for o in found})

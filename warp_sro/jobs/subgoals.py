@@ -16,7 +16,7 @@ from warp_sro.base import device as _device
 from warp_sro.base import palette
 from warp_sro.base.config import ConfigError, check_seed
 from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, run_log, say, subgoals_gym, warn
-from warp_sro.runs import files, interrupts, optionfile, results, runfolder
+from warp_sro.runs import files, interrupts, numbers, optionfile, results, runfolder
 from warp_sro.runs import recording as rec
 from warp_sro.runs.found_options import map_digest, quality_lines
 from warp_sro.tabular import gridworld
@@ -233,5 +233,20 @@ def headline(summary: dict) -> dict:
     return {"sr_error": summary["sr_error"], "terminates": summary["options_terminate_from_every_state"]}
 
 
-JOB = Job(name="subgoals", config=Config, prepare=prepare, execute=execute, out=OUT,
+# ---------------------------------------------------------------- what warp-sro compare reports of a run
+
+
+def numbers_of(s: dict):
+    """The SR error, the k-means inertia, whether the options terminate from every state."""
+    yield "", "", {"sr_error": numbers.per_seed(s.get("sr_error")), "inertia": numbers.per_seed(s.get("inertia")),
+                   "terminates": numbers.per_seed(s.get("options_terminate_from_every_state"))}
+
+
+COMPARE = numbers.Rule(numbers_of, {
+    "sr_error": "SR error", "inertia": "k-means inertia", "terminates": "options terminate everywhere"},
+    item_title="", per_seed=False, note="One value per run (a subgoals run has one seed): SR error: relative "
+                                        "error of the learnt SR; options terminate everywhere: share of runs.")
+
+
+JOB = Job(name="subgoals", compare=COMPARE, results="subgoals.json", config=Config, prepare=prepare, execute=execute, out=OUT,
           redraw=redraw, outputs=("subgoals.json", "options.npz", "sr.npy"), aliases=ALIASES, headline=headline)

@@ -105,10 +105,10 @@ def _trial_summary(job: str, folder: Path) -> dict | None:
     """A trial's results, read by ``warp_sro.runs.results`` (a subgoals run's subgoals.json, a reproduce
     run's finished grids); None when it has none."""
     try:
-        found, _ = results.outcomes(results.read_run(folder))
+        found, _ = results.outcomes(results.read_run(folder), *jobs.reads(job))
     except results.ResultsError:
         return None
-    return {"grids": {o.grid: o.summary for o in found}} if job == "reproduce" else found[0].summary
+    return {"grids": {o.grid: o.summary for o in found}} if jobs.get(job).grids_inside else found[0].summary
 
 
 STOP_FILE = ".stop"  # in the sweep folder while the driver asks its trials to stop (SIGINT/SIGTERM)
@@ -152,7 +152,7 @@ def run_trial(config: dict, job: str, trials: dict, root: str, rrd: bool, tracki
         return
     finally:
         done.set()
-    if job == "reproduce":
+    if mod.grids_inside:
         summary = {"grids": summary["grids"]}
     import ray
 

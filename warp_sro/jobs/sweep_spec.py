@@ -320,10 +320,11 @@ def reported(job: str, prepared: dict) -> tuple[set, int]:
     trial); evaluate: per method, reproduce: per grid and method; other jobs report only at the end."""
     names, most = None, 0
     for p in prepared.values():
-        grids = {"": p.cfg} if job == "evaluate" else {f"{g}.": gp.cfg for g, gp in p.grids.items()}
+        inside = jobs.get(job).grids_inside
+        grids = {f"{g}.": gp.cfg for g, gp in p.grids.items()} if inside else {"": p.cfg}
         mine = {f"{pre}{m}.{key}" for pre, c in grids.items() for m in c.methods for key in ("auc", "first", "last")}
         names = mine if names is None else names & mine
-        most = max(most, *(c.evals * (1 if job == "evaluate" else len(grids)) for c in grids.values()))
+        most = max(most, *(c.evals * (len(grids) if inside else 1) for c in grids.values()))
     return names or set(), most
 
 

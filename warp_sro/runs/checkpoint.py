@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro.runs import files
 from warp_sro.base.config import differences
+from warp_sro.runs import files
 
 
 class Checkpointer:

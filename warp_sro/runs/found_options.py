@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro.runs import files
 from warp_sro.base.config import to_jsonable
-from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
+from warp_sro.runs import files
 from warp_sro.tabular.discovery import Discovery, discover, eigen_subgoals
+from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
 
 STAGES = ("sr", "kmeans", "options", "option_quality")  # the timed stages of discovery, in seconds
 

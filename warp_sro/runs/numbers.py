@@ -1,12 +1,13 @@
-"""The numbers of a run's summary: each job's headline numbers, summary -> [(item key, label, {number:
-per-seed values})], an item per method (evaluate), per pipeline (incremental), or one ("", "") for
-the run; read by compare."""
+"""The numbers of a run's summary as ``warp-sro compare`` reads them: a job's ``Rule`` (its
+``Job.compare``) turns a summary into [(item key, label, {number: per-seed values})], an item per
+method (evaluate), per pipeline (incremental), or one ("", "") for the run; ``EVERY`` takes every
+numeric leaf."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-
-from warp_sro.base.names import LABELS
+from typing import Callable
 
 
 def per_seed(x) -> list[float]:
@@ -37,47 +38,22 @@ def leaves(d, prefix: str = ""):
                 yield name, [float(v)]
 
 
-def evaluate_numbers(s: dict):
-    """Per method: AUC, first and last return."""
-    for m, r in (s.get("methods") or {}).items():
-        yield m, r.get("label", LABELS.get(m, m)), {k: per_seed(r.get(k)) for k in ("auc", "first", "last")}
-
-
-def incremental_numbers(s: dict):
-    """Per pipeline (and their paired difference): states reached, sub-goal spread, farthest reached,
-    goal reached."""
-    eb, ee = s.get("equal_budget") or {}, s.get("equal_exploration_steps") or {}
-    for key, label, ms in (("incremental", "Incremental SR-options", eb.get("incremental")),
-                           ("plain", "SR-options (equal budget)", eb.get("plain")),
-                           ("plain_exploration_only", "SR-options (exploration steps only)", ee.get("plain")),
-                           ("incremental_minus_plain", "incremental - plain (paired)",
-                            eb.get("incremental_minus_plain"))):
-        if ms:
-            yield key, label, {k: per_seed(ms.get(k)) for k in
-                               ("states_reached", "subgoal_spread", "farthest_reached_from_start", "goal_reached")}
-
-
-def subgoals_numbers(s: dict):
-    """The SR error, the k-means inertia, whether the options terminate from every state."""
-    yield "", "", {"sr_error": per_seed(s.get("sr_error")), "inertia": per_seed(s.get("inertia")),
-                   "terminates": per_seed(s.get("options_terminate_from_every_state"))}
-
-
-def fetch_numbers(s: dict):
-    """The shares of roll-outs and of options ending in their own cluster (of the k options)."""
-    k = len(s.get("options") or []) or float("nan")
-
-    def share(key):
-        v = s.get(key)
-        return [float(v) / k] if isinstance(v, (int, float)) and k == k else []
-
-    yield "", "", {"rollouts_own_cluster_psi": per_seed(s.get("confusion_diagonal_fraction")),
-                   "rollouts_nearest_own_centre_ee": per_seed(s.get("confusion_ee_diagonal_fraction")),
-                   "options_own_cluster_psi": share("options_mostly_in_own_cluster_psi"),
-                   "reward_peak_own_centre": share("options_whose_reward_peaks_nearest_own_centre")}
-
-
 def every_number(s: dict):
     """Every numeric leaf, an item of its own."""
     for name, values in leaves(s):
         yield name, name, {"value": values}
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """What compare reports of a job: the items (rows within a group), their numbers, and how."""
+
+    items: Callable[[dict], object]  # summary -> [(item key, label, {metric: per-seed values})]
+    metrics: dict  # metric -> column title
+    item_title: str = "method"  # "" : one row per group (no item column)
+    per_seed: bool = True  # the values are per seed (a count of seeds beside the runs)
+    note: str = ""
+    curves: bool = False  # the runs have curves.csv: compare.png draws the return curves
+
+
+EVERY = Rule(every_number, {"value": "value"}, item_title="number", note="Every numeric leaf of summary.json.")

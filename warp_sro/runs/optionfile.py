@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from warp_sro.runs import files
-from warp_sro.tabular import finite
 from warp_sro.runs.found_options import map_digest
+from warp_sro.tabular import finite
 from warp_sro.tabular.gridworld import NUM_ACTIONS, GridWorld
 
 FORMAT = "warp-sro-options"

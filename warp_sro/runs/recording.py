@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro.runs.files import in_background, write_text
 from warp_sro.base.palette import heat_rgb
+from warp_sro.runs.files import in_background, write_text
 
 # Entity paths, all in one place.
 MAP = "map"  # the grid's walls as an image

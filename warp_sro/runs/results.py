@@ -26,16 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_sro.base.config import from_dict
 from warp_sro.runs import files, runfolder
 from warp_sro.tabular import gridworld
-from warp_sro.base.config import from_dict
 
 
 class ResultsError(ValueError):
     """A run, sweep or file that cannot be read as what it should be; the message says which and why."""
 
 
-RESULTS_FILE = {"subgoals": "subgoals.json"}  # job -> the file of its results (others: summary.json)
 # Files that stand for the run or sweep folder holding them when named on a command line.
 FOLDER_FILES = ("config.json", "sweep.json", "summary.json", "status.json", "subgoals.json")
 CURVES_HEADER = ("method", "seed", "eval", "step", "return")
@@ -159,9 +158,8 @@ def unfinished(run: Run) -> str:
     return f"the run is {s}"
 
 
-def read_results(run: Run) -> dict:
-    """The run's results file (summary.json; a subgoals run: subgoals.json)."""
-    name = RESULTS_FILE.get(run.job, "summary.json")
+def read_results(run: Run, name: str = "summary.json") -> dict:
+    """The run's results file ``name`` (its job's ``Job.results``)."""
     if not (run.folder / name).is_file():
         raise ResultsError(f"{run.folder}: no {name} ({unfinished(run)})")
     return read_json(run.folder / name, "results")
@@ -176,11 +174,13 @@ def grids(run: Run) -> tuple[list[str], list[str]]:
     return done, [g for g in named if g not in done]
 
 
-def outcomes(run: Run) -> tuple[list[Outcome], list[str]]:
-    """The results of a run: one Outcome; a reproduce run: one per finished grid, and the names of
-    the unfinished ones. A run with none raises a ResultsError that says why."""
-    if run.job != "reproduce":
-        return [Outcome("", run.folder, run.config, read_results(run))], []
+def outcomes(run: Run, name: str = "summary.json", grids_inside: bool = False) -> tuple[list[Outcome], list[str]]:
+    """The results of a run (its results file ``name``): one Outcome; a run whose folder holds a run
+    per grid (``grids_inside``: reproduce): one per finished grid, and the names of the unfinished
+    ones. A run with none raises a ResultsError that says why. ``warp_sro.jobs.reads(run.job)`` gives
+    both from the job's record."""
+    if not grids_inside:
+        return [Outcome("", run.folder, run.config, read_results(run, name))], []
     done, missing = grids(run)
     if not done:
         raise ResultsError(f"{run.folder}: a reproduce run with no finished grid (no {run.folder / missing[0]}/"
@@ -269,8 +269,8 @@ def read_sweep(path) -> Sweep:
 def _fix(path: Path) -> str:
     """What to do about a damaged file of the run that holds ``path``."""
     run, job = path.parent, _job(path.parent)
-    if job == "evaluate" and _job(run.parent) == "reproduce":
-        run, job = run.parent, "reproduce"
+    if job is not None and _job(run.parent) is not None:  # a grid's run inside a reproduce run: redo that one
+        run, job = run.parent, _job(run.parent)
     if job is None:
         return "rerun the job that wrote it, or continue an interrupted run with --resume"
     return (f"rerun the run (warp-sro {job} --config {run}/config.json --out NEW_FOLDER) or, if it was interrupted, "

@@ -32,8 +32,8 @@ import time
 from pathlib import Path
 
 from warp_sro.base.config import to_dict
-from warp_sro.runs.files import wait_background, write_json
 from warp_sro.base.stop import Interrupted
+from warp_sro.runs.files import wait_background, write_json
 
 LOCK = ".lock"
 PREVIOUS = ".previous"

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_sro.tabular import gridworld
-from warp_sro.runs.checkpoint import Checkpointer
 from warp_sro.base.config import from_dict, to_jsonable
+from warp_sro.runs.checkpoint import Checkpointer
 from warp_sro.runs.found_options import FoundOptions, discover_options
+from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import EvaluateConfig, curve_point
 from warp_sro.tabular.evaluator import Evaluator
 

@@ -166,6 +166,39 @@ class OptionSet:
         return int(self.policy.shape[1])
 
 
+@dataclasses.dataclass(frozen=True)
+class Learners:
+    """The one layout of an evaluation's learners: every learner is a (method, seed, pair), and the
+    batch orders them method-major, then seed, then pair: learner index = (m * seeds + s) * pairs + p.
+    The evaluator builds its spec in this order, and returns.npz, the shards, the curves and the cost
+    model read it back through here."""
+
+    methods: tuple[str, ...]
+    seeds: int
+    pairs: int
+
+    @classmethod
+    def of(cls, cfg: ProtocolConfig) -> Learners:
+        return cls(tuple(cfg.methods), int(cfg.seeds), int(cfg.pairs))
+
+    def __len__(self) -> int:
+        return len(self.methods) * self.seeds * self.pairs
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(methods, seeds, pairs)."""
+        return len(self.methods), self.seeds, self.pairs
+
+    def split(self, values: np.ndarray) -> np.ndarray:
+        """Per-learner values (..., learners) -> (..., methods, seeds, pairs)."""
+        values = np.asarray(values)
+        return values.reshape(*values.shape[:-1], *self.shape)
+
+    def per_method(self, values) -> np.ndarray:
+        """A value per method (methods,) -> the same value for each of its learners (learners,)."""
+        return np.repeat(np.asarray(values), self.seeds * self.pairs)
+
+
 def sample_pairs(world: gridworld.GridWorld, pairs: int, seeds: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Random (start, goal) pairs with start != goal, new for each seed: (seeds, pairs) each."""
     if world.nstate < 2:
@@ -202,7 +235,7 @@ def stack_option_sets(sets: dict[str, OptionSet], nseed: int, nstate: int):
 
 def build_spec(methods: list[str], table: dict, sets: dict[str, OptionSet], index: dict, starts, goals,
                e: float) -> LearnerSpec:
-    """Learners ordered (method, seed, pair)."""
+    """The learners' spec in ``Learners``' order (method, seed, pair)."""
     seeds, pairs = starts.shape
     cols = {f: [] for f in ("start", "goal", "optset", "nopt", "scheme", "ratio")}
     for m in methods:
@@ -266,12 +299,13 @@ def boundaries(cfg: EvaluateConfig) -> np.ndarray:
 
 def curve_point(returns: np.ndarray, cfg: EvaluateConfig) -> np.ndarray:
     """(methods, seeds): the mean greedy return over pairs, from every learner's return (L,)."""
-    return returns.reshape(len(cfg.methods), cfg.seeds, cfg.pairs).mean(axis=2)
+    return Learners.of(cfg).split(returns).mean(axis=-1)
 
 
-def option_share(decisions: np.ndarray, picks: np.ndarray, nmethod: int) -> np.ndarray:
+def option_share(decisions: np.ndarray, picks: np.ndarray, learners: Learners) -> np.ndarray:
     """Per method: options picked / decisions made, over all its learners."""
-    return picks.reshape(nmethod, -1).sum(axis=1) / np.maximum(decisions.reshape(nmethod, -1).sum(axis=1), 1)
+    n = len(learners.methods)
+    return picks.reshape(n, -1).sum(axis=1) / np.maximum(decisions.reshape(n, -1).sum(axis=1), 1)
 
 
 def shards(total: int, n: int, weights: np.ndarray | None = None) -> list[tuple[int, int]]:
@@ -293,7 +327,7 @@ def learner_cost(cfg: EvaluateConfig, table: dict | None = None) -> np.ndarray:
     (Q-learning's 5, an option method's 5 + k), so shards of equal cost take equal time."""
     table = table or METHODS
     per_method = [5 + (0 if table[m].option_set is None else cfg.k) for m in cfg.methods]
-    return np.repeat(np.asarray(per_method, dtype=np.float64), cfg.seeds * cfg.pairs)
+    return Learners.of(cfg).per_method(np.asarray(per_method, dtype=np.float64))
 
 
 def figure4b(world, options: OptionSet, subgoals: np.ndarray, e: float, seed: int, device):

@@ -19,6 +19,7 @@ from warp_sro.tabular import discovery, gridworld, smdp
 from warp_sro.tabular.evaluate import (
     METHODS,
     EvaluateConfig,
+    Learners,
     OptionSet,
     boundaries,
     build_spec,
@@ -65,8 +66,10 @@ class Evaluator:
         used = {self.table[m].option_set for m in cfg.methods} - {None}
         sets = {n: s for n, s in sets.items() if n in used}
         policy, beta, ratio, index = stack_option_sets(sets, cfg.seeds, world.nstate)
+        self.layout = Learners.of(cfg)
         spec = build_spec(list(cfg.methods), self.table, sets, index, self.starts, self.goals, cfg.e)
-        self.total = len(spec)
+        self.total = len(self.layout)
+        assert len(spec) == self.total
         a, b = shard if shard is not None else (0, self.total)
         if not 0 <= a < b <= self.total:
             raise ValueError(f"shard {a}..{b} is outside the {self.total} learners")
@@ -212,7 +215,7 @@ class Evaluator:
 
     def option_share(self) -> np.ndarray:
         """Per method: the share of decisions that picked an option."""
-        return option_share(*self.decision_counts(), len(self.cfg.methods))
+        return option_share(*self.decision_counts(), self.layout)
 
 
 WINDOW = 16  # evaluations an evaluator queues ahead on a GPU (grid-3's 16: about 1 s of its training)
