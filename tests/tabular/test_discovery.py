@@ -16,7 +16,7 @@ SMALL = dict(sr_config=SRConfig(updates=200000), kmeans_config=KMeansConfig(), o
 def test_discover_finds_subgoals_and_options_that_terminate_for_every_seed():
     world = gridworld.load("grid-1")
     seen = {"sr": [], "options": []}
-    found = discovery.discover(world, 2, **SMALL, nworld=2, seed=3, device="cpu", eigen_options=True,
+    found = discovery.discover(world, 2, **SMALL, nworld=2, seed=3, device="cpu", peers=("eigen",),
                               on_sr=lambda step, psi, err: seen["sr"].append((step, psi.shape, err)),
                               on_options=lambda step, v: seen["options"].append((step, len(v))),
                               progress=False)

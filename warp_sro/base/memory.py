@@ -123,15 +123,16 @@ def check(phases: dict[str, list[Part]], device, cfg):
 
 
 def evaluation(nstate: int, methods: int, option_methods: int, seeds: int, pairs: int, k: int, evals: int,
-               restarts: int, cuda: bool) -> dict[str, list[Part]]:
+               restarts: int, cuda: bool, peers: tuple = ("eigen",)) -> dict[str, list[Part]]:
     """The phases of an evaluation (``warp_sro.jobs.evaluate``) and their arrays, in bytes.
 
     Discovery (``warp_sro.tabular.discovery.discover``), for ``seeds`` worlds of ``nstate`` states:
     the SR (seeds, n, n) float32 on the device and its copy on the host; k-means's centres, sums
     and transposed centres (seeds x restarts, k, n) float32 and the cosines (seeds, k, n) float64;
-    the option learner's Q (seeds, 2k, n, 5) float32 and potentials (seeds, 2k, n) float32 (SR- and
-    Eigen-options); on the host the exact SR ((n, n) float64: P, I - gamma P, its inverse), the
-    Laplacian's eigenvectors (W, L, its eigenvectors) and the all-pairs distances (n, n) int32.
+    the option learner's Q (seeds, (1 + peers) k, n, 5) float32 and potentials (seeds, (1 + peers) k,
+    n) float32 (SR-options and each peer's: Eigen-options, ...); on the host the exact SR ((n, n)
+    float64: P, I - gamma P, its inverse), the Laplacian's eigenvectors (W, L, its eigenvectors) and
+    the all-pairs distances (n, n) int32; betweenness's breadth-first levels (8 x (n, n) float64).
 
     Training (``warp_sro.tabular.smdp.SMDPLearners``), L = methods x seeds x pairs learners, K = k where a
     method uses options (else 1: the padding of ``stack_option_sets``): Q (L, n, 5 + K) float32,
@@ -149,10 +150,14 @@ def evaluation(nstate: int, methods: int, option_methods: int, seeds: int, pairs
         dataclasses.replace(sr, what=f"its copy on the host ({s} x {n:,}^2 float32)", where="host"),
         Part("k-means", "device", s * int(restarts) * int(k) * n * 4 * 3 + s * int(k) * n * 8,
              ("seeds", "kmeans.restarts", "k")),
-        Part("the options' Q tables and potentials", "device", s * 2 * int(k) * n * (5 + 1) * 4, ("seeds", "k")),
+        Part("the options' Q tables and potentials", "device", s * (1 + len(peers)) * int(k) * n * (5 + 1) * 4,
+             ("seeds", "k")),
         Part(f"the exact SR and the Laplacian's eigenvectors (6 x {n:,}^2 float64) and distances", "host",
              6 * n * n * 8 + n * n * 4, ("env",)),
     ]
+    if "betweenness" in peers:
+        discovery.append(Part(f"betweenness's breadth-first levels (8 x {n:,}^2 float64)", "host", 8 * n * n * 8,
+                              ("env", "methods")))
     q = L * n * (5 + K) * 4
     visits = L * n * 4
     lower = ("pairs", "seeds", "methods")
@@ -170,12 +175,13 @@ def evaluation(nstate: int, methods: int, option_methods: int, seeds: int, pairs
     return {"while it discovers the options": discovery, "while the learners train": training}
 
 
-def check_evaluation(cfg, nstate: int, table: dict, k: int):
+def check_evaluation(cfg, nstate: int, table: dict, k: int, peers: tuple = ("eigen",)):
     """``check`` of an evaluation's phases (``evaluation``) for an evaluate config ``cfg`` (its
     methods, seeds, pairs, evals, kmeans.restarts and device) on a map of ``nstate`` states;
-    ``table``: the methods by name (``option_set`` None: actions only); ``k``: options per set."""
+    ``table``: the methods by name (``option_set`` None: actions only); ``k``: options per set;
+    ``peers``: the option sets discovered beside the SR-options."""
     dev = _device.get(cfg.device)
     option_methods = sum(table[m].option_set is not None for m in cfg.methods)
     phases = evaluation(nstate, len(cfg.methods), option_methods, cfg.seeds, cfg.pairs, k, cfg.evals,
-                        cfg.kmeans.restarts, dev.is_cuda)
+                        cfg.kmeans.restarts, dev.is_cuda, tuple(peers))
     check(phases, dev, cfg)

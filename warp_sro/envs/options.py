@@ -192,7 +192,7 @@ def successor_options(map="grid-1", k: int = 4, seed: int = 0, sr: str = "learnt
     SR (I - gamma P)^-1, the same k-means++, and value-iteration options (``options.exact_options``)."""
     world = as_world(map)
     if sr == "learnt":
-        return discover(world, k, seed=seed, device=device, eigen_options=False, progress=False).options
+        return discover(world, k, seed=seed, device=device, peers=(), progress=False).options
     if sr != "exact":
         raise ValueError(f"sr={sr!r}: choose 'learnt' (the pipeline) or 'exact' (exact SR and value iteration)")
     psi = exact_sr(world, SRConfig.gamma).astype(np.float32)[None]

@@ -326,6 +326,9 @@ def summary_of(c: EvaluateConfig, world, outcome: Outcome, found: FoundOptions, 
         "option_quality": found.quality,
         "subgoals": [world.cells[g].tolist() for g in found.subgoals],
         "eigen_subgoals": [world.cells[g].tolist() for g in found.eigen_subgoals],
+        # each other peer's sub-goals (the states its options head for), where its methods ran
+        **{f"{n}_subgoals": [world.cells[g].tolist() for g in heads] for n, heads in found.peer_subgoals.items()
+           if n != "eigen"},
     }
 
 

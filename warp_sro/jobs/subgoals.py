@@ -14,13 +14,13 @@ import numpy as np
 from warp_sro import figures
 from warp_sro.base import device as _device
 from warp_sro.base import palette
-from warp_sro.base.config import ConfigError, check_seed
+from warp_sro.base.config import ConfigError, check_choice, check_seed
 from warp_sro.jobs import Job, RunOptions, progress_flag, resolve_env, run_log, say, subgoals_gym, warn
 from warp_sro.runs import files, interrupts, numbers, optionfile, results, runfolder
 from warp_sro.runs import recording as rec
 from warp_sro.runs.found_options import map_digest, quality_lines
 from warp_sro.tabular import gridworld
-from warp_sro.tabular.discovery import Discovery, central_state, discover, eigen_subgoals
+from warp_sro.tabular.discovery import PEERS, Discovery, central_state, discover
 from warp_sro.tabular.finite import FiniteConfig
 from warp_sro.tabular.kmeans import KMeansConfig, check_k
 from warp_sro.tabular.options import OptionConfig, termination_report
@@ -46,6 +46,7 @@ class Config:
     k: int | None = None  # sub-goals (options); None: the paper's for the grid (4 on a gym env)
     sr_state: str | None = None  # ROW,COL of the state whose SR is drawn (None: the central cell)
     eigen: bool = True  # learn Eigen-options beside (--no-eigen skips them)
+    peers: tuple[str, ...] = ()  # other option sets found beside, by name: covering betweenness random (warp_sro.tabular.discovery.PEERS)
     seed: int = 0  # random seed
     device: str = "cpu"  # cpu, cuda or cuda:N
     sr: SRConfig = dataclasses.field(default_factory=SRConfig)
@@ -66,6 +67,12 @@ class Prepared:
         return {self.cfg.env: map_digest(self.world)}
 
 
+def found_beside(c: Config) -> tuple[str, ...]:
+    """The peers' option sets this run finds beside the SR-options: Eigen-options (unless
+    --no-eigen), then --peers."""
+    return ("eigen",) * bool(c.eigen) + tuple(n for n in c.peers if n != "eigen")
+
+
 def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
     try:
         r, c = (int(v) for v in str(text).split(","))
@@ -78,7 +85,16 @@ def parse_cell(world: gridworld.GridWorld, text: str, field: str) -> int:
 
 
 def prepare(cfg: Config):
+    if isinstance(cfg.peers, str):  # "--peers covering,random" as "--peers covering random"
+        cfg = dataclasses.replace(cfg, peers=tuple(cfg.peers.split(",")))
+    cfg = dataclasses.replace(cfg, peers=tuple(n.strip() for part in cfg.peers for n in str(part).split(",")
+                                               if n.strip()))
+    for n in cfg.peers:
+        check_choice("peers", n, tuple(PEERS))
     if cfg.gym:
+        if cfg.peers:
+            raise ConfigError("peers", ",".join(cfg.peers), "the peers' options are found on maps (--env) only; "
+                              "leave --peers out with --gym")
         return subgoals_gym.prepare(cfg)
     world = gridworld.load(cfg.env)
     c = dataclasses.replace(cfg, env=resolve_env(cfg.env), k=cfg.k if cfg.k is not None else protocol(cfg.env).k)
@@ -111,7 +127,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     log = run_log(out, recording, opts, "subgoals")
     t0 = time.perf_counter()
     try:
-        found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device, c.eigen,
+        found = discover(world, c.k, c.sr, c.kmeans, c.options, 1, c.seed, p.device,
+                         peers=found_beside(c),
                          on_sr=lambda step, sr, err: log_sr(log, world, step, sr[0, p.sr_state], err),
                          on_options=lambda step, v: log_options(log, c.k, step, v),
                          progress=progress_flag(opts), stop=interrupts.STOP)
@@ -166,8 +183,8 @@ def summary_of(world, found: Discovery, w: int = 0) -> dict:
         "inertia": float(sg.inertia[w]),
         "sr_error": float(found.sr_error[w]),
     }
-    if found.eigen_options is not None:
-        summary["eigen_subgoals"] = world.cells[eigen_subgoals(found.eigen_options)[w]].tolist()
+    for n, heads in found.peer_subgoals.items():  # eigen_subgoals, covering_subgoals, ...
+        summary[f"{n}_subgoals"] = world.cells[heads[w]].tolist()
     summary["options_terminate_from_every_state"] = bool(termination_report(world, found.options, w)["terminates"].all())
     summary["option_quality"] = {name: {k: (v[w] if isinstance(v, list) else v) for k, v in q.items()}
                                  for name, q in found.quality.items()}
@@ -182,20 +199,27 @@ def write_outputs(out, world, found: Discovery, sr_state: int, summary: dict, lo
     arrays = dict(q=found.options.q[w], policy=found.options.policy[w], beta=found.options.beta[w],
                   potential=found.options.potential[w], subgoal_states=sg.states[w], cells=world.cells)
     panels = [("SR-options (clusters, sub-goals)", sg.labels[w], sg.states[w])]
-    if found.eigen_options is not None:
-        e = found.eigen_options
-        arrays.update(eigen_q=e.q[w], eigen_policy=e.policy[w], eigen_beta=e.beta[w], eigen_potential=e.potential[w])
-        panels.append(("Eigen-options (sub-goals)", None, eigen_subgoals(e)[w]))
+    for n, e in found.peers.items():
+        arrays.update({f"{n}_q": e.q[w], f"{n}_policy": e.policy[w], f"{n}_beta": e.beta[w],
+                       f"{n}_potential": e.potential[w]})
+        panels.append((peer_title(n), None, found.peer_subgoals[n][w]))
     files.save_npz(out / "options.npz", **arrays)
     export_map_options(out / "sr_options.npz", world, "sr", found.options, sg.states[w], w)
-    if found.eigen_options is not None:
-        export_map_options(out / "eigen_options.npz", world, "eigen", found.eigen_options,
-                           eigen_subgoals(found.eigen_options)[w], w)
+    for n, e in found.peers.items():
+        export_map_options(out / f"{n}_options.npz", world, n, e, found.peer_subgoals[n][w], w)
     figures.sr_of_state(world, found.sr[w, sr_state], sr_state, out / "sr_state.png")
     figures.subgoal_panels(world, panels, out / "subgoals.png", suptitle=f"{world.name}: k = {len(cells)}")
     log.image(rec.CLUSTERS, palette.label_rgb(world, sg.labels[w]), static=True)
     log.points2d(rec.SUBGOALS, palette.cell_xy(cells), colors=palette.colour(np.arange(len(cells))), radii=0.45,
                  labels=[f"g{i}" for i in range(len(cells))], static=True)
+
+
+def peer_title(name: str) -> str:
+    """A peer's panel title: its label, capitalised, and "(sub-goals)" where the label does not say
+    so: "Eigen-options (sub-goals)", "Random sub-goals"."""
+    label = PEERS[name].label if name in PEERS else name
+    label = label[:1].upper() + label[1:]
+    return label if "sub-goals" in label else f"{label} (sub-goals)"
 
 
 def export_map_options(path: Path, world, name: str, options, subgoals, w: int = 0) -> Path:
@@ -220,8 +244,9 @@ def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
     # As write_outputs draws them.
     states = np.asarray(summary["subgoal_states"])
     panels = [("SR-options (clusters, sub-goals)", np.asarray(summary["labels"]), states)]
-    if summary.get("eigen_subgoals") is not None:
-        panels.append(("Eigen-options (sub-goals)", None, results.states_of(world, summary["eigen_subgoals"])))
+    for n in found_beside(c):
+        if summary.get(f"{n}_subgoals") is not None:
+            panels.append((peer_title(n), None, results.states_of(world, summary[f"{n}_subgoals"])))
     figures.sr_of_state(world, sr[sr_state], sr_state, p / "sr_state.png")
     figures.subgoal_panels(world, panels, p / "subgoals.png", suptitle=f"{world.name}: k = {len(states)}")
     return [p / "sr_state.png", p / "subgoals.png"], []

@@ -17,8 +17,8 @@ import numpy as np
 
 from warp_sro.base.config import to_jsonable
 from warp_sro.runs import files
-from warp_sro.tabular.discovery import Discovery, discover, eigen_subgoals
-from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet
+from warp_sro.tabular.discovery import Discovery, discover
+from warp_sro.tabular.evaluate import EvaluateConfig, OptionSet, peers_of
 
 STAGES = ("sr", "kmeans", "options", "option_quality")  # the timed stages of discovery, in seconds
 
@@ -29,36 +29,47 @@ class StaleDiscovery(files.DamagedFile):
 
 @dataclasses.dataclass
 class FoundOptions:
-    """Per seed: the SR-options and Eigen-options as OptionSets (policy, beta (seeds, k, nstate);
-    the SR-options' size_ratio is cluster size / mean size, AE's ratio), the sub-goal states each
-    heads for (seeds, k), the cluster sizes (seeds, k), the SR's relative error to the exact SR
-    (seeds,), and the wall time of each stage."""
+    """Per seed: the SR-options as an OptionSet (policy, beta (seeds, k, nstate); size_ratio is
+    cluster size / mean size, AE's ratio), the sub-goal states they head for (seeds, k), the cluster
+    sizes (seeds, k), the SR's relative error to the exact SR (seeds,), the wall time of each stage;
+    and each peer's options (``peers``: {name: OptionSet}, size ratio 1) with the states they head
+    for (``peer_subgoals``: {name: (seeds, k)}), Eigen-options first."""
 
     sr: OptionSet
-    eigen: OptionSet
     subgoals: np.ndarray
-    eigen_subgoals: np.ndarray
     sizes: np.ndarray
     sr_error: np.ndarray
     seconds: dict
     quality: dict = dataclasses.field(default_factory=dict)
+    peers: dict = dataclasses.field(default_factory=dict)
+    peer_subgoals: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def eigen(self) -> OptionSet:
+        return self.peers["eigen"]
+
+    @property
+    def eigen_subgoals(self) -> np.ndarray:
+        return self.peer_subgoals["eigen"]
 
     @classmethod
     def from_discovery(cls, found: Discovery) -> "FoundOptions":
-        return cls(OptionSet.from_options(found.options, found.subgoals.sizes),
-                   OptionSet.from_options(found.eigen_options), found.subgoals.states,
-                   eigen_subgoals(found.eigen_options), found.subgoals.sizes, np.asarray(found.sr_error),
-                   {k: float(found.seconds.get(k, 0.0)) for k in STAGES}, found.quality)
+        return cls(OptionSet.from_options(found.options, found.subgoals.sizes), found.subgoals.states,
+                   found.subgoals.sizes, np.asarray(found.sr_error),
+                   {k: float(found.seconds.get(k, 0.0)) for k in STAGES}, found.quality,
+                   {n: OptionSet.from_options(o) for n, o in found.peers.items()}, dict(found.peer_subgoals))
 
     def sets(self) -> dict[str, OptionSet]:
         """The option sets by the names the methods use (``METHODS[m].option_set``)."""
-        return {"sr": self.sr, "eigen": self.eigen}
+        return {"sr": self.sr, **self.peers}
 
-    # -- the file
+    # -- the file: the SR-options, then each peer's {name}_policy, {name}_beta, {name}_subgoals
     def arrays(self) -> dict:
+        peers = {}
+        for n, o in self.peers.items():
+            peers.update({f"{n}_policy": o.policy, f"{n}_beta": o.beta, f"{n}_subgoals": self.peer_subgoals[n]})
         return {"sr_policy": self.sr.policy, "sr_beta": self.sr.beta, "sizes": self.sizes, "subgoals": self.subgoals,
-                "eigen_policy": self.eigen.policy, "eigen_beta": self.eigen.beta,
-                "eigen_subgoals": self.eigen_subgoals, "sr_error": self.sr_error,
+                **peers, "sr_error": self.sr_error,
                 "seconds": np.array([self.seconds.get(k, 0.0) for k in STAGES]),
                 "quality": np.array(json.dumps(self.quality))}
 
@@ -66,10 +77,14 @@ class FoundOptions:
     def from_arrays(cls, d: dict) -> "FoundOptions":
         sizes = d["sizes"]
         ratio = (sizes.astype(np.float64) / sizes.astype(np.float64).mean(axis=1, keepdims=True)).astype(np.float32)
-        return cls(OptionSet(d["sr_policy"], d["sr_beta"], ratio),
-                   OptionSet(d["eigen_policy"], d["eigen_beta"], np.ones(d["eigen_policy"].shape[:2], np.float32)),
-                   d["subgoals"], d["eigen_subgoals"], sizes, d["sr_error"],
-                   dict(zip(STAGES, (float(x) for x in d["seconds"]))), json.loads(str(d["quality"])))
+        names = [key[: -len("_policy")] for key in d if key.endswith("_policy") and key != "sr_policy"]
+        if "eigen" not in names:
+            raise KeyError("eigen_policy")
+        peers = {n: OptionSet(d[f"{n}_policy"], d[f"{n}_beta"], np.ones(d[f"{n}_policy"].shape[:2], np.float32))
+                 for n in names}
+        return cls(OptionSet(d["sr_policy"], d["sr_beta"], ratio), d["subgoals"], sizes, d["sr_error"],
+                   dict(zip(STAGES, (float(x) for x in d["seconds"]))), json.loads(str(d["quality"])), peers,
+                   {n: d[f"{n}_subgoals"] for n in names})
 
     def save(self, path: str | Path, fingerprint: str) -> Path:
         return files.save_npz(path, **self.arrays(), settings=np.array(fingerprint))
@@ -114,12 +129,13 @@ def quality_lines(env: str, quality: dict) -> list[str]:
     return lines
 
 
-def fingerprint(cfg: EvaluateConfig, map_digest: str) -> str:
-    """The settings a discovery depends on, as text: the map's content, k, the seeds and every
-    setting of the SR, k-means and option stages."""
+def fingerprint(cfg: EvaluateConfig, map_digest: str, table: dict | None = None) -> str:
+    """The settings a discovery depends on, as text: the map's content, k, the seeds, every setting
+    of the SR, k-means and option stages, and the peers beyond Eigen-options that the methods name."""
+    more = peers_of(cfg.methods, table)[1:]
     return json.dumps({"map": map_digest, "k": cfg.k, "seeds": cfg.seeds, "seed": cfg.seed,
                        "sr": to_jsonable(cfg.sr), "kmeans": to_jsonable(cfg.kmeans),
-                       "options": to_jsonable(cfg.options)}, sort_keys=True)
+                       "options": to_jsonable(cfg.options), **({"peers": list(more)} if more else {})}, sort_keys=True)
 
 
 def map_digest(world) -> str:
@@ -128,9 +144,10 @@ def map_digest(world) -> str:
     return hashlib.sha256(np.array(free.shape, np.int64).tobytes() + free.tobytes()).hexdigest()
 
 
-def discover_options(world, cfg: EvaluateConfig, device, progress=None, stop=None) -> tuple[FoundOptions, np.ndarray]:
-    """Option discovery for every seed of an evaluation (SR-options and Eigen-options): the found
-    options and the SR (seeds, nstate, nstate)."""
+def discover_options(world, cfg: EvaluateConfig, device, progress=None, stop=None,
+                     table: dict | None = None) -> tuple[FoundOptions, np.ndarray]:
+    """Option discovery for every seed of an evaluation (SR-options, Eigen-options and the peers its
+    methods name, ``peers_of``): the found options and the SR (seeds, nstate, nstate)."""
     found = discover(world, cfg.k, cfg.sr, cfg.kmeans, cfg.options, nworld=cfg.seeds, seed=cfg.seed, device=device,
-                     eigen_options=True, progress=progress, stop=stop)
+                     peers=peers_of(cfg.methods, table), progress=progress, stop=stop)
     return FoundOptions.from_discovery(found), found.sr

@@ -26,6 +26,7 @@ from warp_sro.base.config import (
 )
 from warp_sro.base.names import LABELS
 from warp_sro.tabular import gridworld
+from warp_sro.tabular.discovery import PEERS
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig, Options
 from warp_sro.tabular.paper import protocol
@@ -43,7 +44,9 @@ class Method:
     label: str
 
 
-# The one table of methods (paper Section 4.4).
+# The one table of methods: the paper's six (Section 4.4), then each peer of
+# ``warp_sro.tabular.discovery.PEERS`` with uniform and NU exploration (a row is an option set x an
+# exploration scheme).
 METHODS = {
     "q": Method(None, "uniform", LABELS["q"]),
     "sr": Method("sr", "uniform", LABELS["sr"]),
@@ -51,14 +54,25 @@ METHODS = {
     "sr-ae": Method("sr", "ae", LABELS["sr-ae"]),
     "eigen": Method("eigen", "uniform", LABELS["eigen"]),
     "eigen-nu": Method("eigen", "nu", LABELS["eigen-nu"]),
+    **{f"{peer}{suffix}": Method(peer, scheme, LABELS[f"{peer}{suffix}"])
+       for peer in ("covering", "betweenness", "random") for suffix, scheme in (("", "uniform"), ("-nu", "nu"))},
 }
+PAPER = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")  # the paper's six methods: the default
+
+
+def peers_of(methods, table: dict | None = None) -> tuple[str, ...]:
+    """The peers (``discovery.PEERS``) a discovery for ``methods`` finds: Eigen-options always (the
+    paper's baseline), then every other peer an option set of the methods names, in PEERS' order."""
+    table = table or METHODS
+    named = {table[m].option_set for m in methods if m in table}
+    return ("eigen",) + tuple(n for n in PEERS if n != "eigen" and n in named)
 
 
 @dataclasses.dataclass
 class ProtocolConfig:
     """What every evaluation shares (evaluate on one grid; reproduce on several)."""
 
-    methods: tuple[str, ...] = tuple(METHODS)  # methods to run (comma- or space-separated): q sr sr-nu sr-ae eigen eigen-nu
+    methods: tuple[str, ...] = PAPER  # methods to run (comma- or space-separated): q sr sr-nu sr-ae eigen eigen-nu
     pairs: int = 500  # random (start, goal) pairs per seed
     seeds: int = 5  # seeds: option sets and pairs
     evals: int = 100  # greedy evaluations, evenly spaced along training
@@ -139,8 +153,9 @@ class EvaluateConfig(ProtocolConfig):
             if self.k is not None and self.k > world.nstate:
                 raise ConfigError("k", self.k, f"must be <= the {world.nstate} states of {world.name}")
             check_memory(world, self.seeds, self.device)
-            memory.check_evaluation(self, world.nstate, methods or METHODS,
-                                    protocol(self.env).k if self.k is None else self.k)
+            table = methods or METHODS
+            memory.check_evaluation(self, world.nstate, table, protocol(self.env).k if self.k is None else self.k,
+                                    peers_of(self.methods, table))
 
 
 @dataclasses.dataclass
