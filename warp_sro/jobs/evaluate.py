@@ -34,7 +34,7 @@ from warp_sro.base.config import to_jsonable
 from warp_sro.base.loops import Progress
 from warp_sro.base.names import LABELS
 from warp_sro.figures.painter import Painter
-from warp_sro.jobs import Job, RunOptions, launch, progress_flag, resolve_env, run_log, say, warn
+from warp_sro.jobs import Job, RunOptions, evaluate_gym, launch, progress_flag, resolve_env, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
 from warp_sro.runs import files, interrupts, numbers, results, runfolder, sharding, tracking
 from warp_sro.runs import recording as rec
@@ -99,6 +99,8 @@ class Prepared:
 
 
 def prepare(cfg: EvaluateConfig) -> Prepared:
+    if cfg.gym:
+        return evaluate_gym.prepare(cfg)
     cfg.validate()
     world = gridworld.load(cfg.env)
     cfg.validate(world)
@@ -356,6 +358,8 @@ def draw_curves(painter: Painter, out: Path, c: EvaluateConfig, curves: np.ndarr
 
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
+    if isinstance(p, evaluate_gym.Prepared):
+        return evaluate_gym.execute(p, folder, opts)
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the option discovery
     _device.preload(kernel_modules(p.cfg), p.device)  # compiled side by side, before the first launch
@@ -452,7 +456,7 @@ def redraw(run: results.Run) -> tuple[list[Path], list[str]]:
 
 def check_resume(p: Prepared, out: Path):
     """A kept discovery must have been made with this run's settings and map (read, not used)."""
-    if (Path(out) / DISCOVERY).exists():
+    if not isinstance(p, evaluate_gym.Prepared) and (Path(out) / DISCOVERY).exists():
         FoundOptions.load(Path(out) / DISCOVERY, p.discovery_fingerprint)
 
 

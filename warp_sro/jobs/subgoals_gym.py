@@ -83,6 +83,8 @@ def prepare(cfg) -> Prepared:
         env = finite.make_env(c.gym, **kwargs)
     except ConfigError:
         raise
+    except finite.SpaceError as err:
+        raise ConfigError("gym", c.gym, str(err).split(": ", 1)[-1]) from None
     except Exception as err:  # a keyword the env does not take, or a value it refuses (map_name=9x9: KeyError)
         if not kwargs:
             raise

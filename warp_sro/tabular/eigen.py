@@ -21,10 +21,11 @@ def adjacency(world: GridWorld) -> np.ndarray:
 
 
 def laplacian(world: GridWorld) -> np.ndarray:
-    """The normalised Laplacian L = D^-1/2 (D - W) D^-1/2 (Machado et al. 2017)."""
+    """The normalised Laplacian L = D^-1/2 (D - W) D^-1/2 (Machado et al. 2017); a state with no
+    neighbour (an env's state never left) has D^-1/2 = 0 there."""
     W = adjacency(world)
     d = W.sum(axis=1)
-    dinv = 1.0 / np.sqrt(d)
+    dinv = np.where(d > 0, 1.0 / np.sqrt(np.where(d > 0, d, 1.0)), 0.0)
     return np.eye(world.nstate) - dinv[:, None] * W * dinv[None, :]
 
 

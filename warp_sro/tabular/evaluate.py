@@ -27,6 +27,7 @@ from warp_sro.base.config import (
 from warp_sro.base.names import LABELS
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.discovery import PEERS
+from warp_sro.tabular.finite_config import FiniteConfig
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig, Options
 from warp_sro.tabular.paper import protocol
@@ -117,14 +118,18 @@ class ProtocolConfig:
 
 @dataclasses.dataclass
 class EvaluateConfig(ProtocolConfig):
-    """The evaluation protocol on one grid. None means the paper's value for the grid
-    (``warp_sro.tabular.paper``): steps, k, e; eval_horizon None is twice the grid's diameter."""
+    """The evaluation protocol on one grid, or on a finite gymnasium env (``gym``). None means the
+    paper's value for the grid (``warp_sro.tabular.paper``): steps, k, e; eval_horizon None is twice
+    the grid's diameter (on a gym env: ``warp_sro.jobs.evaluate_gym.GYM_DEFAULTS``)."""
 
     env: str = "grid-1"  # grid-1..grid-4, open-N / open-RxC, or a map file
+    gym: str | None = None  # a gymnasium id with Discrete spaces (FrozenLake-v1, CliffWalking-v1, Taxi-v4, MiniGrid-FourRooms-v0) instead of --env: its own rewards and start states
+    gym_kwargs: str = ""  # the gym env's keyword arguments: KEY=VALUE[,KEY=VALUE...], e.g. map_name=8x8,is_slippery=False
     steps: int | None = None  # training steps per learner (None: the paper's)
     k: int | None = None  # options per option set (None: the paper's)
     e: float | None = None  # NU/AE ratio, options : actions = 1 : e (None: the paper's)
     eval_horizon: int | None = None  # primitive steps of a greedy evaluation (None: 2 x the grid's diameter)
+    finite: FiniteConfig = dataclasses.field(default_factory=FiniteConfig)  # --gym: the random walk and its SR
 
     def resolved(self, world: gridworld.GridWorld) -> "EvaluateConfig":
         """A copy with every None replaced by the value it stands for."""

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import typing
 
 import gymnasium as gym
 import numpy as np
@@ -30,8 +29,9 @@ import warp as wp
 
 from warp_sro.base import device as _device
 from warp_sro.base import stop as _stop
-from warp_sro.base.config import check_choice, check_int
+from warp_sro.base.config import check_int
 from warp_sro.base.loops import Progress
+from warp_sro.tabular.finite_config import FiniteConfig
 from warp_sro.tabular.finite_envs import (
     Layout,
     MiniGridStates,
@@ -51,37 +51,11 @@ from warp_sro.tabular.sr import SRConfig, sr_error, sr_td_transitions
 __all__ = ["FiniteConfig", "Walk", "random_walk", "EmpiricalModel", "empirical_model", "model_sr", "td_sr",
            "option_termination", "FiniteDiscovery", "discover_finite", "Layout", "MiniGridStates", "SpaceError",
            "check_spaces", "env_digest", "env_name", "grid_layout", "make_env", "make_vec"]
-SR_SOURCES = ("exact", "td")
-SRSource = typing.Literal["exact", "td"]  # SR_SOURCES as a type: the command line lists them
-
-
-@dataclasses.dataclass
-class FiniteConfig:
-    """The random walk and the SR of a finite environment.
-
-    transitions: random-walk transitions collected (over all copies of the env); envs: copies of the
-    env stepped together (a gymnasium sync vector env); sr_source: the SR the sub-goals come from,
-    "exact" ((I - gamma P)^-1 of the empirical model, the certainty-equivalent answer) or "td"
-    (TD(0) on the same transitions, the paper's; both are computed and their difference reported);
-    td_epochs: TD passes over the transitions (alpha from sr.alpha to sr.alpha_final over them)."""
-
-    transitions: int = 200_000  # random-walk transitions collected, over all copies of the env
-    envs: int = 8  # copies of the env stepped together (a gymnasium sync vector env)
-    sr_source: SRSource = "exact"  # the SR of the sub-goals: exact ((I - gamma P)^-1 of the walk's model) or td
-    td_epochs: int = 4  # TD(0) passes over the transitions (alpha from --sr.alpha to --sr.alpha-final)
-
-    def validate(self, where: str = "finite"):
-        """Raise ConfigError naming the first setting out of range (``where`` prefixes its name)."""
-        check_int(f"{where}.transitions", self.transitions, 1, 2**31 - 1)
-        check_int(f"{where}.envs", self.envs, 1, 4096)
-        check_choice(f"{where}.sr_source", self.sr_source, SR_SOURCES)
-        check_int(f"{where}.td_epochs", self.td_epochs, 1, 10_000)
-
-
 @dataclasses.dataclass
 class Walk:
     """The random walk's transitions in the order they happened: state, action, next_state (n,) int32
-    (indices from 0), terminated (n,) bool; nstate, nactions: the sizes of the spaces."""
+    (indices from 0), terminated (n,) bool; nstate, nactions: the sizes of the spaces; reward (n,)
+    float32: the env's reward of each transition."""
 
     state: np.ndarray
     action: np.ndarray
@@ -89,6 +63,7 @@ class Walk:
     terminated: np.ndarray
     nstate: int
     nactions: int
+    reward: np.ndarray | None = None
 
 
 def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs: dict | None = None,
@@ -108,7 +83,7 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
         env = make_vec(env, envs, **(env_kwargs or {}))
     nstate, nactions, s0, a0 = check_spaces(env)
     rng = np.random.default_rng(seed)
-    parts = []  # (s, a, s', terminated) blocks
+    parts = []  # (s, a, s', terminated, reward) blocks
     count = 0
     bar = Progress(transitions, "random walk", progress, unit="transitions") if progress is not False else None
 
@@ -129,13 +104,13 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
             while count < transitions:
                 tick(len(parts))
                 a = rng.integers(0, nactions, env.num_envs)
-                nxt, _, term, trunc, info = env.step(a + a0)
+                nxt, rew, term, trunc, info = env.step(a + a0)
                 s2 = np.array(nxt, dtype=np.int64)
                 if mode == gym.vector.AutoresetMode.SAME_STEP and (term | trunc).any():
                     done = np.flatnonzero(term | trunc)
                     s2[done] = np.asarray(info["final_obs"])[done]
                 ok = ~skip
-                parts.append((np.asarray(obs)[ok], a[ok], s2[ok], np.asarray(term)[ok]))
+                parts.append((np.asarray(obs)[ok], a[ok], s2[ok], np.asarray(term)[ok], np.asarray(rew)[ok]))
                 count += int(ok.sum())
                 skip = (term | trunc) if mode == gym.vector.AutoresetMode.NEXT_STEP else skip
                 obs = nxt
@@ -143,8 +118,8 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
             obs, _ = env.reset(seed=seed)
             for a in rng.integers(0, nactions, transitions):
                 tick(count)
-                nxt, _, term, trunc, _ = env.step(int(a) + a0)
-                parts.append(([obs], [a], [nxt], [term]))
+                nxt, rew, term, trunc, _ = env.step(int(a) + a0)
+                parts.append(([obs], [a], [nxt], [term], [rew]))
                 obs = env.reset()[0] if (term or trunc) else nxt
                 count += 1
     finally:
@@ -152,7 +127,7 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
             env.close()
         if bar is not None:
             bar.close()
-    s, a, s2, t = (np.concatenate([np.asarray(p[i]) for p in parts])[:transitions] for i in range(4))
+    s, a, s2, t, rew = (np.concatenate([np.asarray(p[i]) for p in parts])[:transitions] for i in range(5))
     for obs in (s, s2):
         outside = (obs < s0) | (obs >= s0 + nstate)
         if outside.any():
@@ -160,7 +135,7 @@ def random_walk(env, transitions: int, seed: int = 0, envs: int = 8, env_kwargs:
                              f"observation space Discrete({nstate}, start={s0}) (states {s0}..{s0 + nstate - 1}); "
                              "the env's observation_space must hold every observation it returns")
     return Walk((s - s0).astype(np.int32), a.astype(np.int32), (s2 - s0).astype(np.int32), t.astype(bool),
-                nstate, nactions)
+                nstate, nactions, rew.astype(np.float32))
 
 
 @dataclasses.dataclass

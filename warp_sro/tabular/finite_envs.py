@@ -9,7 +9,9 @@ the cells the agent can stand on (row-major), and the three moving actions (0 tu
 right, 2 forward: MiniGrid's numbers). The layout is drawn once, from ``layout_seed``, and kept for
 every episode (MiniGrid draws a new one at each reset otherwise, e.g. FourRooms' doors and goal), so
 the env is one finite MDP; each episode starts from a uniformly random free cell and direction
-(``random_start``), as the grid world's random walkers do. It reads the env's grid and agent only;
+(``random_start``), as the grid world's random walkers do. A layout with objects that have a state
+of their own (a key, a door, a ball, a box: DoorKey) is refused, naming them, since (x, y,
+direction) would drop it. It reads the env's grid and agent only;
 the ``minigrid`` package registers the ``MiniGrid-*`` ids (``pip install 'warp-sro[minigrid]'``)."""
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ import numpy as np
 from warp_sro.base.config import ConfigError
 
 TILES = {"wall": "#", "goal": "G", "lava": "L", "door": "D", "floor": ".", "key": "K", "ball": "B", "box": "X"}
+# Objects with a state of their own (what it is), which MiniGridStates' (x, y, direction) would drop.
+STATEFUL = {"key": "carried or not", "door": "open, closed or locked", "ball": "carried or where it lies",
+            "box": "carried, opened or where it lies"}
 
 
 class MiniGridStates(gym.Wrapper):
@@ -51,6 +56,14 @@ class MiniGridStates(gym.Wrapper):
                     if obj is None:
                         starts.append(len(cells))
                     cells.append((y, x))
+        movable = sorted({grid.get(x, y).type for y in range(self.height) for x in range(self.width)
+                          if grid.get(x, y) is not None and grid.get(x, y).type in STATEFUL})
+        if movable:
+            name = getattr(env.spec, "id", None) or type(u).__name__
+            raise SpaceError(f"{name}: its layout has {' and '.join(f'a {t}' for t in movable)}, whose state "
+                             f"({', '.join(STATEFUL[t] for t in movable)}) the agent's (x, y, direction) does not hold; "
+                             "warp-sro refuses it rather than drop that state: use a MiniGrid env without keys, doors, "
+                             "balls or boxes (MiniGrid-FourRooms-v0, MiniGrid-Empty-*)")
         self.cells = np.array(cells, dtype=np.int32)  # [row, col] = [y, x]
         self.starts = np.array(starts, dtype=np.int64)  # the cells an episode may start on (nothing there)
         self.index = {(int(x), int(y)): i for i, (y, x) in enumerate(cells)}
@@ -73,6 +86,12 @@ class MiniGridStates(gym.Wrapper):
         u = self.env.unwrapped
         x, y = u.agent_pos
         return 4 * self.index[(int(x), int(y))] + int(u.agent_dir)
+
+    def set_state(self, s: int):
+        """Put the agent in state s (cell s // 4, direction s % 4), as a start."""
+        y, x = self.cells[int(s) // 4]
+        u = self.env.unwrapped
+        u.agent_pos, u.agent_dir = (int(x), int(y)), int(s) % 4
 
     def reset(self, *, seed=None, options=None):
         if seed is not None:
