@@ -33,7 +33,7 @@ from warp_sro.kernels import finite_smdp as _kf
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.discovery import PEERS
 from warp_sro.tabular.evaluate import METHODS, Learners, peers_of
-from warp_sro.tabular.finite import FiniteConfig, MiniGridStates, discover_finite, make_env
+from warp_sro.tabular.finite import FiniteConfig, MiniGridStates, discover_finite, make_env, random_walk
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig, model_option_q, policy_and_termination
 from warp_sro.tabular.smdp import SCHEMES, SMDPConfig
@@ -355,8 +355,6 @@ def evaluate_finite(env_id: str, env_kwargs: dict, methods, *, k: int, e: float,
     opts = finite_option_sets(env_id, env_kwargs, peers_of(methods, table), k, seeds, seed, finite, sr, kmeans,
                               options, device)
     if task is None:  # no published model: the empirical one of a random walk
-        from warp_sro.tabular.finite import random_walk
-
         task = empirical_task(env_id, random_walk(env_id, finite.transitions, seed, finite.envs, env_kwargs))
     seconds["discovery"] = time.perf_counter() - t
     layout = Learners(tuple(methods), seeds, pairs)
