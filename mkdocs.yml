@@ -77,6 +77,7 @@ nav:
   - Gymnasium environments: envs.md
   - Running many experiments: experiments.md
   - Results: results.md
+  - Among its peers: peers.md
   - Robustness study:
       - The study: robustness.md
       - Report (as run): study/report.md

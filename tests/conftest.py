@@ -10,7 +10,9 @@ import warp as wp
 sys.path.insert(0, str(Path(__file__).parent))
 
 wp.config.log_level = wp.LOG_WARNING
-wp.init()
+from warp_sro.base import device as _device  # noqa: E402
+
+_device.init()  # wp.init(), without the CUDA-driver line on a machine without a driver
 
 DEVICES = ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
 

@@ -89,6 +89,18 @@ def test_bench_fetch_and_determinism_on_the_cpu(tmp_path):
         assert setting["same env"]["equal"] and setting["fresh env"]["equal"], r.stdout
 
 
+def test_bench_peers_quick_writes_the_table_the_verdicts_and_the_page(tmp_path):
+    r = tool("bench_peers.py", "--quick", "--out", tmp_path, "--docs", tmp_path / "peers.md")
+    res = json.loads((tmp_path / "bench_peers.json").read_text())
+    envs = {e["env"]: e for e in res["envs"]}
+    assert set(envs) == {"grid-1", "FrozenLake 4x4"} and all(e["seconds"] > 0 for e in envs.values())
+    assert set(envs["grid-1"]["verdicts"]) == {"eigen", "covering", "betweenness", "random"}
+    assert envs["FrozenLake 4x4"]["real_env_steps_per_s_at_most"] > 0
+    page = (tmp_path / "peers.md").read_text()
+    assert "| Q-learning |" in page and "SR-options against each peer" in page and (tmp_path / "peers.png").exists()
+    assert "grid-1" in r.stdout and "total" in r.stdout
+
+
 def test_t_table_is_what_the_tool_writes():
     pytest.importorskip("scipy")
     tool("t_table.py", "--check")

@@ -23,6 +23,7 @@ from typing import Annotated
 import tyro
 
 from warp_sro import __version__, jobs
+from warp_sro.base import device as _device
 from warp_sro.base.config import from_dict, load_file
 from warp_sro.base.stop import Interrupted
 
@@ -147,6 +148,7 @@ def main(argv=None) -> int:
         print(f"warp-sro {__version__}")
         return 0
     name = argv[0]
+    _device.init()  # before anything touches Warp: no CUDA-driver line on a machine without one
     if name in EXTRA:
         return importlib.import_module(EXTRA[name][0]).main(name, argv[1:])
     if name not in jobs.JOBS:

@@ -65,3 +65,19 @@ def test_row_chase_takes_the_lowest_argmax(device):
     assert np.array_equal(ws_device.chase(nxt, start, 11, device, q=q), want)
     with pytest.raises(ValueError, match=r"\(n, 16\)"):
         ws_device.chase(nxt[:, :8], start, 1, device, q=q[:, :8])
+
+
+@pytest.mark.skipif(__import__("ctypes.util").util.find_library("cuda") is not None,
+                    reason="this machine has an NVIDIA driver: Warp's line does not appear")
+def test_a_cpu_run_on_a_machine_without_a_driver_prints_no_cuda_warning(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "warp_sro", "subgoals", "--env", "grid-1", "--k", "2", "--sr.updates",
+                        "20000", "--options.steps", "10000", "--quiet", "--no-rrd", "--out", str(tmp_path / "r")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "CUDA driver" not in r.stderr and "CUDA driver" not in r.stdout, r.stderr
+    v = subprocess.run([sys.executable, "-c", "from warp_sro.base import device; device.init()"], capture_output=True,
+                       text=True, timeout=120, env={**__import__("os").environ, "WARP_SRO_VERBOSE": "1"})
+    assert "Could not find or load the NVIDIA CUDA driver" in v.stderr  # WARP_SRO_VERBOSE keeps Warp's line

@@ -256,3 +256,62 @@ def test_episode_limits_beyond_int32_and_too_many_worlds_are_refused(monkeypatch
     GridWorldVectorEnv(2, "grid-1", max_episode_steps=2**31 - 1)
     with pytest.raises(ValueError, match=r"num_envs=2,147,483,648: .* at most about [\d,]+ worlds fit"):
         gym.make_vec("warp_sro/GridWorld-v0", num_envs=2**31)
+
+
+def test_a_list_of_seeds_seeds_each_world_alone():
+    """gymnasium's per-env seeds: reset(seed=[...]) (it raised "Seed must be a python integer")."""
+    venv = gym.make_vec(ENV_ID, num_envs=4, map="grid-2")
+    same, info = venv.reset(seed=[7, 7, 7, 7])
+    assert (same == same[0]).all() and (info["goal"] == info["goal"][0]).all()  # one seed, one episode
+    a, ia = venv.reset(seed=[1, 2, 3, 4])
+    b, ib = venv.reset(seed=[2, 1, 4, 3])  # world i depends on its own seed only
+    np.testing.assert_array_equal(a[[1, 0, 3, 2]], b)
+    np.testing.assert_array_equal(ia["goal"][[1, 0, 3, 2]], ib["goal"])
+    steps = [venv.step(np.full(4, 2))[0] for _ in range(3)]
+    venv.reset(seed=[2, 1, 4, 3])
+    np.testing.assert_array_equal([venv.step(np.full(4, 2))[0] for _ in range(3)], steps)
+    mixed, _ = venv.reset(seed=[1, None, 3, None])
+    assert mixed[0] == a[0] and mixed[2] == a[2]
+    with pytest.raises(ValueError, match="needs 4 entries"):
+        venv.reset(seed=[1, 2])
+    with pytest.raises(ValueError, match="entries are ints"):
+        venv.reset(seed=[1, 2, "x", 4])
+
+
+def test_the_default_task_is_learnable_from_its_observations():
+    """GridWorld-v0 drew a new goal every episode that only info held; now its goal is the paper's
+    (fixed), and the drawn-goal task has an id of its own with the goal in the observation."""
+    env = gym.make(ENV_ID, map="grid-1")
+    w = gridworld.load("grid-1")
+    goals = {int(env.reset(seed=i)[1]["goal"]) for i in range(20)}
+    assert goals == {w.top_right()} and env.observation_space == gym.spaces.Discrete(w.nstate)
+    g = gym.make(warp_sro.envs.GOALS_ID, map="grid-1")
+    assert g.observation_space == gym.spaces.MultiDiscrete([w.nstate, w.nstate])
+    seen = set()
+    for i in range(20):
+        obs, info = g.reset(seed=i)
+        assert obs[1] == info["goal"] and obs[0] != obs[1]
+        seen.add(int(obs[1]))
+    assert len(seen) > 10  # drawn per episode, and observed
+    obs, *_, info = g.step(2)
+    assert obs[1] == info["goal"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(g.unwrapped, skip_render_check=True)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_the_vector_goal_task_observes_each_worlds_goal(mode, tiny):
+    venv = gym.make_vec(warp_sro.envs.GOALS_ID, num_envs=6, map=tiny, autoreset_mode=mode, max_episode_steps=4)
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == (6, 2) and (obs[:, 1] == info["goal"]).all()
+    for _ in range(9):
+        obs, _, term, trunc, info = venv.step(np.full(6, 2))
+        assert (obs[:, 1] == info["goal"]).all()
+        if mode == AutoresetMode.SAME_STEP and "final_obs" in info:
+            for i in np.flatnonzero(info["_final_obs"]):
+                assert info["final_obs"][i][1] == info["final_info"]["goal"][i]
+    with pytest.raises(ValueError, match="needs copy=True"):
+        GridWorldVectorEnv(num_envs=2, map=tiny, obs="index+goal", copy=False)
+    with pytest.raises(ValueError, match="name one of bottom-left, top-right"):
+        GridWorldEnv(map=tiny, goal="middle")

@@ -207,3 +207,32 @@ def test_an_observation_outside_the_space_is_named(corridor):
     env = OptionsWrapper(Outside(GridWorldEnv(corridor)), POLICY, BETA)
     with pytest.raises(ValueError, match=r"observation 99 is not in the env's observation space Discrete\(5\)"):
         env.reset()
+
+
+def test_episode_statistics_inside_the_wrapper_are_the_envs_own(corridor):
+    """RecordEpisodeStatistics inside OptionsWrapper reports what the env paid and its primitive steps;
+    outside it sees the discounted returns of decisions (the order docs/envs.md gives)."""
+    inner = OptionsWrapper(gym.wrappers.RecordEpisodeStatistics(gym.make(ENV_ID, map=corridor, start=4, goal=0)),
+                           POLICY, BETA, gamma=GAMMA)
+    outer = gym.wrappers.RecordEpisodeStatistics(OptionsWrapper(gym.make(ENV_ID, map=corridor, start=4, goal=0),
+                                                                POLICY, BETA, gamma=GAMMA))
+    stats = {}
+    for name, env in (("inside", inner), ("outside", outer)):
+        env.reset(seed=0)
+        _, r, term, _, info = env.step(5 + 1)  # option 1: four steps left to the goal
+        assert term and info["option_steps"] == 4 and info["env_reward"] == 10.0
+        assert r == pytest.approx(10.0 * GAMMA ** 3)  # the option's discounted return R
+        stats[name] = info["episode"]
+    assert (stats["inside"]["r"], stats["inside"]["l"]) == (10.0, 4)  # the env's return and primitive steps
+    assert stats["outside"]["r"] == pytest.approx(10.0 * GAMMA ** 3) and stats["outside"]["l"] == 1  # one decision
+
+
+def test_the_vector_wrapper_reports_what_the_env_paid(corridor):
+    venv = VectorOptionsWrapper(gym.make_vec(ENV_ID, num_envs=3, map=corridor, start=4, goal=0, step_reward=-1.0),
+                                POLICY, BETA, gamma=GAMMA)
+    venv.reset(seed=0)
+    _, r, term, _, info = venv.step(np.array([5 + 1, 1, 5 + 0]))  # option 1 to the goal; left; option 0 (stops at once)
+    np.testing.assert_array_equal(info["option_steps"], [4, 1, 1])
+    np.testing.assert_array_equal(term, [True, False, False])
+    np.testing.assert_allclose(info["env_reward"], [-3.0 + 10.0, -1.0, -1.0])
+    np.testing.assert_allclose(r[0], -1.0 - GAMMA - GAMMA ** 2 + 10.0 * GAMMA ** 3, rtol=1e-6)

@@ -186,3 +186,28 @@ def test_one_seed_draws_no_band_and_its_error_is_none():
     mean, err = common.mean_band([[1.0, 2.0], [3.0, 6.0]])
     np.testing.assert_allclose(mean, [2.0, 4.0])
     np.testing.assert_allclose(err, [1.0, 2.0])  # s.d. (ddof 1) / sqrt(2)
+
+
+def test_visitation_panels_share_one_colour_scale(monkeypatch, tmp_path):
+    """Compared panels share their colour scale: the range over all of them, one colour bar."""
+    from warp_sro.figures import grid as fg
+    from warp_sro.tabular import gridworld
+
+    seen = {}
+    original = fg.save
+
+    def keep(fig, path, **kw):
+        seen["fig"] = fig
+        seen["clims"] = [im.get_clim() for ax in fig.axes for im in ax.get_images()]
+        return original(fig, path, **kw)
+
+    monkeypatch.setattr(fg, "save", keep)
+    w = gridworld.load("grid-1")
+    few = np.zeros(w.nstate)
+    few[:3] = 5
+    many = np.arange(w.nstate, dtype=float)
+    fg.visitation(w, np.stack([few, many]), [3], ["a", "b"], tmp_path / "v.png")
+    assert len(seen["clims"]) == 2 and seen["clims"][0] == seen["clims"][1]
+    lo, hi = seen["clims"][0]
+    assert lo == pytest.approx(-6.0) and hi == pytest.approx(np.log10(5 / 15 + 1e-6))  # the range over both panels
+    assert len(seen["fig"].axes) == 3  # two panels and one colour bar

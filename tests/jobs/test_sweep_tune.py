@@ -312,3 +312,14 @@ def test_replay_gives_asha_the_earlier_results_and_stops_where_it_had(tmp_path):
     s = sweep_tune.build_scheduler(sched, stopped)
     assert sweep_tune.replay(s, sched, trials) == {"bad": "stopped early by ASHA after 1 evaluations; q.auc 1 then"}
     assert sweep_tune.replay(sweep_tune.build_scheduler(None, {}), None, trials) == {}
+
+
+def test_a_scheduler_without_a_metric_judges_the_last_return_not_the_auc_so_far():
+    from warp_sro.jobs.sweep_spec import default_metric
+
+    ev = {f"{m}.{k}" for m in ("q", "sr", "sr-ae") for k in ("auc", "first", "last")}
+    assert default_metric(ev) == "sr-ae.last"
+    assert default_metric({"q.auc", "q.last", "sr.last"}) == "q.last"  # no SR-AE: the first method's
+    rep = {f"{g}.{m}.{k}" for g in ("grid-1", "grid-4") for m in ("q", "sr-ae") for k in ("auc", "last")}
+    assert default_metric(rep) == "grid-4.sr-ae.last"
+    assert default_metric({"sr_error"}) is None

@@ -289,3 +289,23 @@ def incremental_study(trials: list[dict]) -> dict:
                  for k in INCREMENTAL_CLAIMS}
     return {"kind": "incremental", "claims": {k: v["title"] for k, v in INCREMENTAL_CLAIMS.items()},
             "trials": rows, "sentences": sentences}
+
+
+# ---------------------------------------------------------------- SR-options among their peers
+
+
+def peer_claims(summary: dict, peers=("eigen", "covering", "betweenness", "random")) -> dict:
+    """"SR-options beat each peer under the same sampling (AUC)", per peer of an evaluate summary
+    that ran it: the paired AUC differences sr - peer (uniform) and sr-nu - peer-nu (NU) over seeds,
+    each judged by the rule, and the peer's verdict combined over its parts as claim (d)'s is."""
+    methods = summary.get("methods") or {}
+    out = {}
+    for p in peers:
+        parts = {}
+        for name, a, b in (("uniform", "sr", p), ("NU", "sr-nu", f"{p}-nu")):
+            if a in methods and b in methods:
+                d = stats.paired(methods[a]["auc"]["per_seed"], methods[b]["auc"]["per_seed"])
+                parts[name] = {**d, **judged(d["mean"], d["se"], d["n"]), "a": a, "b": b}
+        if parts:
+            out[p] = {"verdict": combine(v["verdict"] for v in parts.values()), "parts": parts}
+    return out

@@ -3,7 +3,10 @@ device's latency floor (``chase``: chains of dependent loads, for ``tools/bench.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes.util
 import os
+import sys
 import time
 
 import numpy as np
@@ -16,11 +19,43 @@ if not os.environ.get("WARP_SRO_VERBOSE"):
     wp.config.log_level = wp.LOG_WARNING
 
 
+@contextlib.contextmanager
+def _no_stderr():
+    """File descriptor 2 to /dev/null for the block (Warp's native library writes there directly)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+_INITIALISED = False
+
+
+def init():
+    """``wp.init()``, without Warp's "Could not find or load the NVIDIA CUDA driver" line on a
+    machine with no NVIDIA driver: the CPU is its only device, and the line leaves nothing to do
+    (WARP_SRO_VERBOSE=1 keeps it). Where a driver is installed, Warp's own messages pass."""
+    global _INITIALISED
+    if _INITIALISED:
+        return
+    if os.environ.get("WARP_SRO_VERBOSE") or ctypes.util.find_library("cuda") is not None:
+        wp.init()
+    else:
+        with _no_stderr():
+            wp.init()
+    _INITIALISED = True
+
+
 def get(device=None) -> wp.Device:
     """The Warp device for a name (None: Warp's default device), checking that it exists."""
     if isinstance(device, wp.Device):
         return device
-    wp.init()
+    init()
     if device is None:
         return wp.get_device()
     name = str(device).strip().lower()
@@ -43,7 +78,7 @@ def get(device=None) -> wp.Device:
 
 def available() -> list[str]:
     """Names of the devices present: ``cpu`` and each ``cuda:N``."""
-    wp.init()
+    init()
     return ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
 
 

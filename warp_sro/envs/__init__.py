@@ -19,9 +19,10 @@ import gymnasium
 from warp_sro.envs.grid import GridWorldEnv, GridWorldVectorEnv
 from warp_sro.envs.options import OptionsWrapper, VectorOptionsWrapper, option_arrays, successor_options
 
-ENV_ID = "warp_sro/GridWorld-v0"
+ENV_ID = "warp_sro/GridWorld-v0"  # the paper's task: a fixed goal (the map's top-right cell), random starts
+GOALS_ID = "warp_sro/GridWorldGoals-v0"  # a goal drawn per episode, in the observation (agent, goal)
 
-__all__ = ["ENV_ID", "GridWorldEnv", "GridWorldVectorEnv", "OptionsWrapper", "VectorOptionsWrapper", "option_arrays",
+__all__ = ["ENV_ID", "GOALS_ID", "GridWorldEnv", "GridWorldVectorEnv", "OptionsWrapper", "VectorOptionsWrapper", "option_arrays",
            "successor_options"]
 
 
@@ -30,8 +31,15 @@ def _register():
         return
     # max_episode_steps: TimeLimit for gymnasium.make; make_vec passes it to GridWorldVectorEnv, which
     # truncates in its kernel. 1000 is the SMDP learner's training horizon (SMDPConfig.train_horizon).
-    gymnasium.register(id=ENV_ID, entry_point="warp_sro.envs.grid:GridWorldEnv",
-                       vector_entry_point="warp_sro.envs.grid:GridWorldVectorEnv", max_episode_steps=1000)
+    # The default task is one an agent can learn from what it observes: the goal is fixed (the
+    # paper's, the map's top-right free cell) and the observation is the agent's state, which the
+    # options wrappers read. A goal drawn per episode is a goal-conditioned task: its id puts the goal
+    # in the observation, MultiDiscrete([nstate, nstate]) = (agent, goal).
+    common = dict(entry_point="warp_sro.envs.grid:GridWorldEnv", vector_entry_point="warp_sro.envs.grid:GridWorldVectorEnv",
+                  max_episode_steps=1000)
+    gymnasium.register(id=ENV_ID, kwargs={"goal": "top-right"}, **common)
+    if GOALS_ID not in gymnasium.registry:
+        gymnasium.register(id=GOALS_ID, kwargs={"obs": "index+goal"}, **common)
 
 
 _register()

@@ -33,7 +33,10 @@ from warp_sro.kernels import env as _k
 from warp_sro.tabular.gridworld import NUM_ACTIONS, GridWorld, check_stream_seed, init_rng, load
 from warp_sro.tabular.smdp import SMDPConfig
 
-OBS_MODES = {"index": int(_k.OBS_INDEX), "rowcol": int(_k.OBS_ROWCOL), "onehot": int(_k.OBS_ONEHOT)}
+OBS_MODES = {"index": int(_k.OBS_INDEX), "rowcol": int(_k.OBS_ROWCOL), "onehot": int(_k.OBS_ONEHOT),
+             "index+goal": int(_k.OBS_INDEX)}  # the goal's index beside the agent's (on the host)
+# Named cells a start or goal may be given as: the paper's start and goal.
+NAMED_CELLS = {"bottom-left": GridWorld.bottom_left, "top-right": GridWorld.top_right}
 GOAL_REWARD = SMDPConfig.goal_reward  # +10 on reaching the goal
 STEP_REWARD = 0.0
 MAX_EPISODE_STEPS = SMDPConfig.train_horizon  # 1000
@@ -48,9 +51,15 @@ def as_world(map) -> GridWorld:
 
 
 def cell_state(world: GridWorld, cell, what: str) -> int:
-    """A state index from None (-1: drawn per episode), a state index, or a free (row, col) cell."""
+    """A state index from None (-1: drawn per episode), a state index, a free (row, col) cell, or a
+    name of ``NAMED_CELLS`` ("top-right": the paper's goal, "bottom-left": its start)."""
     if cell is None:
         return -1
+    if isinstance(cell, str):
+        if cell not in NAMED_CELLS:
+            raise ValueError(f"{what}={cell!r}: name one of {', '.join(NAMED_CELLS)}, or give a state index or a "
+                             "(row, col) cell")
+        return int(NAMED_CELLS[cell](world))
     if isinstance(cell, (int, np.integer)):
         if not 0 <= int(cell) < world.nstate:
             raise ValueError(f"{what}={cell} is not a state of {world.name}: a state index is 0..{world.nstate - 1} "
@@ -81,16 +90,21 @@ def observation_space(world: GridWorld, obs: str) -> gym.Space:
         raise ValueError(f"obs={obs!r}: choose one of {', '.join(OBS_MODES)}")
     if obs == "index":
         return gym.spaces.Discrete(world.nstate)
+    if obs == "index+goal":
+        return gym.spaces.MultiDiscrete([world.nstate, world.nstate])
     if obs == "rowcol":
         return gym.spaces.MultiDiscrete(list(world.shape))
     return gym.spaces.Box(0.0, 1.0, (world.nstate,), np.float32)
 
 
-def encode(world: GridWorld, obs: str, states: np.ndarray) -> np.ndarray:
-    """The observations (..., obs shape) of states (...,) on the host (fresh arrays)."""
+def encode(world: GridWorld, obs: str, states: np.ndarray, goals: np.ndarray | None = None) -> np.ndarray:
+    """The observations (..., obs shape) of states (...,) on the host (fresh arrays); "index+goal"
+    needs the goals (...,) too."""
     states = np.asarray(states)
     if obs == "index":
         return states.astype(np.int64)
+    if obs == "index+goal":
+        return np.stack([states, np.broadcast_to(goals, states.shape)], axis=-1).astype(np.int64)
     if obs == "rowcol":
         return world.cells[states].astype(np.int64)
     out = np.zeros((*states.shape, world.nstate), np.float32)
@@ -167,7 +181,9 @@ class GridWorldEnv(gym.Env):
         return self._obs(), reward, terminated, False, {"goal": self.goal}
 
     def _obs(self):
-        return np.int64(self.state) if self.obs_mode == "index" else encode(self.world, self.obs_mode, self.state)
+        if self.obs_mode == "index":
+            return np.int64(self.state)
+        return encode(self.world, self.obs_mode, self.state, self.goal)
 
     def render(self):
         if self.render_mode is None:
@@ -233,7 +249,11 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
         self.render_mode = render_mode
         self.obs_mode = obs
         self.single_observation_space = observation_space(world, obs)
+        if obs == "index+goal" and not copy:
+            raise ValueError("obs='index+goal' joins the goal to the observation on the host: it needs copy=True "
+                             "(with copy=False read obs='index' and info['goal'], both device arrays)")
         check_worlds(n, self.single_observation_space, self.device)
+        obs = "index" if obs == "index+goal" else obs  # the kernel writes the index
         self.single_action_space = gym.spaces.Discrete(NUM_ACTIONS)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
@@ -333,9 +353,14 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
             self._launches[key] = (options, cmd)
         self._launches[key][1].launch()
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+    def reset(self, *, seed: int | list | None = None, options: dict | None = None):
+        """seed: one int seeds every world (world i's stream is rand_init(seed, i)); a list of n ints
+        (gymnasium's per-env seeds) seeds world i alone with seeds[i] (its stream rand_init(seeds[i],
+        0): the same seed gives the same episodes in any world), None entries drawn."""
         n = self.num_envs
+        if isinstance(seed, (list, tuple, np.ndarray)):
+            return self._reset_each(list(seed), options)
+        super().reset(seed=seed)
         mask = np.ones(n, bool)
         if options and "reset_mask" in options:
             mask = options["reset_mask"]
@@ -359,6 +384,24 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
                   device=self.device)
         obs, _, _, _, info = self._outputs(step=False)
         return obs, info
+
+    def _reset_each(self, seeds: list, options: dict | None):
+        n = self.num_envs
+        if len(seeds) != n:
+            raise ValueError(f"seed: a list seeds each world, so it needs {n} entries (one per world), got {len(seeds)}; "
+                             "or give one int for every world")
+        bad = [s for s in seeds if s is not None and not isinstance(s, (int, np.integer))]
+        if bad:
+            raise ValueError(f"seed: the list's entries are ints (or None: drawn), got {bad[0]!r}")
+        first = next((int(s) for s in seeds if s is not None), None)
+        super().reset(seed=first)  # the host's own draws (None entries) follow the first seed
+        drawn = [int(s) if s is not None else int(self.np_random.integers(2**31 - 1)) for s in seeds]
+        for s in drawn:
+            check_stream_seed(s)
+        states = {s: init_rng(s, (1,), "cpu").numpy()[0] for s in set(drawn)}  # rand_init(seed, 0) per world
+        self.worlds.rng.assign(np.array([states[s] for s in drawn], dtype=np.uint32))
+        self._seeded = True
+        return self.reset(seed=None, options=options)
 
     def _upload(self, name: str):
         if not self.device.is_cpu:
@@ -397,13 +440,16 @@ class GridWorldVectorEnv(gym.vector.VectorEnv):
             if ended.any():
                 final = np.full(self.num_envs, None, dtype=object)
                 idx = np.flatnonzero(ended)
-                final_obs = encode(self.world, self.obs_mode, h["final_state"][idx])
+                final_obs = encode(self.world, self.obs_mode, h["final_state"][idx], h["final_goal"][idx])
                 for j, i in enumerate(idx):
                     final[i] = final_obs[j]
                 final_goal = np.where(ended, h["final_goal"], 0).astype(np.int64)
                 info.update(final_obs=final, _final_obs=ended,
                             final_info={"goal": final_goal, "_goal": ended.copy()}, _final_info=ended.copy())
-        return h["obs"].copy(), h["reward"].copy(), terminated, truncated, info
+        obs = h["obs"].copy()
+        if self.obs_mode == "index+goal":
+            obs = encode(self.world, "index+goal", obs, h["goal"])
+        return obs, h["reward"].copy(), terminated, truncated, info
 
     def render(self):
         """A frame (H, W, 3) uint8 of every world (``render_mode="rgb_array"``)."""

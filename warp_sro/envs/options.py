@@ -7,8 +7,16 @@ Choice c < n_actions is the env's primitive action; c = n_actions + k runs optio
 takes a = pi_k(s), observes s', adds gamma^j r_{t+j} to the return, and stops where
 beta_k(s') = 1, after ``max_option_steps`` primitive steps (default nstate, as
 ``SMDPConfig.max_option_steps``) or when the episode ends. The step returns
-R = sum_{j < tau} gamma^j r_{t+j}, with ``info["option_steps"]`` = tau (bootstrap with gamma^tau)
-and ``info["option"]`` = k (-1 for a primitive action).
+R = sum_{j < tau} gamma^j r_{t+j}, with ``info["option_steps"]`` = tau (bootstrap with gamma^tau),
+``info["option"]`` = k (-1 for a primitive action) and ``info["env_reward"]`` = sum_{j < tau}
+r_{t+j}, what the env itself paid over those steps.
+
+What an episode's statistics mean depends on where ``RecordEpisodeStatistics`` sits. Inside
+(``OptionsWrapper(RecordEpisodeStatistics(env), ...)``) it sees the env's own steps: ``r`` is the
+env's return and ``l`` its primitive steps, the numbers to compare with agents without options.
+Outside it sees the agent's decisions: ``r`` sums the options' discounted returns (below the env's
+when options run several steps) and ``l`` counts decisions. Put it inside for the env's score;
+``info["env_reward"]`` and ``info["option_steps"]`` give the same per decision.
 
 An option chosen where beta_k(s) = 1 (outside its initiation set): the project's SMDP learner never
 offers it there (``SMDPConfig.option_choice = "initiation"``); were it run, its kernel
@@ -128,20 +136,21 @@ class OptionsWrapper(gym.Wrapper):
         c = int(action) - a0
         if c < self.n_actions:
             obs, reward, terminated, truncated, info = self.env.step(c + a0)
-            ret, tau, k = float(reward), 1, -1
+            ret, total, tau, k = float(reward), float(reward), 1, -1
         else:
             k = c - self.n_actions
-            ret, disc, tau = 0.0, 1.0, 0
+            ret, total, disc, tau = 0.0, 0.0, 1.0, 0
             while True:
                 obs, reward, terminated, truncated, info = self.env.step(int(self.policy[k, self._s]) + a0)
                 self._s = self._state(obs)
                 ret += disc * float(reward)  # R = sum_j gamma^j r_{t+j}
+                total += float(reward)  # what the env paid
                 disc *= self.gamma
                 tau += 1
                 if terminated or truncated or self.beta[k, self._s] == 1 or tau >= self.max_option_steps:
                     break
         self._s = self._state(obs)
-        return obs, ret, terminated, truncated, {**info, "option": k, "option_steps": tau,
+        return obs, ret, terminated, truncated, {**info, "option": k, "option_steps": tau, "env_reward": total,
                                                  "action_mask": self.action_mask()}
 
 
@@ -149,7 +158,8 @@ class VectorOptionsWrapper(gym.vector.VectorWrapper):
     """``GridWorldVectorEnv`` with K options as extra actions (``MultiDiscrete`` of 5 + K per
     world): one launch a step, in which every world runs its own action or option to its end (see
     the module docstring). Wrap the GridWorldVectorEnv itself; other vector wrappers go outside.
-    info["option"] (-1: an action or a NEXT_STEP reset) and info["option_steps"] are (N,) arrays."""
+    info["option"] (-1: an action or a NEXT_STEP reset), info["option_steps"] and info["env_reward"]
+    (the env's own reward over those steps) are (N,) arrays."""
 
     def __init__(self, env: GridWorldVectorEnv, policy, beta=None, gamma: float = GAMMA,
                  max_option_steps: int | None = None, world: int = 0):
@@ -180,6 +190,12 @@ class VectorOptionsWrapper(gym.vector.VectorWrapper):
             a = np.asarray(actions)
             info["option"] = np.where((a >= NUM_ACTIONS) & (info["option_steps"] > 0), a - NUM_ACTIONS, -1)
             info["_option"] = np.ones(self.num_envs, bool)
+            # what the env paid over the option's steps: step_reward a step, goal_reward on the last if it
+            # reached the goal (the kernel returns the discounted sum)
+            n, term = info["option_steps"].astype(np.float64), np.asarray(terminated)
+            task = self.env.task
+            info["env_reward"] = (task.step_reward * (n - term) + task.goal_reward * term).astype(np.float32)
+            info["_env_reward"] = np.ones(self.num_envs, bool)
         return obs, ret, terminated, truncated, info
 
 

@@ -92,18 +92,21 @@ def curve_panels(panels: dict, path, xlabel: str = "training steps", ylabel: str
 
 def visitation(world, visits: np.ndarray, subgoals, titles, path):
     """Figure 4b: state visitation (log10 of the share of visits) of exploration under each
-    options : actions ratio, with the sub-goals as stars. visits: (len(titles), nstate)."""
+    options : actions ratio, with the sub-goals as stars. visits: (len(titles), nstate). The panels
+    are compared, so they share one colour scale (the range over all of them) and one colour bar."""
     n = len(titles)
-    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 4.2 * world.shape[0] / world.shape[1] + 0.6))
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n + 0.6, 4.2 * world.shape[0] / world.shape[1] + 0.6))
     axes = np.atleast_1d(axes)
     cmap = plt.get_cmap("magma").with_extremes(bad="0.15")
-    for ax, v, title in zip(axes, visits, titles):
-        share = v / max(v.sum(), 1)
-        im = ax.imshow(np.ma.masked_invalid(world.to_grid(np.log10(share + 1e-6))), cmap=cmap, interpolation="nearest")
+    logs = [np.log10(v / max(v.sum(), 1) + 1e-6) for v in np.asarray(visits, dtype=np.float64)]
+    lo, hi = min(float(x.min()) for x in logs), max(float(x.max()) for x in logs)
+    for ax, x, title in zip(axes, logs, titles):
+        im = ax.imshow(np.ma.masked_invalid(world.to_grid(x)), cmap=cmap, interpolation="nearest", vmin=lo, vmax=hi)
         for s in np.asarray(subgoals):
             r, c = world.cells[s]
             ax.plot(c, r, marker="*", color="cyan", markersize=12, markeredgecolor="black")
         map_axes(ax, world, title)
-        fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="log10 share of visits")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1 - 0.9 / fig.get_figwidth(), 1))  # room on the right for the one colour bar
+    bar = fig.add_axes((1 - 0.75 / fig.get_figwidth(), 0.15, 0.12 / fig.get_figwidth(), 0.7))
+    fig.colorbar(im, cax=bar, label="log10 share of visits (one scale)")
     return save(fig, path, dpi=120)

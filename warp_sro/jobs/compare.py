@@ -23,6 +23,7 @@ import difflib
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -313,6 +314,10 @@ def compare(paths, by=(), out=OUT, every: bool = False, stat: str = "mean", ci: 
     c = Comparison(job, fields, rows, units, groups, rule, notes, interval=None if ci == "se" else (stat, ci))
     for r in rows if c.interval else ():
         r.est = {m: cs.estimate(r.values.get(m, []), stat, ci) for m in rule.metrics}
+    few = cs.few_seeds([len(v) for r in rows for v in r.values.values()], ci) if c.interval else None
+    if few is not None:
+        warnings.warn(cs.FewSeedsWarning(few), stacklevel=2)
+        notes = [*notes, few]
     c.notes = notes + _mixed(c)
     c.text = render(c)
     out = Path(out)

@@ -26,6 +26,27 @@ from warp_sro.runs import results
 
 STATS = ("mean", "iqm")
 CIS = ("se", "t", "bootstrap")
+# The fewest values whose 95 % interval says something: a percentile bootstrap of n values never
+# reaches past their range, and with fewer than 5 its 2.5 % and 97.5 % quantiles are about the
+# smallest and the largest value (3 seeds: [min, max]); a t interval needs 2.
+FEWEST = {"bootstrap": 5, "t": 2}
+
+
+class FewSeedsWarning(UserWarning):
+    """A 95 % interval asked of too few values (seeds) to mean what it says."""
+
+
+def few_seeds(ns, ci: str) -> str | None:
+    """The warning's text where the fewest values of a row (``ns``: each row's n) are too few for
+    the interval ``ci``, else None."""
+    need = FEWEST.get(ci)
+    low = min((n for n in ns if n > 0), default=None)
+    if need is None or low is None or low >= need:
+        return None
+    what = ("a percentile bootstrap interval of so few values is about their smallest to their largest, not a "
+            "95 % interval" if ci == "bootstrap" else "no interval can be given")
+    return (f"warning: some rows pool only {low} value(s) (seeds) and --ci {ci} needs at least {need}: {what}; "
+            f"run more seeds (at least {need}), or read the rows as ranges")
 
 
 def resolve(stat: str, ci: str | None) -> tuple[str, str]:

@@ -23,7 +23,7 @@ from warp_sro.figures.painter import Painter
 from warp_sro.jobs import RunOptions, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
 from warp_sro.jobs.subgoals_gym import parse_kwargs, where
-from warp_sro.runs import files, runfolder
+from warp_sro.runs import files, interrupts, runfolder
 from warp_sro.runs import recording as rec
 from warp_sro.tabular import finite
 from warp_sro.tabular import finite_evaluate as fe
@@ -88,6 +88,10 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
         log.time(int(bounds[i]), "train_step")
         for j, m in enumerate(c.methods):
             log.scalar(f"{rec.EVAL_RETURN}/{m}", float(curves[i, j].mean()))
+        if interrupts.STOP() and i + 1 < c.evals:  # a safe point: nothing is kept (seconds of work)
+            log.close()
+            raise interrupts.Interrupted(f"stopped after evaluation {i + 1}/{c.evals}; a --gym evaluation keeps no "
+                                         f"checkpoint: warp-sro evaluate --resume --out {out} runs it again")
 
     say(opts, f"{c.gym}: option discovery for {c.seeds} seeds, then {len(Learners.of(c)):,} learners")
     t0 = time.perf_counter()

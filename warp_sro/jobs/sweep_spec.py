@@ -328,6 +328,19 @@ def reported(job: str, prepared: dict) -> tuple[set, int]:
     return names or set(), most
 
 
+def default_metric(names) -> str | None:
+    """A scheduler's metric where the spec names none: the LAST mean return (not the AUC so far,
+    which stops a trial that learns late however well it ends) of SR-AE, the paper's method, else
+    of the first method; a reproduce trial's on its last grid (the largest of the paper's)."""
+    last = sorted(n for n in names if n.endswith(".last"))
+    if not last:
+        return None
+    grids = sorted({n.rsplit(".", 2)[0] for n in last if n.count(".") == 2})
+    prefix = f"{grids[-1]}." if grids else ""
+    mine = [n for n in last if n.startswith(prefix) and n.count(".") == prefix.count(".") + 1]
+    return f"{prefix}sr-ae.last" if f"{prefix}sr-ae.last" in mine else (mine or last)[0]
+
+
 def scheduler(spec: dict, job: str, prepared: dict):
     """The spec's [scheduler], checked: (type, metric, mode, settings) or None without one. Its
     time is ``evals``, the evaluations a trial has reported (a reproduce trial: over its grids)."""
@@ -344,7 +357,7 @@ def scheduler(spec: dict, job: str, prepared: dict):
         raise ConfigError("scheduler.type", kind, f"a {job} trial reports once, at its end, so no scheduler can "
                           "stop it early; schedulers are for evaluate and reproduce sweeps (or type = \"fifo\")")
     names, most = reported(job, prepared)
-    metric = keys.pop("metric", None)
+    metric = keys.pop("metric", None) or default_metric(names)
     if metric not in names:
         raise ConfigError("scheduler.metric", metric, "a number every trial reports after each evaluation; choose "
                           f"one of {', '.join(sorted(names))}")
