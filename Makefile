@@ -3,19 +3,27 @@ PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+BASE    := $(VENV)/.installed-base
 OUT     ?= runs/demo
 
 .PHONY: demo test test-fast lint bench docs notebook clean-venv
 
-$(STAMP): pyproject.toml
+# The base install: what the tabular jobs need (warp-lang, NumPy, gymnasium, tyro, ...); `make demo`
+# needs no more.
+$(BASE): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	touch $(BASE)
+
+# Everything the tests exercise: every extra (torch, mujoco-warp, Ray, SB3, ...).
+$(STAMP): $(BASE)
 	# Without an NVIDIA driver, take the CPU build of torch (a local wheel here, not a CUDA download).
 	if command -v nvidia-smi >/dev/null 2>&1; then $(BIN)/pip install -q torch; else $(BIN)/pip install -q torch==2.13.0; fi
-	$(BIN)/pip install -q -e '.[fetch,sweep,tensorboard,wandb,test,lint,minigrid]'
+	$(BIN)/pip install -q -e '.[fetch,sweep,tensorboard,wandb,test,lint,minigrid,sb3]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+demo: $(BASE)
 	$(BIN)/warp-sro subgoals --env grid-3 --device cpu --out $(OUT) --force
 
 # The tests spread over the machine's cores (pytest-xdist; worksteal keeps both busy to the end:

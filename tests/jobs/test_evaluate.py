@@ -103,3 +103,28 @@ def test_bad_protocol_is_a_clear_error_before_anything_is_written(tmp_path, caps
     assert cli.main(["evaluate", *SMALL, "--out", str(tmp_path / "x"), *args]) == 2
     assert needle in capsys.readouterr().err
     assert not (tmp_path / "x").exists()  # validation happens before the folder is made
+
+
+def test_the_learners_q_tables_are_saved_and_read_back(tmp_path):
+    from warp_sro.tabular import gridworld
+
+    out = tmp_path / "ev"
+    args = ["evaluate", "--env", "grid-1", "--pairs", "6", "--seeds", "2", "--steps", "6000", "--evals", "3",
+            "--methods", "q,sr-nu", "--sr.updates", "50000", "--options.steps", "50000", "--quiet", "--no-rrd"]
+    assert cli.main([*args, "--save-learners", "--out", str(out)]) == 0
+    saved = results.read_learners(out)
+    w = gridworld.load("grid-1")
+    assert saved.q.shape == (2, 2, 6, w.nstate, 5 + 4) and saved.methods == ["q", "sr-nu"]
+    returns = results.read_returns(out).returns[-1]  # (methods, seeds, pairs): the last greedy evaluation
+    pol = saved.greedy("q")  # Q-learning's learners: actions only
+    for s in range(2):
+        for p in range(6):
+            state, goal, steps = int(saved.starts[s, p]), int(saved.goals[s, p]), 0
+            while state != goal and steps < 200:
+                state, steps = int(w.next_state[state, pol[s, p, state]]), steps + 1
+            assert (state == goal) == (returns[0, s, p] > 0)  # the saved Q's greedy walk is the evaluated one
+    with pytest.raises(results.ResultsError, match="holds no learner of 'eigen'"):
+        saved.greedy("eigen")
+    assert cli.main([*args, "--out", str(tmp_path / "plain")]) == 0 and not (tmp_path / "plain" / "learners.npz").exists()
+    with pytest.raises(results.ResultsError, match="run the evaluation with --save-learners"):
+        results.read_learners(tmp_path / "plain")

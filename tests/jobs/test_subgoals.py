@@ -106,3 +106,20 @@ def test_an_interrupted_subgoals_folder_is_not_told_to_resume(tmp_path, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "cannot resume" in err and "--resume" not in err and "--force" in err
+
+
+@pytest.mark.parametrize("how", ["map", "gym"])
+def test_the_python_api_and_the_command_line_find_the_same_subgoals(tmp_path, how):
+    """The same settings and seed give the same sub-goals from warp_sro's functions and from warp-sro subgoals."""
+    from warp_sro.envs import successor_options
+    from warp_sro.tabular import finite
+
+    if how == "map":
+        api = successor_options("grid-1", k=3, seed=2).potential.argmax(-1)[0].tolist()
+        args = ["--env", "grid-1"]
+    else:
+        api = finite.discover_finite("FrozenLake-v1", 3, seed=2, env_kwargs={"is_slippery": False}).subgoals.states[0]
+        api, args = api.tolist(), ["--gym", "FrozenLake-v1", "--gym-kwargs", "is_slippery=False"]
+    out = tmp_path / "sg"
+    assert cli.main(["subgoals", *args, "--k", "3", "--seed", "2", "--quiet", "--no-rrd", "--out", str(out)]) == 0
+    assert json.loads((out / "subgoals.json").read_text())["subgoal_states"] == api

@@ -35,7 +35,9 @@ def events(out: Path) -> list[tuple[str, int, float]]:
 
     acc = EventAccumulator(str(out / tracking.TB_FOLDER))
     acc.Reload()
-    return [(tag, e.step, e.value) for tag in acc.Tags()["scalars"] for e in acc.Scalars(tag)]
+    # metrics.csv's scalars ("final/...": the headline numbers a finished run adds for the HParams view)
+    return [(tag, e.step, e.value) for tag in acc.Tags()["scalars"] if not tag.startswith("final/")
+            for e in acc.Scalars(tag)]
 
 
 def same(a, b):
@@ -140,15 +142,17 @@ def test_wandb_offline_gets_the_scalars(tmp_path, monkeypatch):
     assert len(runs) == 1
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     phases = {r["phase"] for r in rows}
-    logged = []
+    logged, figures = [], set()
     for h in wandb_history(runs[0]):
         axis = [k for k in h if k in phases]  # a row is one (phase, step) of metrics.csv (or W&B's own)
-        if not axis:
-            assert all(k.startswith("_") for k in h), h
+        if not axis:  # W&B's own, or the run's end record: its figures
+            figures |= {k.split(".png/")[0] + ".png" for k in h if k.startswith("figures/")}
+            assert all(k.startswith(("_", "figures/")) for k in h), h
             continue
         (phase,) = axis
         logged += [(k, int(h[phase]), float(v)) for k, v in h.items() if not k.startswith("_") and k != phase]
     same(logged, metrics(out))
+    assert figures == {"figures/sr_state.png", "figures/subgoals.png"}
 
 
 @needs_tb
@@ -175,3 +179,74 @@ def test_wandb_without_the_extra_is_refused_in_one_line_before_any_folder(tmp_pa
     assert done.returncode == 2, done.stderr
     assert "--wandb needs the wandb extra (wandb not installed): pip install 'warp-sro[wandb]'" in done.stderr
     assert not (tmp_path / "sg").exists()
+
+
+@needs_tb
+def test_a_finished_run_gives_tensorboard_its_settings_numbers_and_figures(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.backend.event_processing.event_file_loader import LegacyEventFileLoader
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    out = tmp_path / "ev"
+    assert cli.main([*EV, "--out", str(out)]) == 0
+    acc = EventAccumulator(str(out / tracking.TB_FOLDER), size_guidance={"images": 0})
+    acc.Reload()
+    assert set(acc.Tags()["images"]) == {"figures/curves.png", "figures/visitation.png"}
+    assert acc.Images("figures/curves.png")[0].encoded_image_string == (out / "curves.png").read_bytes()
+    summary = json.loads((out / "summary.json").read_text())
+    final = acc.Scalars("final/sr-ae.auc")[0].value
+    assert final == pytest.approx(summary["methods"]["sr-ae"]["auc"]["mean"], rel=1e-6)
+    hparams = {}
+    for path in sorted((out / tracking.TB_FOLDER).glob("events.out.tfevents.*")):
+        for event in LegacyEventFileLoader(str(path)).Load():
+            for v in event.summary.value:
+                if v.metadata.plugin_data.plugin_name == "hparams":
+                    data = plugin_data_pb2.HParamsPluginData.FromString(v.metadata.plugin_data.content)
+                    for k, x in data.session_start_info.hparams.items():
+                        hparams[k] = getattr(x, x.WhichOneof("kind"))
+    assert hparams["pairs"] == 5 and hparams["env"] == "grid-1" and hparams["smdp.lr"] == pytest.approx(0.05)
+
+
+def test_wandb_gets_the_figures_and_the_run_folder_as_an_artifact(tmp_path, monkeypatch):
+    """W&B's calls at a run's end (a stand-in module records them: an offline run's artifacts are not
+    readable back without the W&B service)."""
+    import types
+
+    calls = {"log": [], "artifacts": [], "summary": {}}
+
+    class Run:
+        id = "abc"
+        summary = calls["summary"]
+
+        def define_metric(self, *a, **k):
+            pass
+
+        def log(self, d):
+            calls["log"].append(d)
+
+        def log_artifact(self, art):
+            calls["artifacts"].append(art)
+
+        def finish(self):
+            pass
+
+    class Artifact:
+        def __init__(self, name, type):
+            self.name, self.type, self.files = name, type, []
+
+        def add_file(self, path, name):
+            self.files.append(name)
+
+    fake = types.ModuleType("wandb")
+    fake.__spec__ = __import__("importlib.machinery").machinery.ModuleSpec("wandb", None)
+    fake.init, fake.Image, fake.Artifact = (lambda **kw: Run()), (lambda path: ("image", path)), Artifact
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    monkeypatch.setattr(tracking, "installed", lambda name: name != "tensorboard")
+    out = tmp_path / "sg"
+    assert cli.main([*SG[:-1], "--wandb", "--no-rrd", "--out", str(out)]) == 0
+    images = {k: v for d in calls["log"] for k, v in d.items() if k.startswith("figures/")}
+    assert set(images) == {"figures/sr_state.png", "figures/subgoals.png"}
+    (art,) = calls["artifacts"]
+    assert art.type == "run" and {"config.json", "subgoals.json", "sr_options.npz", "subgoals.png"} <= set(art.files)
+    assert not any(f.startswith(("wandb/", "tb/")) for f in art.files)
+    assert "final/sr_error" in calls["summary"]

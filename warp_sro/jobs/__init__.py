@@ -24,7 +24,7 @@ from typing import Annotated, Any, Callable
 
 import tyro
 
-from warp_sro.base.config import ConfigError, check_int, differences, from_dict
+from warp_sro.base.config import ConfigError, check_int, differences, flatten, from_dict, to_dict
 from warp_sro.runs import interrupts, numbers, recording, runfolder, tracking
 
 # command -> (module, help)
@@ -107,6 +107,7 @@ class RunOptions:
     quiet: bool = False  # no progress bars
     workers: int = 1  # evaluate, reproduce: split the learners over N Ray workers (CPU cores or GPUs)
     address: str | None = None  # Ray cluster for --workers (None: a local Ray on this machine; "auto"; "ray://...")
+    save_learners: bool = False  # evaluate: write learners.npz, every learner's final Q table (warp_sro.runs.results.read_learners)
     # evaluate, reproduce: called after each evaluation with the numbers so far (a sweep's trial
     # reports them to its scheduler); not a flag, and not recorded in config.json
     on_eval: Annotated[Callable[[dict], None] | None, tyro.conf.Suppress] = None
@@ -127,6 +128,7 @@ class _NoResume(RunOptions):
 class _OneProcess(RunOptions):
     workers: Annotated[int, tyro.conf.Suppress] = 1
     address: Annotated[str | None, tyro.conf.Suppress] = None
+    save_learners: Annotated[bool, tyro.conf.Suppress] = False
 
 
 @dataclasses.dataclass
@@ -265,10 +267,16 @@ def launch(job: "str | Job", cfg, opts: RunOptions | None = None, saved=None):
         else:
             folder.set_status("running")
         try:
-            return spec.execute(prepared, folder, opts)
+            summary = spec.execute(prepared, folder, opts)
         except BaseException:
             recording.close_open()  # a recording the failing run left open, closed within its time-out
+            tracking.close_open(out)
             raise
+        try:  # settings, headline numbers and figures, for the trackers the run's log opened
+            tracking.record_end(out, flatten(to_dict(prepared.cfg)), spec.headline(summary) if spec.headline else {})
+        except Exception as err:  # the run's results are written: a tracker's failure does not undo them
+            warn(f"warning: the trackers did not get the run's settings and figures ({type(err).__name__}: {err})")
+        return summary
 
 
 # Help-screen group titles that read badly as tyro makes them ("<prefix> options"), with a

@@ -215,6 +215,8 @@ class Run:
         trained = ev.learners.steps_done - self.steps0
         rate = len(ev.spec) * trained / max(ev.train_seconds, 1e-9)
         self.write_curves(ev.curves, ev.evals_done)
+        if self.opts.save_learners:
+            save_learners(self.out / LEARNERS, c, ev.learners.q.numpy(), ev.starts, ev.goals)
         summary = self.finish(Outcome(ev.curves, ev.option_share(), len(ev.spec), ev.returns, (ev.starts, ev.goals)),
                               self.found, self.log,
                               rate)
@@ -225,6 +227,8 @@ class Run:
         """The learners split into ``workers`` contiguous shards of equal cost, each trained and
         evaluated by a Ray task (``warp_sro.runs.sharding``); option discovery runs once, here."""
         c, n = self.p.cfg, self.opts.workers
+        if self.opts.save_learners:
+            raise ValueError("--save-learners keeps the learners of one process; leave --workers out to save them")
         t = time.perf_counter()
         found = self.discovery()
         self.seconds.setdefault("discovery", time.perf_counter() - t)
@@ -307,6 +311,18 @@ class Run:
         files.save_npy(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
+
+
+LEARNERS = "learners.npz"
+
+
+def save_learners(path: Path, c: EvaluateConfig, q: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> Path:
+    """learners.npz: every learner's final Q table, ``q`` float32 (methods, seeds, pairs, nstate,
+    5 + K) in ``Learners``' order (Q over the 5 actions, then the K options; a method without
+    options has one unused column), with ``methods``, ``starts`` and ``goals`` (seeds, pairs)."""
+    layout = Learners.of(c)
+    return files.save_arrays(path, q=np.ascontiguousarray(q.reshape(*layout.shape, *q.shape[1:]), dtype=np.float32),
+                             methods=np.array(c.methods), starts=starts, goals=goals)
 
 
 def visitation(p: Prepared, found: FoundOptions):

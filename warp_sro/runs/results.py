@@ -452,3 +452,39 @@ def need(p: Path, *names: str):
     for n in names:
         if not (p / n).is_file():
             raise ResultsError(f"{p}: no {n}, nothing to redraw from")
+
+
+@dataclasses.dataclass
+class SavedLearners:
+    """learners.npz of an evaluate run (``--save-learners``): q (methods, seeds, pairs, nstate, 5 + K)
+    float32 (Q over the 5 actions, then the options), the methods, starts and goals (seeds, pairs)."""
+
+    q: np.ndarray
+    methods: list
+    starts: np.ndarray
+    goals: np.ndarray
+
+    def greedy(self, method: str) -> np.ndarray:
+        """The greedy choice (ties to the lowest index) of every learner of ``method`` in every
+        state: (seeds, pairs, nstate) int; c < 5 an action, 5 + k option k."""
+        if method not in self.methods:
+            raise ResultsError(f"learners.npz holds no learner of {method!r} (its methods: {', '.join(self.methods)})")
+        return self.q[self.methods.index(method)].argmax(axis=-1)
+
+
+def read_learners(path) -> SavedLearners:
+    """An evaluate run's learners.npz (``path``: the file or its folder), or a ResultsError naming
+    the file and what to do."""
+    path = Path(path)
+    path = path / "learners.npz" if path.is_dir() else path
+    if not path.is_file():
+        raise ResultsError(f"{path}: no learners.npz; run the evaluation with --save-learners")
+    try:
+        d = files.load_npz(path, "the learners' Q tables", f"rerun the evaluation with --save-learners ({_fix(path)})")
+    except files.DamagedFile as err:
+        raise ResultsError(str(err)) from None
+    q = d.get("q")
+    if q is None or q.ndim != 5 or "methods" not in d or q.shape[0] != d["methods"].size:
+        raise ResultsError(f"{path} is damaged (its q and methods do not agree); {_fix(path)}")
+    return SavedLearners(q, [str(m) for m in d["methods"]], d.get("starts"), d.get("goals"))
+

@@ -74,6 +74,7 @@ class TensorBoard:
         from tensorboard.compat.proto import event_pb2, summary_pb2
         from tensorboard.summary.writer.event_file_writer import EventFileWriter
 
+        self.folder = Path(folder)
         self.logdir = Path(folder) / TB_FOLDER
         self.seen = _tb_logged(self.logdir) if self.logdir.is_dir() else set()
         self._event, self._summary = event_pb2.Event, summary_pb2.Summary
@@ -89,6 +90,24 @@ class TensorBoard:
         self.writer.flush()
 
     def close(self):
+        """Flushed, and kept open for the run's end record (``record_end``; ``close_open`` closes it)."""
+        self.writer.flush()
+        _keep(self.folder, self)
+
+    def end(self, hparams: dict, metrics: dict, figures: list, folder: Path):
+        from tensorboard.plugins.hparams import summary_v2 as hp
+
+        S = self._summary
+        self.writer.add_event(self._event(step=0, summary=hp.hparams_pb(hparams, trial_id=str(folder))))
+        values = [S.Value(tag=f"final/{k}", simple_value=v) for k, v in metrics.items()]
+        for path in figures:
+            data = path.read_bytes()
+            width, height = _png_size(data)
+            values.append(S.Value(tag=f"figures/{path.relative_to(folder).as_posix()}", image=S.Image(
+                height=height, width=width, colorspace=4, encoded_image_string=data)))
+        self.writer.add_event(self._event(step=0, summary=S(value=values)))
+
+    def release(self):
         self.writer.close()
 
 
@@ -128,6 +147,7 @@ class WandB:
                               **kw)
         self._axes = set()
         self._pending, self._at = {}, None
+        self.folder, self.job = folder, job or record.get("job", "")
 
     def scalar(self, phase: str, step: int, name: str, value: float):
         if (name, step) in self.seen:
@@ -154,7 +174,24 @@ class WandB:
         self._commit()
 
     def close(self):
+        """The scalars committed, the run kept open for its end record (``record_end``;
+        ``close_open`` finishes it)."""
         self._commit()
+        _keep(self.folder, self)
+
+    def end(self, hparams: dict, metrics: dict, figures: list, folder: Path):
+        import wandb as wb
+
+        self.run.log({f"figures/{p.relative_to(folder).as_posix()}": wb.Image(str(p)) for p in figures})
+        self.run.summary.update({f"final/{k}": v for k, v in metrics.items()})
+        art = wb.Artifact(f"{self.job or 'run'}-{self.run.id}", type="run")
+        for p in sorted(folder.rglob("*")):
+            rel = p.relative_to(folder)
+            if p.is_file() and rel.parts[0] not in ("wandb", TB_FOLDER) and not rel.parts[0].startswith("."):
+                art.add_file(str(p), name=rel.as_posix())
+        self.run.log_artifact(art)
+
+    def release(self):
         self.run.finish()
 
 
@@ -167,3 +204,61 @@ def open_trackers(folder: str | Path, tensorboard: bool = True, wandb: bool = Fa
     if wandb:
         out.append(WandB(folder, job))
     return out
+
+
+# ---------------------------------------------------------------- the end of a run
+
+
+def run_figures(folder: str | Path) -> list[Path]:
+    """The figures a finished run wrote: its own PNGs and those of the runs inside it (a reproduce
+    run's grids), not those of earlier runs moved aside."""
+    folder = Path(folder)
+    return sorted(folder.glob("*.png")) + sorted(p for p in folder.glob("*/*.png") if not p.parent.name.startswith("."))
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk."""
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise ValueError("not a PNG")
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def _hparam(v):
+    """A config value as TensorBoard's hparams take it: bool, number or text."""
+    return v if isinstance(v, (bool, int, float, str)) else json.dumps(v)
+
+
+_KEPT: dict[str, list] = {}  # run folder -> the trackers its log closed, open until the run's end record
+
+
+def _keep(folder: Path, tracker):
+    _KEPT.setdefault(str(Path(folder).resolve()), []).append(tracker)
+
+
+def close_open(folder: str | Path):
+    """Close the trackers of the run in ``folder`` and of the runs inside it (a reproduce run's
+    grids) that still wait for an end record (a run that stopped or failed gets none)."""
+    root = Path(folder).resolve()
+    for key in [k for k in _KEPT if Path(k) == root or root in Path(k).parents]:
+        for tracker in _KEPT.pop(key):
+            with contextlib.suppress(Exception):
+                tracker.release()
+
+
+def record_end(folder: str | Path, hparams: dict | None = None, metrics: dict | None = None):
+    """What a finished run hands the trackers its log opened, beside the scalars, in the same event
+    file and W&B run: its settings as hyperparameters with its headline numbers (TensorBoard's
+    HParams dashboard compares a sweep's trials by them), and its figures (TensorBoard images under
+    "figures/NAME"; W&B images, and the run folder as a W&B artifact of type "run": config.json,
+    the results, the figures, the arrays). Then every tracker of the run is closed."""
+    folder = Path(folder)
+    try:
+        figures = run_figures(folder)
+        hparams = {k: _hparam(v) for k, v in (hparams or {}).items() if v is not None}
+        metrics = {k: float(v) for k, v in (metrics or {}).items()
+                   if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        for tracker in _KEPT.get(str(folder.resolve()), []):
+            tracker.end(hparams, metrics, figures, folder)
+    finally:
+        close_open(folder)
+
