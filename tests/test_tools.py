@@ -67,8 +67,13 @@ def test_bench_quick(tmp_path):
 
 
 def test_bench_env_small(tmp_path):
-    tool("bench_env.py", "--worlds", "16", "--min-time", "0.02", "--no-gymnax", "--devices", "cpu", "--out", tmp_path)
-    assert json.loads((tmp_path / "bench_env.json").read_text())
+    tool("bench_env.py", "--worlds", "16", "--min-time", "0.02", "--no-gymnax", "--devices", "cpu", "--ppo-steps", "256",
+         "--ppo-worlds", "4", "--out", tmp_path)
+    rows = {r["what"]: r for r in json.loads((tmp_path / "bench_env.json").read_text())["rows"]}
+    assert rows["raw step kernel (recorded launch)"]["steps_per_s"] > 0
+    if importlib.util.find_spec("stable_baselines3"):
+        assert rows["SB3 VecEnv adapter (warp_sro.envs.sb3), random actions"]["steps_per_s"] > 0
+        assert {"SB3 PPO on the adapter (one launch a step)", "SB3 PPO on DummyVecEnv of the single env (baseline)"} <= set(rows)
 
 
 @pytest.mark.slow

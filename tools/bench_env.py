@@ -1,7 +1,9 @@
 """Steps per second of the batched gymnasium grid world (warp_sro.envs.GridWorldVectorEnv), timed in
 one run on each device: the raw step-kernel launch, the zero-copy API (copy=False, Warp arrays in and
 out), gymnasium's VectorEnv API (NumPy actions in, fresh NumPy arrays out), the same under
-RecordEpisodeStatistics, the options wrapper (4 Successor Options, exact), and beside them gymnax's
+RecordEpisodeStatistics, the options wrapper (4 Successor Options, exact), SB3's VecEnv adapter
+(``warp_sro.envs.sb3``) and SB3 PPO's training steps/s on it beside PPO on SB3's DummyVecEnv of the
+single env (with the sb3 extra), and beside them gymnax's
 FourRooms (JAX, vmapped and jitted: one call a step, and lax.scan over a block of steps) on the CPU
 when gymnax imports. Every path is warmed up (compiled) before it is timed.
 
@@ -29,6 +31,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from warp_sro.base import device as _device  # noqa: E402
 from warp_sro.envs import ENV_ID, GridWorldVectorEnv, VectorOptionsWrapper, successor_options  # noqa: E402
+
+try:  # the sb3 extra: SB3's VecEnv adapter and PPO beside the raw kernel
+    from warp_sro.envs import sb3  # noqa: E402
+except ImportError:
+    sb3 = None
 
 NACTIONS = 64  # distinct random action arrays, cycled (drawing them is not part of the env's time)
 
@@ -92,7 +99,36 @@ def bench_device(name, n, map_name, min_time):
     decisions = rate(option_step, n, min_time)
     rows.append(("options wrapper, 5 actions + 4 options (decisions)", decisions))
     rows.append(("  the same in primitive steps", decisions * np.mean(prim) / n))
+
+    if sb3 is not None:  # SB3's VecEnv over the same batch (warp_sro.envs.sb3)
+        venv = sb3.make_sb3(ENV_ID, n, map=map_name, device=name, max_episode_steps=1000)
+        venv.reset()
+        it = iter(range(10**12))
+        rows.append(("SB3 VecEnv adapter (warp_sro.envs.sb3), random actions",
+                     rate(lambda: venv.step(actions[next(it) % NACTIONS]), n, min_time)))
     return [{"device": name, "what": w, "worlds": n, "steps_per_s": r} for w, r in rows]
+
+
+def bench_ppo(n, map_name, steps, device="cpu"):
+    """SB3 PPO's training steps/s (env steps over wall time of ``learn``) on the adapter and, as the
+    baseline, on SB3's DummyVecEnv of gymnasium single envs (SB3 refuses gymnasium's SyncVectorEnv,
+    so its own equivalent, one env.step per world in a Python loop, stands in for it)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    rows = []
+    kw = dict(map=map_name, obs="onehot", max_episode_steps=200)
+    for what, make in (("SB3 PPO on the adapter (one launch a step)",
+                        lambda: sb3.make_sb3(ENV_ID, n, device=device, **kw)),
+                       ("SB3 PPO on DummyVecEnv of the single env (baseline)",
+                        lambda: make_vec_env(ENV_ID, n_envs=n, env_kwargs=kw))):
+        venv = make()
+        model = PPO("MlpPolicy", venv, n_steps=max(2048 // n, 8), batch_size=256, seed=0, verbose=0, device="cpu")
+        model.learn(n * model.n_steps)  # warm-up: the first rollout and update
+        t0 = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        rows.append({"device": device, "what": what, "worlds": n, "steps_per_s": steps / (time.perf_counter() - t0)})
+    return rows
 
 
 def bench_gymnax(n, min_time, scan_steps=100):
@@ -145,6 +181,8 @@ def main(argv=None):
     p.add_argument("--devices", nargs="*", default=None, help="default: every available device")
     p.add_argument("--min-time", type=float, default=1.0, help="seconds each measurement runs")
     p.add_argument("--no-gymnax", action="store_true")
+    p.add_argument("--ppo-steps", type=int, default=50_000, help="SB3 PPO's timed training steps (0: none)")
+    p.add_argument("--ppo-worlds", type=int, default=16, help="worlds of the PPO comparison")
     p.add_argument("--out", default=os.environ.get("OUT", "runs/bench"), help="folder for bench_env.json")
     args = p.parse_args(argv)
     wp.config.quiet = True
@@ -153,6 +191,8 @@ def main(argv=None):
     rows = [r for name in devices for r in bench_device(name, args.worlds, args.map, args.min_time)]
     if not args.no_gymnax:
         rows += bench_gymnax(args.worlds, args.min_time)
+    if sb3 is not None and args.ppo_steps:
+        rows += bench_ppo(args.ppo_worlds, args.map, args.ppo_steps)
     raw = {r["device"]: r["steps_per_s"] for r in rows if r["what"].startswith("raw")}
     for r in rows:
         r["of_raw"] = r["steps_per_s"] / raw[r["device"]] if r["device"] in raw else None

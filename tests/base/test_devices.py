@@ -81,3 +81,20 @@ def test_a_cpu_run_on_a_machine_without_a_driver_prints_no_cuda_warning(tmp_path
     v = subprocess.run([sys.executable, "-c", "from warp_sro.base import device; device.init()"], capture_output=True,
                        text=True, timeout=120, env={**__import__("os").environ, "WARP_SRO_VERBOSE": "1"})
     assert "Could not find or load the NVIDIA CUDA driver" in v.stderr  # WARP_SRO_VERBOSE keeps Warp's line
+
+
+def test_a_first_run_says_once_that_it_compiles(tmp_path, monkeypatch, capsys):
+    import warp_sro.kernels.sr  # noqa: F401
+
+    mod = wp.get_module("warp_sro.kernels.sr")
+    assert ws_device.never_built([mod]) == []  # the suite's cache holds it
+    monkeypatch.setattr(wp.config, "kernel_cache_dir", str(tmp_path / "empty"))
+    assert ws_device.never_built([mod]) == [mod]
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "wp_warp_sro.kernels.sr_0123abc").mkdir()  # a build of other code: not a first run
+    assert ws_device.never_built([mod]) == []
+    monkeypatch.setattr(ws_device, "never_built", lambda modules: list(modules))
+    monkeypatch.setattr(wp, "force_load", lambda **kw: None)
+    lines = []
+    ws_device.preload([mod], "cpu", note=lines.append)
+    assert len(lines) == 1 and lines[0].startswith("compiling 1 Warp kernel module(s) for cpu (the first run only")

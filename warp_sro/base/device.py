@@ -109,14 +109,30 @@ def chase(nxt: np.ndarray, start: np.ndarray, steps: int, device=None, q: np.nda
     return out.numpy(), (time.perf_counter() - t) / max(1, steps)
 
 
-def preload(modules, device=None, workers: int | None = None):
+def never_built(modules) -> list:
+    """The Warp modules of which Warp's kernel cache holds no build at all (``wp_NAME_*``): a first
+    run compiles them (a build for other code or settings of the same module does not count, so a
+    changed kernel is not named: this is the first-run note, not a cache check)."""
+    cache = wp.config.kernel_cache_dir
+    if not cache or not os.path.isdir(cache):
+        return list(modules)
+    names = {e.split("_", 1)[1].rsplit("_", 1)[0] for e in os.listdir(cache) if e.startswith("wp_")}
+    return [m for m in modules if m.name not in names]
+
+
+def preload(modules, device=None, workers: int | None = None, note=None):
     """Compile (or load from Warp's kernel cache) the Warp ``modules`` on ``device`` at once, in
     ``workers`` threads (default: one per module, up to the cores): a job that names the modules
     it will launch before its first launch compiles them side by side instead of one after another
     at each first launch (an empty cache's compile then takes about its longest module's time on a
-    machine with the cores). Modules already loaded cost a hash check."""
+    machine with the cores). Modules already loaded cost a hash check. ``note(text)`` (say, print)
+    gets one line where Warp's cache has never built some of them."""
     modules = list(dict.fromkeys(modules))
     if not modules:
         return
+    first = never_built(modules) if note is not None else []
+    if first:  # one line, the first time: the compile takes tens of seconds on a CPU, then it is cached
+        note(f"compiling {len(first)} Warp kernel module(s) for {get(device)} (the first run only: they are cached "
+             f"in {wp.config.kernel_cache_dir})")
     n = workers if workers is not None else min(len(modules), os.cpu_count() or 1)
     wp.force_load(device=get(device), modules=modules, max_workers=n)

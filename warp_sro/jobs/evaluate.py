@@ -378,7 +378,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
         return evaluate_gym.execute(p, folder, opts)
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the option discovery
-    _device.preload(kernel_modules(p.cfg), p.device)  # compiled side by side, before the first launch
+    # compiled side by side, before the first launch (a first run says so, once)
+    _device.preload(kernel_modules(p.cfg), p.device, note=lambda line: say(opts, line))
     learners = len(Learners.of(p.cfg))
     with Painter(Painter.workers_for(p.device, FIGURES, learners)) as painter:
         summary = Run(p, folder, opts, painter).execute()

@@ -112,7 +112,8 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     if opts.tensorboard:
         tracking.preload_tensorboard()  # imported beside the first grid's option discovery
     # every grid's kernels compiled side by side (or loaded from the cache) before the first launch
-    _device.preload([m for g in p.grids.values() for m in kernel_modules(g.cfg)], p.device)
+    _device.preload([m for g in p.grids.values() for m in kernel_modules(g.cfg)], p.device,
+                    note=lambda line: say(opts, line))
     # Every figure (each grid's two, figure4c) is drawn off the training's path (Painter).
     learners = sum(len(Learners.of(g.cfg)) for g in p.grids.values())
     with Painter(Painter.workers_for(p.device, ev_job.FIGURES * len(p.grids) + 1, learners)) as painter:
