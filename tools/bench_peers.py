@@ -65,7 +65,12 @@ def run_env(name: str, flags: list, out: Path, seeds: int, pairs: int, evals: in
     if rc != 0:
         why = [line for line in err.getvalue().splitlines() if "error" in line] or err.getvalue().splitlines()[-1:]
         return {"env": name, "refused": (why[0] if why else f"exit {rc}").split("error: ", 1)[-1], "seconds": wall}
-    summary = json.loads((folder / "summary.json").read_text())
+    return {"env": name, "seconds": wall, "folder": str(folder), **read_run(folder)}
+
+
+def read_run(folder: Path) -> dict:
+    """What the page reports of a finished run folder (its summary.json)."""
+    summary = json.loads((Path(folder) / "summary.json").read_text())
     s = summary.get("seconds", {})
     training = float(s.get("training", float("nan")))
     steps = int(summary.get("steps", 0))
@@ -75,10 +80,12 @@ def run_env(name: str, flags: list, out: Path, seeds: int, pairs: int, evals: in
     if real and summary.get("learners"):  # the check plays at most eval_horizon steps per learner
         real_rate = summary["learners"] * summary.get("eval_horizon", 0) / real
     auc = {m: r["auc"] for m, r in summary["methods"].items()}
-    return {"env": name, "seconds": wall, "training_seconds": training, "learner_steps_per_s": rate,
-            "real_env_steps_per_s_at_most": real_rate, "steps": steps, "auc": auc,
-            "verdicts": study.peer_claims(summary, PEERS), "folder": str(folder),
-            "task": summary.get("task")}
+    check = {m: {"model": r["final_undiscounted_model"]["mean"], "real": (r.get("final_undiscounted_real_env") or
+                                                                       {}).get("mean")}
+             for m, r in summary["methods"].items() if "final_undiscounted_model" in r}
+    return {"training_seconds": training, "learner_steps_per_s": rate, "real_env_steps_per_s_at_most": real_rate,
+            "steps": steps, "auc": auc, "verdicts": study.peer_claims(summary, PEERS), "task": summary.get("task"),
+            "real_env_check": check}
 
 
 def ci_text(a: dict) -> str:
@@ -166,6 +173,22 @@ def page(rows: list, meta: dict, figure: str) -> str:
     lines += ["", "Over the envs: " + "; ".join(
         f"against {LABELS[p]}: " + ", ".join(f"{v} on {n}" for v, n in sorted(t.items())) for p, t in tally.items())
         + ".", ""]
+    checked = [r for r in done if r.get("real_env_check")]
+    if checked:
+        lines += ["## The real env's check", "",
+                  "The final greedy policies rolled out once each in the real gymnasium env from the same starts: the "
+                  "mean undiscounted return there beside the learners' model's (deterministic envs agree exactly; "
+                  "a stochastic one within sampling error; MiniGrid's reward falls with the episode's length, which "
+                  "the empirical model averages).", "",
+                  "| env | " + " | ".join(LABELS.get(m, m) for m in ("q", "sr", "sr-nu", "eigen")) + " |",
+                  "|---|" + "---|" * 4]
+        for r in checked:
+            cells = []
+            for m in ("q", "sr", "sr-nu", "eigen"):
+                c = r["real_env_check"].get(m)
+                cells.append("—" if c is None or c["real"] is None else f"{c['model']:.3f} / {c['real']:.3f}")
+            lines.append(f"| {r['env']} | " + " | ".join(cells) + " |")
+        lines += ["", "(model / real env)", ""]
     refused = [r for r in rows if "refused" in r]
     if refused:
         lines += ["## Not evaluated", ""] + [f"- {r['env']}: refused — {r['refused']}" for r in refused] + [""]
@@ -193,7 +216,11 @@ def main(argv=None) -> int:
     ap.add_argument("--evals", type=int, default=50)
     ap.add_argument("--gym-steps", type=int, default=50_000)
     ap.add_argument("--transitions", type=int, default=100_000, help="--finite.transitions of the gym envs")
+    ap.add_argument("--redraw", action="store_true", help="the page and figure again from --out's bench_peers.json "
+                                                          "and run folders (nothing runs)")
     a = ap.parse_args(argv)
+    if a.redraw:
+        return redraw(Path(a.out), a.docs)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     envs = QUICK if a.quick else ENVS
@@ -231,6 +258,20 @@ def main(argv=None) -> int:
         fig = docs.with_name(docs.stem + ".png")
         draw(rows, fig)
         files.write_text(docs, page(rows, meta, fig.name))
+        print(f"wrote {docs}, {fig}")
+    return 0
+
+
+def redraw(out: Path, docs: str | None) -> int:
+    """The figure and (with ``docs``) the page from an earlier run's JSON and folders."""
+    data = json.loads((out / "bench_peers.json").read_text())
+    rows = [r if "refused" in r else {**r, **read_run(Path(r["folder"]))} for r in data["envs"]]
+    files.write_json(out / "bench_peers.json", {"meta": data["meta"], "envs": rows})
+    draw(rows, out / "peers.png")
+    if docs:
+        fig = Path(docs).with_name(Path(docs).stem + ".png")
+        draw(rows, fig)
+        files.write_text(Path(docs), page(rows, data["meta"], fig.name))
         print(f"wrote {docs}, {fig}")
     return 0
 
