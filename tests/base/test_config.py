@@ -32,7 +32,8 @@ def _fields(cls, prefix=""):
 def test_every_field_has_a_flag_and_every_flag_a_field(job):
     mod = jobs.get(job)
     # a job's command line takes --resume only if it resumes, --workers and --address only if it shards
-    hidden = ({"resume"} if not mod.resumable else set()) | ({"workers", "address"} if not mod.sharded else set())
+    hidden = ({"resume"} if not mod.resumable else set()) | ({"workers", "address", "save_learners"} if not mod.sharded
+                                                             else set())  # evaluate and reproduce keep learners
     hidden |= {"on_eval"}  # a callback for sweeps (tyro.conf.Suppress), not a flag
     fields = _fields(mod.config) | (_fields(jobs.RunOptions) - hidden)
     flags = cli.flags(job)
