@@ -13,6 +13,7 @@ index. Every target uses Q as it was before the step's updates.
 import warp as wp
 
 from .schedule import linear_schedule
+from .smdp import Learners  # the same per-learner state as the grids' SMDP learners
 
 wp.set_module_options({"enable_backward": False})
 
@@ -48,23 +49,6 @@ class Options:
 
 
 @wp.struct
-class Learners:
-    q: wp.array3d(dtype=float)  # (L, S, A + K) Q over actions and options
-    state: wp.array(dtype=wp.int32)  # (L,) current state
-    option: wp.array(dtype=wp.int32)  # (L,) executing option, -1 when none
-    opt_start: wp.array(dtype=wp.int32)  # (L,) state where the executing option started
-    opt_return: wp.array(dtype=float)  # (L,) discounted reward since then
-    opt_discount: wp.array(dtype=float)  # (L,) gamma^tau
-    opt_steps: wp.array(dtype=wp.int32)  # (L,) tau, steps of the executing option
-    episode_steps: wp.array(dtype=wp.int32)  # (L,) steps in the current episode
-    last_option: wp.array(dtype=wp.int32)  # (L,) most recently used option (AE), -1 none
-    rng: wp.array(dtype=wp.uint32)  # (L,)
-    visits: wp.array2d(dtype=wp.int32)  # (L, S) state-visit counts
-    decisions: wp.array(dtype=wp.int32)  # (L,) choices made (outside options)
-    option_picks: wp.array(dtype=wp.int32)  # (L,) of which options
-
-
-@wp.struct
 class Params:
     gamma: float
     lr: float
@@ -78,17 +62,19 @@ class Params:
 
 
 @wp.func
-def successor(model: Model, s: int, a: int, nsucc: int, u: float):
-    # The successor m of (s, a): the first with u < cum[s, a, m] (m = 0 when M = 1).
+def successor(model: Model, s: int, a: int, nsucc: int, r: wp.uint32):
+    # The successor m of (s, a): with M > 1 one draw u, the first m with u < cum[s, a, m]; with M = 1,
+    # m = 0 and no draw. Returns (m, the RNG state after).
     m = int(0)
     if nsucc > 1:
+        u = wp.randf(r)
         m = nsucc - 1
         found = int(0)
         for j in range(nsucc):
             if found == 0 and u < model.cum[s, a, j]:
                 m = j
                 found = 1
-    return m
+    return m, r
 
 
 @wp.func
@@ -205,10 +191,7 @@ def finite_train(
         if o >= 0:
             a = opts.policy[set_id, o, s]
         # --- one primitive step of the model
-        u = float(0.0)
-        if params.nsucc > 1:
-            u = wp.randf(r)
-        m = successor(model, s, a, params.nsucc, u)
+        m, r = successor(model, s, a, params.nsucc, r)
         s_next = model.succ[s, a, m]
         reward = model.reward[s, a, m]
         end = model.ends[s, a, m] == 1
@@ -298,10 +281,7 @@ def finite_evaluate(
                 a = c
         if o >= 0:
             a = opts.policy[set_id, o, s]
-        u = float(0.0)
-        if params.nsucc > 1:
-            u = wp.randf(r)
-        m = successor(model, s, a, params.nsucc, u)
+        m, r = successor(model, s, a, params.nsucc, r)
         g += discount * model.reward[s, a, m]
         total += model.reward[s, a, m]
         discount *= params.gamma

@@ -18,15 +18,23 @@ BEFORE = {"runs/frozenlake8x8/sr_options.npz": ["subgoals", "--gym", "FrozenLake
 
 
 def blocks():
+    seen = set()
     for page in PAGES:
         for i, code in enumerate(re.findall(r"```python\n(.*?)```", (ROOT / page).read_text(), re.S)):
-            yield pytest.param(code, id=f"{page}#{i}")
+            if code not in seen:  # a snippet shown on two pages runs once
+                seen.add(code)
+                yield pytest.param(code, id=f"{page}#{i}")
+
+
+def needs_gpu(code: str) -> bool:
+    """A block that runs on a CUDA device (not one that names it in a comment)."""
+    return any('device="cuda' in line.split("#", 1)[0] for line in code.splitlines())
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("code", list(blocks()))
 def test_the_example_runs_as_written(code, tmp_path):
-    if 'device="cuda"' in code and wp.get_cuda_device_count() == 0:
+    if needs_gpu(code) and wp.get_cuda_device_count() == 0:
         pytest.skip("the example runs on a CUDA GPU, which this machine lacks")
     if "stable_baselines3" in code:
         pytest.importorskip("stable_baselines3")

@@ -22,7 +22,7 @@ from warp_sro.base.config import ConfigError
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import RunOptions, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
-from warp_sro.jobs.subgoals_gym import parse_kwargs, where
+from warp_sro.jobs.subgoals_gym import inspect_env, parse_kwargs, where
 from warp_sro.runs import files, interrupts, runfolder
 from warp_sro.runs import recording as rec
 from warp_sro.tabular import finite
@@ -56,19 +56,7 @@ def prepare(cfg: EvaluateConfig) -> Prepared:
     c = dataclasses.replace(cfg, **{f: GYM_DEFAULTS[f] if getattr(cfg, f) is None else getattr(cfg, f)
                                     for f in GYM_DEFAULTS})
     c.validate()
-    try:
-        env = finite.make_env(c.gym, **kwargs)
-    except ConfigError:
-        raise
-    except finite.SpaceError as err:
-        raise ConfigError("gym", c.gym, str(err).split(": ", 1)[-1]) from None
-    except Exception as err:
-        raise ConfigError("gym_kwargs", c.gym_kwargs, f"{c.gym} refused them ({type(err).__name__}: {err})") from None
-    try:
-        nstate, nactions, _, _ = finite.check_spaces(env, c.gym)
-        layout, digest = finite.grid_layout(env), finite.env_digest(env)
-    finally:
-        env.close()
+    nstate, nactions, layout, digest = inspect_env(c.gym, kwargs, c.gym_kwargs)
     if c.k > nstate:
         raise ConfigError("k", c.k, f"must be <= the {nstate} states of {c.gym}")
     return Prepared(c, kwargs, nstate, nactions, digest, layout, str(_device.get(c.device)))

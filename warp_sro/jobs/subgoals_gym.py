@@ -67,6 +67,26 @@ def parse_kwargs(text: str) -> dict:
     return out
 
 
+def inspect_env(gym_id: str, kwargs: dict, text: str) -> tuple[int, int, finite.Layout | None, str]:
+    """(nstate, nactions, layout, digest) of a gym id made with ``kwargs`` (``text``: --gym-kwargs as
+    given), or a ConfigError naming the id or the keyword arguments it refused."""
+    try:
+        env = finite.make_env(gym_id, **kwargs)
+    except ConfigError:
+        raise
+    except finite.SpaceError as err:
+        raise ConfigError("gym", gym_id, str(err).split(": ", 1)[-1]) from None
+    except Exception as err:  # a keyword the env does not take, or a value it refuses (map_name=9x9: KeyError)
+        if not kwargs:
+            raise
+        raise ConfigError("gym_kwargs", text, f"{gym_id} refused them ({type(err).__name__}: {err})") from None
+    try:
+        nstate, nactions, _, _ = finite.check_spaces(env, gym_id)
+        return nstate, nactions, finite.grid_layout(env), finite.env_digest(env)
+    finally:
+        env.close()
+
+
 # Host memory of discovery on an env's model, per state squared: about eight float64 (n, n)
 # arrays at once (the model's P, I - gamma P and its inverse, the TD SR, their differences).
 FINITE_BYTES_PER_STATE2 = 64
@@ -79,21 +99,7 @@ def prepare(cfg) -> Prepared:
     check_seed("seed", c.seed)
     for stage in (c.sr, c.kmeans, c.options, c.finite):
         stage.validate()
-    try:
-        env = finite.make_env(c.gym, **kwargs)
-    except ConfigError:
-        raise
-    except finite.SpaceError as err:
-        raise ConfigError("gym", c.gym, str(err).split(": ", 1)[-1]) from None
-    except Exception as err:  # a keyword the env does not take, or a value it refuses (map_name=9x9: KeyError)
-        if not kwargs:
-            raise
-        raise ConfigError("gym_kwargs", c.gym_kwargs, f"{c.gym} refused them ({type(err).__name__}: {err})") from None
-    try:
-        nstate, nactions, _, _ = finite.check_spaces(env, c.gym)
-        layout, digest = finite.grid_layout(env), finite.env_digest(env)
-    finally:
-        env.close()
+    nstate, nactions, layout, digest = inspect_env(c.gym, kwargs, c.gym_kwargs)
     try:
         check_k(c.k, nstate)
     except ValueError as err:
