@@ -199,6 +199,7 @@ class Learners:
 
     @classmethod
     def of(cls, cfg: ProtocolConfig) -> Learners:
+        """The layout of a protocol config's learners (its methods, seeds and pairs)."""
         return cls(tuple(cfg.methods), int(cfg.seeds), int(cfg.pairs))
 
     def __len__(self) -> int:
