@@ -45,3 +45,14 @@ def test_the_example_runs_as_written(code, tmp_path):
             assert r.returncode == 0, r.stderr[-2000:]
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
+
+
+def test_the_cleanrl_style_ppo_example_learns_shorter_episodes():
+    """examples/ppo_gridworld.py: PPO in one file on gymnasium.make_vec of the batched env."""
+    pytest.importorskip("torch")
+    import runpy
+
+    example = runpy.run_path(str(ROOT / "examples" / "ppo_gridworld.py"))
+    lengths = example["main"](["--total-steps", "30000", "--num-envs", "32"])
+    assert len(lengths) > 200
+    assert sum(lengths[-100:]) / 100 < 0.5 * sum(lengths[:100]) / 100  # the policy finds the goal faster

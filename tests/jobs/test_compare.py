@@ -255,6 +255,23 @@ def test_intervals_iqm_improvement_and_profiles(runs, tmp_path, capsys):
     assert "the IQM's interval is the bootstrap's" in capsys.readouterr().err
 
 
+def test_an_interval_of_too_few_seeds_is_warned_of_by_name(runs, tmp_path):
+    """With 2 seeds a 95 % bootstrap interval is about [min, max]: a FewSeedsWarning and a note in
+    compare.md say so (the IQM's interval is the bootstrap's); 4 pooled seeds under t: no warning."""
+    import warnings
+
+    with pytest.warns(cs.FewSeedsWarning, match="pool only 2 value"):
+        c = cmp.compare([runs["c"]], out=tmp_path / "few", stat="iqm")
+    md = (tmp_path / "few" / "compare.md").read_text()
+    assert "--ci bootstrap needs at least 5" in md and any("pool only 2" in n for n in c.notes)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", cs.FewSeedsWarning)
+        cmp.compare([runs["a"], runs["b"]], out=tmp_path / "enough", ci="t")  # 4 seeds: a t interval says something
+    assert cs.few_seeds([2, 4], "t") is None and cs.few_seeds([1, 4], "t") is not None
+    assert cs.few_seeds([2, 8], "bootstrap") is not None and cs.few_seeds([5, 8], "bootstrap") is None
+    assert cs.few_seeds([2], "se") is None  # one standard error is no 95 % claim
+
+
 # ---------------------------------------------------------------- round three's defects (issue 41)
 
 

@@ -64,9 +64,20 @@ def test_a_stopped_gym_evaluation_reruns_to_the_same_bytes(tmp_path, monkeypatch
     (["--gym", "CartPole-v1"], "is not Discrete"),
     (["--gym", "FrozenLake-v1", "--gym-kwargs", "map_name=9x9"], "gym_kwargs"),
     (["--gym", "FrozenLake-v1", "--k", "99"], "k = 99"),
-    (["--gym", "FrozenLake-v1", "--workers", "2"], "runs in one process"),
 ])
 def test_a_gym_evaluation_refuses_bad_input_naming_it(tmp_path, capsys, args, needle):
     assert cli.main(["evaluate", *args, "--quiet", "--no-rrd", "--out", str(tmp_path / "x")]) == 2
     assert needle in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_workers_split_the_learners_and_give_one_process_bytes(tmp_path):
+    pytest.importorskip("ray")
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert cli.main(["evaluate", *GYM, "--no-rrd", "--out", str(one)]) == 0
+    assert cli.main(["evaluate", *GYM, "--no-rrd", "--workers", "2", "--out", str(two)]) == 0
+    for f in ("curves.csv", "returns.npz"):
+        assert (one / f).read_bytes() == (two / f).read_bytes(), f
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (one, two))
+    assert a["methods"] == b["methods"]  # the real env's check too
 

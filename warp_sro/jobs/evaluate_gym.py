@@ -6,8 +6,8 @@ sub-goals, the task: exact or empirical, successors per (s, a), samples per (s, 
 (every learner's return; ``goals`` -1: an env has its own), curves.png, metrics.csv, TensorBoard
 and run.rrd. Called by ``warp_sro.jobs.evaluate`` when its config names ``gym``.
 
-It runs in one process and is rerun whole on --resume (seconds: nothing is lost but that time);
-``--workers`` is refused."""
+``--workers N`` splits the learners over N Ray tasks (the same returns as one process); a stopped
+run keeps no checkpoint and is run again whole on --resume (seconds: nothing is lost but that time)."""
 
 from __future__ import annotations
 
@@ -23,11 +23,11 @@ from warp_sro.figures.painter import Painter
 from warp_sro.jobs import RunOptions, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
 from warp_sro.jobs.subgoals_gym import inspect_env, parse_kwargs, where
-from warp_sro.runs import files, interrupts, runfolder
+from warp_sro.runs import files, interrupts, runfolder, sharding
 from warp_sro.runs import recording as rec
 from warp_sro.tabular import finite
 from warp_sro.tabular import finite_evaluate as fe
-from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, Learners, summarise
+from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, Learners, shards, summarise
 
 # The settings a grid takes from the paper (None in the config), on a gymnasium env.
 GYM_DEFAULTS = {"k": 4, "e": 10.0, "steps": 50_000, "eval_horizon": 200}
@@ -64,9 +64,6 @@ def prepare(cfg: EvaluateConfig) -> Prepared:
 
 def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     c, out = p.cfg, folder.out
-    if opts.workers > 1:
-        raise ConfigError("workers", opts.workers, "an evaluation on a gymnasium env (--gym) runs in one process; "
-                          "leave --workers out")
     recording = rec.Recording(out / "run.rrd", "warp_sro_evaluate", views=[
         ("series", rec.EVAL_RETURN, "return (mean over starts and seeds)")]) if opts.rrd else None
     log = run_log(out, recording, opts, "evaluate")
@@ -83,10 +80,13 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
 
     say(opts, f"{c.gym}: option discovery for {c.seeds} seeds, then {len(Learners.of(c)):,} learners")
     t0 = time.perf_counter()
-    run = fe.evaluate_finite(c.gym, p.kwargs, list(c.methods), k=c.k, e=c.e, steps=c.steps, evals=c.evals,
-                             pairs=c.pairs, seeds=c.seeds, seed=c.seed, eval_horizon=c.eval_horizon, smdp=c.smdp,
-                             sr=c.sr, kmeans=c.kmeans, options=c.options, finite=c.finite, device=p.device,
-                             on_eval=on_eval)
+    if opts.workers > 1:
+        run = sharded(p, opts, on_eval)
+    else:
+        run = fe.evaluate_finite(c.gym, p.kwargs, list(c.methods), k=c.k, e=c.e, steps=c.steps, evals=c.evals,
+                                 pairs=c.pairs, seeds=c.seeds, seed=c.seed, eval_horizon=c.eval_horizon, smdp=c.smdp,
+                                 sr=c.sr, kmeans=c.kmeans, options=c.options, finite=c.finite, device=p.device,
+                                 on_eval=on_eval)
     files.write_text(out / "curves.csv", curves_csv(c, run.curves, c.evals))
     write_returns(out / RETURNS, c, run.returns, run.starts, np.full_like(run.starts, -1))
     summary = summary_of(p, run, time.perf_counter() - t0)
@@ -104,6 +104,35 @@ def execute(p: Prepared, folder: runfolder.RunFolder, opts: RunOptions) -> dict:
     for line in summary["warnings"]:
         warn(line)
     return summary
+
+
+def sharded(p: Prepared, opts: RunOptions, on_eval) -> fe.FiniteRun:
+    """The learners split over ``--workers`` Ray tasks (contiguous shards with their whole-batch
+    random streams: the same returns as one process); the task, starts and options made here once."""
+    import ray
+
+    c = p.cfg
+    t = time.perf_counter()
+    shared = fe.prepare_finite(c.gym, p.kwargs, list(c.methods), k=c.k, pairs=c.pairs, seeds=c.seeds, seed=c.seed,
+                               sr=c.sr, kmeans=c.kmeans, options=c.options, finite=c.finite, device=p.device)
+    seconds = {"discovery": time.perf_counter() - t}
+    layout = Learners.of(c)
+    parts = shards(len(layout), opts.workers)
+    started = sharding.ray_init(opts.address, len(parts))
+    try:
+        results, wall = sharding.run_finite_shards(c, shared, parts, p.kwargs, p.device, interrupts.STOP)
+    finally:
+        if started:
+            ray.shutdown()
+    if not results:
+        raise interrupts.Interrupted(f"stopped while the {len(parts)} shards trained; a --gym evaluation keeps no "
+                                     f"checkpoint: warp-sro evaluate --resume --workers {len(parts)} --out "
+                                     f"{opts.out} runs it again")
+    run = fe.assemble(*shared, list(c.methods), results, c.steps, c.evals, {**seconds, "training": wall})
+    returns = run.returns
+    for i in range(c.evals):  # the metrics as one process logs them
+        on_eval(i, layout.split(returns[: i + 1]).mean(axis=-1))
+    return run
 
 
 def summary_of(p: Prepared, run: fe.FiniteRun, seconds: float) -> dict:

@@ -14,6 +14,7 @@ import numpy as np
 from warp_sro.base.config import from_dict, to_jsonable
 from warp_sro.runs.checkpoint import Checkpointer
 from warp_sro.runs.found_options import FoundOptions, discover_options
+from warp_sro.tabular import finite_evaluate as fe
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.evaluate import EvaluateConfig, curve_point
 from warp_sro.tabular.evaluator import Evaluator
@@ -133,3 +134,35 @@ def merge_returns(returns: list[np.ndarray], cfg: EvaluateConfig) -> np.ndarray:
     for i in range(cfg.evals):
         curves[:, :, i] = curve_point(full[i], cfg)
     return curves
+
+
+def finite_shard(cfg_d: dict, shared, shard: tuple[int, int], kwargs: dict, device: str) -> dict:
+    """One shard of a --gym evaluation in a Ray worker (``finite_evaluate.train_finite``); shared:
+    (task, starts, option sets), made once by the driver."""
+    cfg = from_dict(EvaluateConfig, cfg_d)
+    task, starts, opts = shared
+    return fe.train_finite(cfg.gym, kwargs, task, starts, opts, list(cfg.methods), e=cfg.e, steps=cfg.steps,
+                           evals=cfg.evals, seed=cfg.seed, eval_horizon=cfg.eval_horizon, smdp=cfg.smdp, device=device,
+                           shard=tuple(shard))
+
+
+def run_finite_shards(cfg: EvaluateConfig, shared, parts: list[tuple[int, int]], kwargs: dict, device: str,
+                      stop) -> tuple[list[dict], float]:
+    """Every shard of a --gym evaluation as a Ray task (Ray must be running): their results in learner
+    order and the wall time; ``stop()`` polled while they run cancels them (a --gym evaluation keeps no
+    checkpoint: it runs again whole)."""
+    import ray
+
+    task = ray.remote(**task_resources(device, len(parts)))(finite_shard)
+    shared_ref, cfg_d = ray.put(shared), to_jsonable(cfg)
+    t0 = time.perf_counter()
+    refs = [task.remote(cfg_d, shared_ref, part, kwargs, "cuda:0" if device.startswith("cuda") else "cpu")
+            for part in parts]
+    pending = list(refs)
+    while pending:
+        _, pending = ray.wait(pending, timeout=0.2)
+        if pending and stop():
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            return [], time.perf_counter() - t0
+    return ray.get(refs), time.perf_counter() - t0

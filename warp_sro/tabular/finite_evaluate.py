@@ -188,7 +188,11 @@ class FiniteLearners:
     return, (L,) each."""
 
     def __init__(self, task: Task, layout: Learners, starts: np.ndarray, opts: FiniteOptionSets, e: float,
-                 cfg: SMDPConfig, total_steps: int, seed: int, device, table: dict | None = None):
+                 cfg: SMDPConfig, total_steps: int, seed: int, device, table: dict | None = None,
+                 shard: tuple[int, int] | None = None):
+        """shard (a, b): only learners a..b-1 of the layout, with the random streams they have in the
+        whole batch (rand_init(seed, a + i)), so that shards run anywhere and, joined in order, give
+        one process's returns."""
         table = table or METHODS
         self.device = _device.get(device)
         dev = self.device
@@ -213,8 +217,11 @@ class FiniteLearners:
                 cols["nopt"].append(np.full(layout.pairs, 0 if meth.option_set is None else k))
                 cols["scheme"].append(np.full(layout.pairs, SCHEMES[meth.scheme]))
                 cols["ratio"].append(np.full(layout.pairs, 1.0 if meth.scheme == "uniform" else e))
-        cat = {f: np.concatenate(v) for f, v in cols.items()}
-        L = len(layout)
+        a, b = shard if shard is not None else (0, len(layout))
+        if not 0 <= a < b <= len(layout):
+            raise ValueError(f"shard {a}..{b} is outside the {len(layout)} learners")
+        cat = {f: np.concatenate(v)[a:b] for f, v in cols.items()}
+        L = b - a
         self.L, self.k, self.A = L, k, A
         self.model = _kf.Model()
         cum = np.cumsum(task.prob, axis=-1)
@@ -247,7 +254,7 @@ class FiniteLearners:
             setattr(ln, f, wp.full(L, -1, dtype=wp.int32, device=dev))
         ln.opt_return = wp.zeros(L, dtype=float, device=dev)
         ln.opt_discount = wp.ones(L, dtype=float, device=dev)
-        ln.rng = gridworld.init_rng(seed, (L,), dev)
+        ln.rng = gridworld.init_rng(seed, (L,), dev, a)
         ln.visits = wp.zeros((L, S), dtype=wp.int32, device=dev)
         self.steps_done = 0
 
@@ -337,31 +344,35 @@ class FiniteRun:
     seconds: dict
 
 
-def evaluate_finite(env_id: str, env_kwargs: dict, methods, *, k: int, e: float, steps: int, evals: int, pairs: int,
-                    seeds: int, seed: int, eval_horizon: int, smdp: SMDPConfig, sr: SRConfig, kmeans: KMeansConfig,
-                    options: OptionConfig, finite: FiniteConfig, device, table: dict | None = None,
-                    on_eval=None) -> FiniteRun:
-    """The whole evaluation of ``methods`` on a finite env (see the module's docstring);
-    on_eval(i, curves so far) after each evaluation."""
-    table = table or METHODS
-    seconds = {}
-    t = time.perf_counter()
+def prepare_finite(env_id: str, env_kwargs: dict, methods, *, k: int, pairs: int, seeds: int, seed: int,
+                   sr: SRConfig, kmeans: KMeansConfig, options: OptionConfig, finite: FiniteConfig, device,
+                   table: dict | None = None) -> tuple[Task, np.ndarray, FiniteOptionSets]:
+    """What every shard of an evaluation shares: the task, the starts (seeds, pairs) and the option sets."""
     env = make_env(env_id, **env_kwargs)
     try:
         task = exact_task(env_id, env)
     finally:
         env.close()
     starts = draw_starts(env_id, env_kwargs, pairs, seeds, seed)
-    opts = finite_option_sets(env_id, env_kwargs, peers_of(methods, table), k, seeds, seed, finite, sr, kmeans,
-                              options, device)
+    opts = finite_option_sets(env_id, env_kwargs, peers_of(methods, table or METHODS), k, seeds, seed, finite, sr,
+                              kmeans, options, device)
     if task is None:  # no published model: the empirical one of a random walk
         task = empirical_task(env_id, random_walk(env_id, finite.transitions, seed, finite.envs, env_kwargs))
-    seconds["discovery"] = time.perf_counter() - t
+    return task, starts, opts
+
+
+def train_finite(env_id: str, env_kwargs: dict, task: Task, starts: np.ndarray, opts: FiniteOptionSets, methods, *,
+                 e: float, steps: int, evals: int, seed: int, eval_horizon: int, smdp: SMDPConfig, device,
+                 table: dict | None = None, shard: tuple[int, int] | None = None, on_eval=None) -> dict:
+    """Train and evaluate the learners (of ``shard``, or all): {"returns", "totals": (evals, learners)
+    float32, "real": the real env's undiscounted returns of the final policies (learners,) or None,
+    "seconds"}; on_eval(i, returns so far (i + 1, learners))."""
+    seeds, pairs = starts.shape
     layout = Learners(tuple(methods), seeds, pairs)
-    learners = FiniteLearners(task, layout, starts, opts, e, smdp, steps, seed, device, table)
+    learners = FiniteLearners(task, layout, starts, opts, e, smdp, steps, seed, device, table, shard)
     bounds = np.round(np.arange(1, evals + 1) * steps / evals).astype(np.int64)
-    returns = np.full((evals, len(layout)), np.nan, np.float32)
-    totals = np.full((evals, len(layout)), np.nan, np.float32)
+    returns = np.full((evals, learners.L), np.nan, np.float32)
+    totals = np.full((evals, learners.L), np.nan, np.float32)
     t = time.perf_counter()
     done = 0
     for i, b in enumerate(bounds):
@@ -369,11 +380,40 @@ def evaluate_finite(env_id: str, env_kwargs: dict, methods, *, k: int, e: float,
         done = int(b)
         returns[i], totals[i] = learners.evaluate(eval_horizon)
         if on_eval is not None:
-            on_eval(i, layout.split(returns[: i + 1]).mean(axis=-1))
-    seconds["training"] = time.perf_counter() - t
+            on_eval(i, returns[: i + 1])
+    seconds = {"training": time.perf_counter() - t}
     t = time.perf_counter()
     real = real_env_returns(env_id, env_kwargs, learners, eval_horizon, seed)
     seconds["real_env"] = time.perf_counter() - t
+    return {"returns": returns, "totals": totals, "real": real, "seconds": seconds}
+
+
+def assemble(task: Task, starts: np.ndarray, opts: FiniteOptionSets, methods, parts: list[dict], steps: int,
+             evals: int, seconds: dict) -> FiniteRun:
+    """A FiniteRun from the shards' results (``train_finite``'s), joined in learner order."""
+    layout = Learners(tuple(methods), *starts.shape)
+    returns = np.concatenate([p["returns"] for p in parts], axis=1)
+    totals = np.concatenate([p["totals"] for p in parts], axis=1)
+    real = None if any(p["real"] is None for p in parts) else np.concatenate([p["real"] for p in parts])
+    bounds = np.round(np.arange(1, evals + 1) * steps / evals).astype(np.int64)
     curves = np.moveaxis(layout.split(returns).mean(axis=-1), 0, -1)  # (methods, seeds, evals)
     tot = np.moveaxis(layout.split(totals).mean(axis=-1), 0, -1)
     return FiniteRun(curves, tot, returns, task, starts, opts, real, totals[-1], bounds, seconds)
+
+
+def evaluate_finite(env_id: str, env_kwargs: dict, methods, *, k: int, e: float, steps: int, evals: int, pairs: int,
+                    seeds: int, seed: int, eval_horizon: int, smdp: SMDPConfig, sr: SRConfig, kmeans: KMeansConfig,
+                    options: OptionConfig, finite: FiniteConfig, device, table: dict | None = None,
+                    on_eval=None) -> FiniteRun:
+    """The whole evaluation of ``methods`` on a finite env in this process (see the module's
+    docstring); on_eval(i, curves so far (i + 1, methods, seeds)) after each evaluation."""
+    t = time.perf_counter()
+    task, starts, opts = prepare_finite(env_id, env_kwargs, methods, k=k, pairs=pairs, seeds=seeds, seed=seed, sr=sr,
+                                        kmeans=kmeans, options=options, finite=finite, device=device, table=table)
+    seconds = {"discovery": time.perf_counter() - t}
+    layout = Learners(tuple(methods), seeds, pairs)
+    report = None if on_eval is None else (lambda i, r: on_eval(i, layout.split(r).mean(axis=-1)))
+    part = train_finite(env_id, env_kwargs, task, starts, opts, methods, e=e, steps=steps, evals=evals, seed=seed,
+                        eval_horizon=eval_horizon, smdp=smdp, device=device, table=table, on_eval=report)
+    return assemble(task, starts, opts, methods, [part], steps, evals, {**seconds, **part["seconds"]})
+
