@@ -19,17 +19,17 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     rows = list(csv.DictReader((out / "curves.csv").open()))
     assert list(rows[0]) == ["method", "seed", "eval", "step", "return"]
     assert len(rows) == 6 * 2 * 8
-    assert {r["method"] for r in rows} == set(evaluate.PAPER)
+    assert {r["method"] for r in rows} == set(evaluate.PAPER_METHODS)
     assert [int(r["step"]) for r in rows[:8]] == [500 * (i + 1) for i in range(8)]
     s = json.loads((out / "summary.json").read_text())
-    for m in evaluate.PAPER:  # the default methods: the paper's six
+    for m in evaluate.PAPER_METHODS:  # the default methods: the paper's six
         auc = s["methods"][m]["auc"]
         assert len(auc["per_seed"]) == 2 and auc["se"] >= 0
         per = [np.mean([float(r["return"]) for r in rows if r["method"] == m and int(r["seed"]) == k]) for k in (0, 1)]
         np.testing.assert_allclose(auc["per_seed"], per, rtol=1e-5)
     r = results.read_returns(out)  # every learner's return; curves.csv holds their mean over pairs
     assert r.returns.shape == (8, 6, 2, 20) and r.returns.dtype == np.float32
-    assert r.methods == list(evaluate.PAPER) and r.steps.tolist() == [500 * (i + 1) for i in range(8)]
+    assert r.methods == list(evaluate.PAPER_METHODS) and r.steps.tolist() == [500 * (i + 1) for i in range(8)]
     assert r.seeds.tolist() == [0, 1] and r.starts.shape == r.goals.shape == (2, 20)
     curves = results.read_curves(out / "curves.csv")
     for j, m in enumerate(r.methods):
@@ -45,7 +45,7 @@ def test_evaluate_writes_curves_summary_figures(tmp_path):
     rows = {}
     for c in RrdReader(str(out / "run.rrd")).stream():
         rows[c.entity_path] = rows.get(c.entity_path, 0) + c.num_rows
-    for m in evaluate.PAPER:
+    for m in evaluate.PAPER_METHODS:
         assert rows.get(f"/{rec.EVAL_RETURN}/{m}", 0) == 8, (m, sorted(rows))
     assert any(p.startswith(f"/{rec.VISITATION}/") for p in rows)
     # Refuses to overwrite without --force.

@@ -35,7 +35,7 @@ from warp_sro.base.loops import Progress
 from warp_sro.base.names import LABELS
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import Job, RunOptions, evaluate_gym, launch, progress_flag, resolve_env, run_log, say, warn
-from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
+from warp_sro.jobs.evaluate_files import LEARNERS, RETURNS, as_written, curves_csv, save_learners, write_returns
 from warp_sro.runs import files, interrupts, numbers, results, runfolder, sharding, tracking
 from warp_sro.runs import recording as rec
 from warp_sro.runs.checkpoint import Checkpointer
@@ -311,18 +311,6 @@ class Run:
         files.save_npy(self.out / ".visits.npy", visits)  # for `warp-sro plot` (redraws without rerunning)
         log.close()
         return summary
-
-
-LEARNERS = "learners.npz"
-
-
-def save_learners(path: Path, c: EvaluateConfig, q: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> Path:
-    """learners.npz: every learner's final Q table, ``q`` float32 (methods, seeds, pairs, nstate,
-    5 + K) in ``Learners``' order (Q over the 5 actions, then the K options; a method without
-    options has one unused column), with ``methods``, ``starts`` and ``goals`` (seeds, pairs)."""
-    layout = Learners.of(c)
-    return files.save_arrays(path, q=np.ascontiguousarray(q.reshape(*layout.shape, *q.shape[1:]), dtype=np.float32),
-                             methods=np.array(c.methods), starts=starts, goals=goals)
 
 
 def visitation(p: Prepared, found: FoundOptions):

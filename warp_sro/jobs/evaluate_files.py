@@ -1,5 +1,5 @@
 """The result files of an evaluate run (a reproduce run's grid) that are written from its arrays:
-curves.csv and returns.npz.
+curves.csv, returns.npz and (``--save-learners``) learners.npz.
 
 returns.npz (read by ``warp_sro.runs.results.read_returns``): every learner's greedy return at every
 evaluation, ``returns`` float32 (evals, methods, seeds, pairs), with ``methods`` (the method names),
@@ -23,6 +23,7 @@ from warp_sro.runs import files
 from warp_sro.tabular.evaluate import EvaluateConfig, Learners, boundaries
 
 RETURNS = "returns.npz"
+LEARNERS = "learners.npz"  # --save-learners
 
 
 def write_returns(path: Path, c: EvaluateConfig, returns: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> Path:
@@ -31,6 +32,15 @@ def write_returns(path: Path, c: EvaluateConfig, returns: np.ndarray, starts: np
     per = Learners.of(c).split(np.asarray(returns, dtype=np.float32))  # (evals, methods, seeds, pairs)
     return files.save_arrays(path, returns=per, methods=np.array(c.methods), steps=boundaries(c),
                              seeds=np.arange(c.seeds, dtype=np.int64), starts=starts, goals=goals)
+
+
+def save_learners(path: Path, c: EvaluateConfig, q: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> Path:
+    """learners.npz: every learner's final Q table, ``q`` float32 (methods, seeds, pairs, nstate,
+    5 + K) in ``Learners``' order (Q over the 5 actions, then the K options; a method without
+    options has one unused column), with ``methods``, ``starts`` and ``goals`` (seeds, pairs)."""
+    layout = Learners.of(c)
+    return files.save_arrays(path, q=np.ascontiguousarray(q.reshape(*layout.shape, *q.shape[1:]), dtype=np.float32),
+                             methods=np.array(c.methods), starts=starts, goals=goals)
 
 
 def as_written(curves: np.ndarray) -> np.ndarray:

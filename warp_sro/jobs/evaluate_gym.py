@@ -22,30 +22,14 @@ from warp_sro.base.config import ConfigError
 from warp_sro.figures.painter import Painter
 from warp_sro.jobs import RunOptions, run_log, say, warn
 from warp_sro.jobs.evaluate_files import RETURNS, as_written, curves_csv, write_returns
-from warp_sro.jobs.subgoals_gym import inspect_env, parse_kwargs, where
+from warp_sro.jobs.subgoals_gym import Prepared, inspect_env, parse_kwargs, where
 from warp_sro.runs import files, interrupts, runfolder, sharding
 from warp_sro.runs import recording as rec
-from warp_sro.tabular import finite
 from warp_sro.tabular import finite_evaluate as fe
 from warp_sro.tabular.evaluate import METHODS, EvaluateConfig, Learners, shards, summarise
 
 # The settings a grid takes from the paper (None in the config), on a gymnasium env.
 GYM_DEFAULTS = {"k": 4, "e": 10.0, "steps": 50_000, "eval_horizon": 200}
-
-
-@dataclasses.dataclass
-class Prepared:
-    cfg: EvaluateConfig  # resolved: no None left
-    kwargs: dict
-    nstate: int
-    nactions: int
-    digest: str
-    layout: finite.Layout | None
-    device: str
-
-    @property
-    def maps(self) -> dict:
-        return {self.cfg.gym: self.digest}
 
 
 def prepare(cfg: EvaluateConfig) -> Prepared:

@@ -30,7 +30,9 @@ DEFAULT_K = 4  # sub-goals on a gymnasium env when --k is not given (the paper's
 
 @dataclasses.dataclass
 class Prepared:
-    cfg: object  # warp_sro.jobs.subgoals.Config, resolved
+    """A gym env's job, checked: subgoals --gym and evaluate --gym."""
+
+    cfg: object  # the job's config (subgoals.Config or EvaluateConfig), resolved
     kwargs: dict
     nstate: int
     nactions: int

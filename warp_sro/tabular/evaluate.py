@@ -58,7 +58,7 @@ METHODS = {
     **{f"{peer}{suffix}": Method(peer, scheme, LABELS[f"{peer}{suffix}"])
        for peer in ("covering", "betweenness", "random") for suffix, scheme in (("", "uniform"), ("-nu", "nu"))},
 }
-PAPER = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")  # the paper's six methods: the default
+PAPER_METHODS = ("q", "sr", "sr-nu", "sr-ae", "eigen", "eigen-nu")  # the paper's six methods: the default
 
 
 def peers_of(methods, table: dict | None = None) -> tuple[str, ...]:
@@ -73,7 +73,7 @@ def peers_of(methods, table: dict | None = None) -> tuple[str, ...]:
 class ProtocolConfig:
     """What every evaluation shares (evaluate on one grid; reproduce on several)."""
 
-    methods: tuple[str, ...] = PAPER  # methods to run (comma- or space-separated): q sr sr-nu sr-ae eigen eigen-nu
+    methods: tuple[str, ...] = PAPER_METHODS  # methods to run (comma- or space-separated): q sr sr-nu sr-ae eigen eigen-nu
     pairs: int = 500  # random (start, goal) pairs per seed
     seeds: int = 5  # seeds: option sets and pairs
     evals: int = 100  # greedy evaluations, evenly spaced along training

@@ -33,7 +33,7 @@ from warp_sro.kernels import finite_smdp as _kf
 from warp_sro.tabular import gridworld
 from warp_sro.tabular.discovery import PEERS
 from warp_sro.tabular.evaluate import METHODS, Learners, peers_of
-from warp_sro.tabular.finite import FiniteConfig, MiniGridStates, discover_finite, make_env, random_walk
+from warp_sro.tabular.finite import FiniteConfig, MiniGridStates, discover_finite, make_env
 from warp_sro.tabular.kmeans import KMeansConfig
 from warp_sro.tabular.options import OptionConfig, model_option_q, policy_and_termination
 from warp_sro.tabular.smdp import SCHEMES, SMDPConfig
@@ -138,7 +138,8 @@ class ModelGraph:
 @dataclasses.dataclass
 class FiniteOptionSets:
     """Per seed and option set: policy, beta (seeds, k, S) int32, size_ratio (seeds, k) (AE), the
-    states each option heads for (seeds, k) and the SR's error (seeds,)."""
+    states each option heads for (seeds, k) and the SR's error (seeds,); walk: the first seed's
+    random walk (with rewards), the empirical task of an env that publishes no model."""
 
     policy: dict
     beta: dict
@@ -146,6 +147,7 @@ class FiniteOptionSets:
     subgoals: dict
     sr_error: np.ndarray
     seconds: float
+    walk: object = None
 
 
 def finite_option_sets(env_id: str, env_kwargs: dict, sets: tuple[str, ...], k: int, seeds: int, seed: int,
@@ -159,6 +161,8 @@ def finite_option_sets(env_id: str, env_kwargs: dict, sets: tuple[str, ...], k: 
         fd = discover_finite(env_id, k, seed=seed + s, device=device, config=finite, sr_config=sr,
                              kmeans_config=kmeans, option_config=options, env_kwargs=env_kwargs)
         out.sr_error[s] = fd.sr_error
+        if s == 0:
+            out.walk = fd.walk  # random_walk(env, transitions, seed, envs, kwargs): the task's walk too
         sizes = fd.subgoals.sizes[0].astype(np.float64)
         per["sr"][0].append(fd.options.policy[0])
         per["sr"][1].append(fd.options.beta[0])
@@ -356,8 +360,8 @@ def prepare_finite(env_id: str, env_kwargs: dict, methods, *, k: int, pairs: int
     starts = draw_starts(env_id, env_kwargs, pairs, seeds, seed)
     opts = finite_option_sets(env_id, env_kwargs, peers_of(methods, table or METHODS), k, seeds, seed, finite, sr,
                               kmeans, options, device)
-    if task is None:  # no published model: the empirical one of a random walk
-        task = empirical_task(env_id, random_walk(env_id, finite.transitions, seed, finite.envs, env_kwargs))
+    if task is None:  # no published model: the empirical one of the random walk (the first seed's, walked once)
+        task = empirical_task(env_id, opts.walk)
     return task, starts, opts
 
 
